@@ -1,0 +1,26 @@
+# pcac_ros scenario: open loop (u = 0), T_s = 0.05 s
+# Paper: Richards et al., "PCAC for harmonic disturbance rejection", Section V, with the
+# project defaults of shared/paper/NOTES.md. ROS 2 parameters file, read by every node
+# (`ros2 run pcac_ros <node> --ros-args --params-file config/open_loop_ts0.05.yaml`) and by `pcac-ros sim|run`.
+# Parameters under /** are shared; node sections hold that node's parameters only.
+/**:
+  ros__parameters:
+    controller: open_loop
+    sample_interval: 0.05
+    duration: 400.0
+    score_window: 100.0
+    natural_frequency: 6.283185307179586   # w_n = 2 pi rad/s (51)
+    damping_ratio: 0.01                    # zeta (51)
+    substeps: 0                            # 0: N = max(10, ceil(T_s / 0.005 s))
+    clock_mode: lockstep
+plant_sim:
+  ros__parameters:
+    input_timeout: 10.0
+disturbance:
+  ros__parameters:
+    # frequency: omitted -> the plant's peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)
+    amplitude: 1.0
+    phase: 0.0
+recorder:
+  ros__parameters:
+    bag_path: ''                           # set by `pcac-ros run --bag`

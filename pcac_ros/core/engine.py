@@ -1,0 +1,149 @@
+"""In-process sampled-data engine: plant, disturbance and controller in one loop.
+
+The same core objects run inside the ROS 2 nodes; with the same scenario both give the same numbers.
+Loop (NOTES.md timing), for ``k = 0 .. K-1`` with ``u_0 = 0``::
+
+    y_k     = C x_k
+    u_{k+1} = controller.make_step(y_k)
+    x_{k+1}, y(kT + j h), j = 1..N   <- plant.step(x_k, u_k, w(kT + j h), j = 0..N)
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import metrics
+from .controller import Controller
+from .disturbance import HarmonicDisturbance
+from .plant import SampledPlant
+
+
+@dataclass
+class RunResult:
+    """Time series and scores of one run.
+
+    ``t_fine``/``y_fine``/``w_fine`` hold every fine point ``i h``, ``i = 0 .. K N``;
+    ``t``/``y`` the samples ``y_k``, ``k = 0 .. K-1``; ``u_applied[k] = u_k`` (held over interval k)
+    and ``u_command[k] = u_{k+1}`` (what the controller returned at step k).
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    u_applied: np.ndarray
+    u_command: np.ndarray
+    t_fine: np.ndarray
+    y_fine: np.ndarray
+    w_fine: np.ndarray
+    step_seconds: np.ndarray
+    sample_interval: float
+    substeps: int
+    score_window: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.t)
+
+    @property
+    def t_end(self) -> float:
+        return float(self.t_fine[-1])
+
+    @property
+    def rms(self) -> float:
+        """Intersample RMS of ``y(t)`` over the score window (the paper's score)."""
+        return metrics.rms_window(self.t_fine, self.y_fine[:, 0], self.score_window)
+
+    @property
+    def rms_sampled(self) -> float:
+        """RMS of the samples ``y_k`` with ``k T_s`` in the score window."""
+        return metrics.rms_window(self.t, self.y[:, 0], self.score_window, t_end=self.t_end)
+
+
+def step_count(duration: float, sample_interval: float) -> int:
+    """Number of sample intervals K that fit in ``duration`` (round-off tolerant)."""
+    return int(np.floor(duration / sample_interval + 1e-9))
+
+
+def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: Controller,
+             duration: float, score_window: float = 100.0, progress=None) -> RunResult:
+    """Run the closed loop for ``floor(duration / T_s)`` sample intervals."""
+    N, h = plant.N, plant.h
+    K = step_count(duration, plant.sample_interval)
+    p, m = plant.plant.p, plant.plant.m
+    w_fine = disturbance.fine_samples(0, K * N + 1, h).reshape(-1, plant.plant.lw)
+    y_fine = np.empty((K * N + 1, p))
+    y = np.empty((K, p))
+    u_applied = np.empty((K, m))
+    u_command = np.empty((K, m))
+    step_seconds = np.empty(K)
+    x = np.zeros(plant.plant.n)
+    u = np.zeros(m)
+    y_fine[0] = plant.output(x)
+    clock = time.perf_counter
+    for k in range(K):
+        y_k = plant.output(x)
+        y[k] = y_k
+        t0 = clock()
+        u_next = np.asarray(controller.make_step(y_k), dtype=float).reshape(m)
+        step_seconds[k] = clock() - t0
+        u_applied[k] = u
+        u_command[k] = u_next
+        x, yf = plant.step(x, u, w_fine[k * N:(k + 1) * N + 1])
+        y_fine[k * N + 1:(k + 1) * N + 1] = yf
+        u = u_next
+        if progress is not None:
+            progress(k + 1, K)
+    t_fine = np.arange(K * N + 1) * h
+    return RunResult(t=np.arange(K) * plant.sample_interval, y=y, u_applied=u_applied,
+                     u_command=u_command, t_fine=t_fine, y_fine=y_fine, w_fine=w_fine,
+                     step_seconds=step_seconds, sample_interval=plant.sample_interval,
+                     substeps=N, score_window=score_window)
+
+
+# --- building a scenario's objects from its (validated, flat) parameters -------------------------
+def build_plant(params: dict) -> SampledPlant:
+    from .plant import paper_plant
+    return SampledPlant(paper_plant(params["natural_frequency"], params["damping_ratio"]),
+                        params["sample_interval"], params["substeps"])
+
+
+def build_disturbance(params: dict) -> HarmonicDisturbance:
+    return HarmonicDisturbance(params["amplitude"], params["frequency"], params["phase"])
+
+
+def build_controller(params: dict, timing: bool = False):
+    """The controller a scenario names; raises ``LQGDesignError`` for an unsolvable LQG design."""
+    from .controller import OpenLoop
+    kind = params["controller"]
+    if kind == "open_loop":
+        return OpenLoop()
+    if kind == "lqg":
+        from .lqg import LQGController, design_for_paper_plant
+        return LQGController(design_for_paper_plant(
+            params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
+            internal_model=params["internal_model"],
+            model_frequency_factor=params["model_frequency_factor"],
+            control_weight=params["control_weight"],
+            measurement_noise=params["measurement_noise"],
+            internal_model_noise=params["internal_model_noise"]))
+    if kind == "pcac":
+        from .pcac import PCAC
+        return PCAC(model_order=params["model_order"], horizon=params["horizon"],
+                    output_weight=params["output_weight"], move_weight=params["move_weight"],
+                    u_max=params["u_max"], du_max=params["du_max"], p0=params["p0"],
+                    theta0=params["theta0"], forgetting_eta=params["forgetting_eta"],
+                    tau_n=params["tau_n"], tau_d=params["tau_d"],
+                    significance=params["significance"], timing=timing)
+    raise ValueError(f"unknown controller {kind!r}")
+
+
+def run_scenario(params: dict, progress=None, timing: bool = False) -> RunResult:
+    """Run a validated scenario in-process; ``result.info`` gets controller diagnostics."""
+    plant = build_plant(params)
+    controller = build_controller(params, timing=timing)
+    result = simulate(plant, build_disturbance(params), controller, params["duration"],
+                      params["score_window"], progress=progress)
+    result.info["controller_object"] = controller
+    return result

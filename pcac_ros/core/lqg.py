@@ -1,0 +1,154 @@
+"""Discrete-time LQG (6)-(11) and LQG with an internal model of the disturbance (12)-(23).
+
+Both are designed from a *model* of the plant whose modal frequency is off by the factor
+``alpha`` (NOTES.md): the model's natural frequency is ``alpha * w_n`` (so its peak-amplification
+frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses ``alpha * w_p``.
+
+Riccati equations (9), (11), (19), (21) are solved by :func:`scipy.linalg.solve_discrete_are`;
+a design that SciPy cannot solve raises :class:`LQGDesignError` instead of crashing.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import block_diag, solve_discrete_are
+
+from .plant import paper_plant, peak_frequency
+
+
+class LQGDesignError(RuntimeError):
+    """The Riccati equations of an LQG design have no stabilizing solution (SciPy failed)."""
+
+
+@dataclass(frozen=True)
+class LQGDesign:
+    """A designed LQG controller in state-space form ``xi_{k+1} = Ac xi_k + Bc y_k, u_k = Cc xi_k``.
+
+    Attributes also keep the gains and Riccati solutions so tests can check (8)-(11), (18)-(21).
+    """
+
+    Ac: np.ndarray
+    Bc: np.ndarray
+    Cc: np.ndarray
+    K: np.ndarray            # regulator gain (10)/(20)
+    L: np.ndarray            # Kalman (predictor) gain (8)/(18)
+    P: np.ndarray            # regulator Riccati solution (11)/(21)
+    Q: np.ndarray            # observer Riccati solution (9)/(19)
+    A: np.ndarray            # design matrices (A_aug etc. with the internal model)
+    B: np.ndarray
+    C: np.ndarray
+    R1: np.ndarray
+    R2: np.ndarray
+    V1: np.ndarray
+    V2: np.ndarray
+    internal_model: bool
+
+
+def internal_model_matrices(omega: float, sample_interval: float):
+    """``(A_im, B_im, C_im)`` of (13)-(15) for a single harmonic at ``omega`` rad/s."""
+    c, s = math.cos(omega * sample_interval), math.sin(omega * sample_interval)
+    A_im = np.array([[c, s / omega], [-omega * s, c]])
+    B_im = np.array([[-(c - 1.0) / omega ** 2], [s / omega]])
+    C_im = np.array([[1.0, 0.0]])
+    return A_im, B_im, C_im
+
+
+def _riccati_pair(A, B, C, R1, R2, V1, V2):
+    try:
+        P = solve_discrete_are(A, B, R1, R2)          # (11)
+        Q = solve_discrete_are(A.T, C.T, V1, V2)      # (9), the dual (observer) equation
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise LQGDesignError(f"Riccati equation not solvable: {exc}") from exc
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
+        raise LQGDesignError("Riccati solution is not finite")
+    K = np.linalg.solve(B.T @ P @ B + R2, B.T @ P @ A)             # (10)
+    L = A @ Q @ C.T @ np.linalg.inv(C @ Q @ C.T + V2)               # (8)
+    return P, Q, K, L
+
+
+def design_lqg(A, B, D1, C, *, control_weight=1.0, measurement_noise=1e-8) -> LQGDesign:
+    """LQG (6)-(11) for the discrete model ``(A, B, D1, C)``.
+
+    Weights (NOTES.md): ``R1 = C^T C``, ``R2 = control_weight``, ``V1 = D1 D1^T``,
+    ``V2 = measurement_noise``.
+    """
+    p, m = C.shape[0], B.shape[1]
+    R1 = C.T @ C
+    R2 = control_weight * np.eye(m)
+    V1 = D1 @ D1.T
+    V2 = measurement_noise * np.eye(p)
+    P, Q, K, L = _riccati_pair(A, B, C, R1, R2, V1, V2)
+    Ac = A - B @ K - L @ C                                          # (6)
+    return LQGDesign(Ac=Ac, Bc=L, Cc=-K, K=K, L=L, P=P, Q=Q, A=A, B=B, C=C,
+                     R1=R1, R2=R2, V1=V1, V2=V2, internal_model=False)
+
+
+def design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval, *, control_weight=1.0,
+                              measurement_noise=1e-8, internal_model_noise=1.0) -> LQGDesign:
+    """LQG on the plant cascaded with an internal model of the harmonic, (12)-(23).
+
+    The implemented controller (22)-(23) has order ``n + 2 n_im``: the LQG controller of the
+    augmented plant (16)-(17) plus the internal model itself. Weights: ``R1 = diag(C^T C, 0)``,
+    ``V1 = diag(D1 D1^T, eps_im I)`` (NOTES.md).
+    """
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if m != 1:
+        raise ValueError("the internal model of (12)-(15) is single-input")
+    A_im, B_im, C_im = internal_model_matrices(omega_dis, sample_interval)
+    nim = A_im.shape[0]
+    A_aug = np.block([[A, B @ C_im], [np.zeros((nim, n)), A_im]])               # (16)
+    B_aug = np.vstack([np.zeros((n, m)), B_im])                                  # (17)
+    C_aug = np.hstack([C, np.zeros((p, nim))])
+    R1 = block_diag(C.T @ C, np.zeros((nim, nim)))
+    R2 = control_weight * np.eye(m)
+    V1 = block_diag(D1 @ D1.T, internal_model_noise * np.eye(nim))
+    V2 = measurement_noise * np.eye(p)
+    P, Q, K, L = _riccati_pair(A_aug, B_aug, C_aug, R1, R2, V1, V2)            # (18)-(21)
+    na = n + nim
+    Ac = np.block([[A_aug - B_aug @ K - L @ C_aug, np.zeros((na, nim))],
+                   [-B_im @ K, A_im]])                                           # (22)
+    Bc = np.vstack([L, np.zeros((nim, p))])
+    Cc = np.hstack([np.zeros((m, na)), C_im])                                    # (23)
+    return LQGDesign(Ac=Ac, Bc=Bc, Cc=Cc, K=K, L=L, P=P, Q=Q, A=A_aug, B=B_aug, C=C_aug,
+                     R1=R1, R2=R2, V1=V1, V2=V2, internal_model=True)
+
+
+def design_for_paper_plant(natural_frequency, damping_ratio, sample_interval, *,
+                           internal_model, model_frequency_factor=1.0, control_weight=1.0,
+                           measurement_noise=1e-8, internal_model_noise=1.0) -> LQGDesign:
+    """Design (with or without internal model) from the paper plant detuned by ``alpha``."""
+    alpha = model_frequency_factor
+    model = paper_plant(alpha * natural_frequency, damping_ratio)
+    A, B, D1, C = model.discretize(sample_interval)
+    if internal_model:
+        omega_dis = alpha * peak_frequency(natural_frequency, damping_ratio)
+        return design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval,
+                                         control_weight=control_weight,
+                                         measurement_noise=measurement_noise,
+                                         internal_model_noise=internal_model_noise)
+    return design_lqg(A, B, D1, C, control_weight=control_weight,
+                      measurement_noise=measurement_noise)
+
+
+class LQGController:
+    """LQG controller with the :class:`~pcac_ros.core.controller.Controller` interface.
+
+    ``make_step(y_k)`` applies (6)/(22) and returns ``u_{k+1} = Cc xi_{k+1}`` (7)/(23).
+    """
+
+    def __init__(self, design: LQGDesign):
+        self.design = design
+        self.p = design.Bc.shape[1]
+        self.m = design.Cc.shape[0]
+        self.name = "lqg_im" if design.internal_model else "lqg"
+        self.reset()
+
+    def reset(self) -> None:
+        self.xi = np.zeros(self.design.Ac.shape[0])
+
+    def make_step(self, y: np.ndarray) -> np.ndarray:
+        d = self.design
+        self.xi = d.Ac @ self.xi + d.Bc @ np.asarray(y, dtype=float).reshape(self.p)
+        return d.Cc @ self.xi

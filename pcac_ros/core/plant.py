@@ -1,0 +1,191 @@
+"""Continuous-time LTI plant, ZOH discretization and exact intersample integration.
+
+The plant of the paper is (51)-(53)::
+
+    G(s) = wn^2 / (s^2 (s^2 + 2 zeta wn s + wn^2))
+
+with a rigid-body mode and a lightly damped mode, realized as (52)-(53) with ``B = D1``
+(matched disturbance).
+
+Sampled-data convention (NOTES.md): the input is held at ``u_k`` over ``[k T_s, (k+1) T_s)``; the
+disturbance is continuous in time and is delivered as samples on the fine grid
+``t_i = i h, h = T_s / N``; between fine points it is interpolated linearly (first-order hold).
+The integration over each fine step is exact for that input (matrix exponential of an augmented
+system, Van Loan), so the only approximation in the intersample output is the first-order hold of
+``w`` between fine points, whose error is O(h^2) and measured in ``test/test_plant.py``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+#: Largest fine-grid step of the intersample grid (NOTES.md: N = max(10, ceil(T_s / 0.005 s))).
+MAX_FINE_STEP = 0.005
+#: Fewest fine points per sample interval.
+MIN_SUBSTEPS = 10
+
+
+def substeps_for(sample_interval: float, substeps: int = 0) -> int:
+    """Number N of fine steps per sample interval; ``substeps > 0`` overrides the NOTES.md rule."""
+    if substeps and substeps > 0:
+        return int(substeps)
+    # the 1e-9 keeps T_s = 0.05 at N = 10 despite 0.05/0.005 = 10.000000000000002
+    return max(MIN_SUBSTEPS, math.ceil(sample_interval / MAX_FINE_STEP - 1e-9))
+
+
+def peak_frequency(natural_frequency: float, damping_ratio: float) -> float:
+    """Peak-amplification frequency ``w_p = w_n sqrt(1 - 2 zeta^2)`` of the lightly damped mode."""
+    arg = 1.0 - 2.0 * damping_ratio ** 2
+    if arg <= 0.0:
+        raise ValueError(
+            f"damping_ratio={damping_ratio} has no peak-amplification frequency "
+            "(needs damping_ratio < 1/sqrt(2))")
+    return natural_frequency * math.sqrt(arg)
+
+
+@dataclass(frozen=True)
+class ContinuousPlant:
+    """Continuous-time LTI plant ``x' = A x + B u + D1 w``, ``y = C x`` of (1)-(2) with D2 = 0."""
+
+    A: np.ndarray
+    B: np.ndarray
+    D1: np.ndarray
+    C: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def p(self) -> int:
+        return self.C.shape[0]
+
+    @property
+    def lw(self) -> int:
+        return self.D1.shape[1]
+
+    def discretize(self, sample_interval: float):
+        """ZOH discretization (3)-(4) at ``T_s``: returns ``(A, B, D1, C)`` of the sampled system.
+
+        ``B`` and ``D1`` are ``int_0^Ts e^{A s} ds B`` (resp. ``D1``), i.e. both inputs held,
+        computed as one matrix exponential of the augmented matrix ``[[A, B, D1], [0, 0, 0]]``.
+        """
+        n, m, lw = self.n, self.m, self.lw
+        M = np.zeros((n + m + lw, n + m + lw))
+        M[:n, :n] = self.A
+        M[:n, n:n + m] = self.B
+        M[:n, n + m:] = self.D1
+        E = expm(M * sample_interval)
+        return E[:n, :n], E[:n, n:n + m], E[:n, n + m:], self.C.copy()
+
+
+def paper_plant(natural_frequency: float = 2 * math.pi, damping_ratio: float = 0.01) -> ContinuousPlant:
+    """The 4th-order plant (51)-(53): rigid-body mode plus a lightly damped mode."""
+    wn2 = natural_frequency ** 2
+    A = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, 0.0],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, 0.0, -wn2, -2.0 * damping_ratio * natural_frequency]])
+    B = np.array([[0.0], [0.0], [0.0], [wn2]])
+    C = np.array([[1.0, 0.0, 0.0, 0.0]])
+    return ContinuousPlant(A=A, B=B, D1=B.copy(), C=C)
+
+
+class SampledPlant:
+    """Sampled-data plant: one call to :meth:`step` integrates one sample interval exactly.
+
+    Parameters
+    ----------
+    plant : ContinuousPlant
+    sample_interval : float
+        ``T_s`` in seconds.
+    substeps : int, optional
+        ``N`` fine steps per interval; 0 applies the NOTES.md rule.
+
+    Notes
+    -----
+    Over one fine step with held ``u`` and linear ``w(t) = w_j + (w_{j+1} - w_j) t / h``::
+
+        x_{j+1} = Phi x_j + Gu u + Gw0 w_j + Gw1 w_{j+1}
+
+    Composing the N fine steps gives linear maps from ``(x_k, u_k, w_{kN..(k+1)N})`` to every fine
+    output of the interval and to ``x_{k+1}``; they are built once here, so a step is three
+    matrix-vector products with no Python loop over the fine grid.
+    """
+
+    def __init__(self, plant: ContinuousPlant, sample_interval: float, substeps: int = 0):
+        if not sample_interval > 0:
+            raise ValueError(f"sample_interval must be > 0, got {sample_interval}")
+        self.plant = plant
+        self.sample_interval = float(sample_interval)
+        self.N = substeps_for(sample_interval, substeps)
+        self.h = self.sample_interval / self.N
+        n, m, lw, p, N = plant.n, plant.m, plant.lw, plant.p, self.N
+        # Van Loan: states [x, u, w0, s] with w' = s (slope), u' = w0' = s' = 0
+        dim = n + m + 2 * lw
+        M = np.zeros((dim, dim))
+        M[:n, :n] = plant.A
+        M[:n, n:n + m] = plant.B
+        M[:n, n + m:n + m + lw] = plant.D1
+        M[n + m:n + m + lw, n + m + lw:] = np.eye(lw)
+        E = expm(M * self.h)
+        Phi = E[:n, :n]
+        Gu = E[:n, n:n + m]
+        Gw_level = E[:n, n + m:n + m + lw]
+        Gw_slope = E[:n, n + m + lw:] / self.h      # multiplies (w_{j+1} - w_j)
+        Gw0 = Gw_level - Gw_slope
+        Gw1 = Gw_slope
+        # Interval maps: x_j = Sx[j] x_0 + Su[j] u + Sw[j] wvec, wvec = (w_0..w_N) stacked (N+1)*lw
+        Sx = np.eye(n)
+        Su = np.zeros((n, m))
+        Sw = np.zeros((n, (N + 1) * lw))
+        self.out_x = np.zeros((N * p, n))            # fine outputs j = 1..N
+        self.out_u = np.zeros((N * p, m))
+        self.out_w = np.zeros((N * p, (N + 1) * lw))
+        C = plant.C
+        for j in range(N):
+            Sx = Phi @ Sx
+            Su = Phi @ Su + Gu
+            Sw = Phi @ Sw
+            Sw[:, j * lw:(j + 1) * lw] += Gw0
+            Sw[:, (j + 1) * lw:(j + 2) * lw] += Gw1
+            self.out_x[j * p:(j + 1) * p] = C @ Sx
+            self.out_u[j * p:(j + 1) * p] = C @ Su
+            self.out_w[j * p:(j + 1) * p] = C @ Sw
+        self.step_x, self.step_u, self.step_w = Sx, Su, Sw
+        self.fine_step = (Phi, Gu, Gw0, Gw1)
+
+    @property
+    def C(self) -> np.ndarray:
+        return self.plant.C
+
+    def output(self, x: np.ndarray) -> np.ndarray:
+        """Sampled output ``y_k = C x_k`` (4) with D2 = 0."""
+        return self.plant.C @ x
+
+    def step(self, x: np.ndarray, u: np.ndarray, w_interval: np.ndarray):
+        """Integrate one sample interval.
+
+        Parameters
+        ----------
+        x : (n,) state at ``k T_s``
+        u : (m,) input held over the interval
+        w_interval : (N+1, lw) or (N+1,) disturbance at ``k T_s + j h``, ``j = 0..N``
+
+        Returns
+        -------
+        x_next : (n,) state at ``(k+1) T_s``
+        y_fine : (N, p) output at ``k T_s + j h``, ``j = 1..N`` (the last equals ``C x_next``)
+        """
+        wv = np.asarray(w_interval, dtype=float).reshape(-1)
+        x_next = self.step_x @ x + self.step_u @ u + self.step_w @ wv
+        y_fine = (self.out_x @ x + self.out_u @ u + self.out_w @ wv).reshape(self.N, -1)
+        y_fine[-1] = self.plant.C @ x_next
+        return x_next, y_fine

@@ -1,0 +1,94 @@
+"""Block observable canonical realization (37)-(42) and ell-step prediction (43)-(46).
+
+For the ARX model (24) with coefficients ``F_i`` (p x p) and ``G_i`` (p x m)::
+
+    A_hat = [[-F_1, I, 0, ..], [-F_2, 0, I, ..], .., [-F_n, 0, .., 0]]     (41)
+    B_hat = [G_1; ..; G_n],  C_hat = [I 0 .. 0]                               (41)-(42)
+
+and the state estimate (39)-(40) is built from past data, so ``x_{1|k} = A_hat x_hat_k + B_hat u_k``
+(37) is the one-step prediction of the model state and ``C_hat x_{1|k} = y_hat_{k+1}``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+
+def block_observable_realization(F: np.ndarray, G: np.ndarray):
+    """``(A_hat, B_hat, C_hat)`` of (41)-(42) from ``F`` (n, p, p) and ``G`` (n, p, m)."""
+    n, p, _ = F.shape
+    m = G.shape[2]
+    A = np.zeros((n * p, n * p))
+    A[:, :p] = -F.reshape(n * p, p)
+    A[:-p, p:] += np.eye((n - 1) * p)
+    B = G.reshape(n * p, m)
+    C = np.zeros((p, n * p))
+    C[:, :p] = np.eye(p)
+    return A, B, C
+
+
+@lru_cache(maxsize=16)
+def _hankel_index(n: int):
+    """Index ``i + j - 2`` (0-based coefficient) and mask ``i + j - 1 <= n`` for (40)."""
+    i = np.arange(2, n + 1)[:, None]
+    j = np.arange(1, n)[None, :]
+    mask = (i + j - 1) <= n
+    return np.where(mask, i + j - 2, 0), mask
+
+
+def state_estimate(F: np.ndarray, G: np.ndarray, y: np.ndarray, y_past: np.ndarray,
+                   u_past: np.ndarray) -> np.ndarray:
+    """``x_hat_k`` of (39)-(40).
+
+    ``y_past[j-1] = y_{k-j}``, ``u_past[j-1] = u_{k-j}`` (newest first, at least n-1 rows).
+    ``x_hat_{1,k} = y_k``; ``x_hat_{i,k} = sum_{j=1}^{n-i+1} (-F_{i+j-1} y_{k-j} + G_{i+j-1} u_{k-j})``,
+    evaluated as one contraction with a Hankel arrangement of the coefficients.
+    """
+    n, p, _ = F.shape
+    x = np.empty((n, p))
+    x[0] = y
+    if n > 1:
+        idx, mask = _hankel_index(n)
+        Fh = F[idx] * mask[:, :, None, None]          # (n-1, n-1, p, p)
+        Gh = G[idx] * mask[:, :, None, None]          # (n-1, n-1, p, m)
+        x[1:] = (-np.einsum("ijab,jb->ia", Fh, y_past[:n - 1])
+                 + np.einsum("ijab,jb->ia", Gh, u_past[:n - 1]))
+    return x.reshape(-1)
+
+
+@lru_cache(maxsize=16)
+def _toeplitz_index(ell: int):
+    i = np.arange(ell)[:, None]
+    j = np.arange(ell)[None, :]
+    return np.where(i > j, i - j, 0)                 # 0 selects the zero block
+
+
+def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: int):
+    """``Gamma`` (45) and the block lower-triangular Toeplitz ``T`` (46) for ``ell = horizon``.
+
+    ``Gamma = [C; C A; ..; C A^{ell-1}]``; ``T`` has a zero first block row and row ``i`` (i >= 2)
+    equal to ``[H_{i-1} .. H_1 0 .. 0]`` with Markov parameters ``H_i = C A^{i-1} B`` (NOTES.md),
+    so that ``Y_{1|k} = Gamma x_{1|k} + T U_{1|k}`` (43).
+    """
+    p, m = C.shape[0], B.shape[1]
+    ell = int(horizon)
+    Gamma = np.empty((ell * p, A.shape[0]))
+    row = C.copy()
+    for i in range(ell):
+        Gamma[i * p:(i + 1) * p] = row
+        row = row @ A
+    H = np.zeros((ell, p, m))
+    H[1:] = (Gamma[:(ell - 1) * p] @ B).reshape(ell - 1, p, m)            # H_1 .. H_{ell-1}
+    T = H[_toeplitz_index(ell)].transpose(0, 2, 1, 3).reshape(ell * p, ell * m)
+    return Gamma, T
+
+
+def markov_parameters(A, B, C, count: int) -> np.ndarray:
+    """``H_i = C A^{i-1} B`` for ``i = 1..count`` (count, p, m)."""
+    out = []
+    row = C.copy()
+    for _ in range(count):
+        out.append(row @ B)
+        row = row @ A
+    return np.stack(out)
