@@ -28,6 +28,4 @@ lqg_controller:
     control_weight: 1.0                    # R2
     measurement_noise: 1.0e-08             # V2 (D2 = 0 makes V2 singular)
     internal_model_noise: 1.0              # eps_im
-recorder:
-  ros__parameters:
-    bag_path: ''                           # set by `pcac-ros run --bag`
+# recorder: give the output file on the command line: -p bag_path:=bags/run.mcap

@@ -21,6 +21,4 @@ disturbance:
     # frequency: omitted -> the plant's peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
-recorder:
-  ros__parameters:
-    bag_path: ''                           # set by `pcac-ros run --bag`
+# recorder: give the output file on the command line: -p bag_path:=bags/run.mcap

@@ -35,6 +35,4 @@ pcac_controller:
     tau_n: 40
     tau_d: 200
     significance: 0.001                    # alpha_F
-recorder:
-  ros__parameters:
-    bag_path: ''                           # set by `pcac-ros run --bag`
+# recorder: give the output file on the command line: -p bag_path:=bags/run.mcap

@@ -136,6 +136,9 @@ class LQGController:
     """LQG controller with the :class:`~pcac_ros.core.controller.Controller` interface.
 
     ``make_step(y_k)`` applies (6)/(22) and returns ``u_{k+1} = Cc xi_{k+1}`` (7)/(23).
+    A non-finite ``y_k`` is replaced by the observer's own prediction ``C x_hat_k`` (zero
+    innovation, so the estimate propagates open-loop for that step) and counted in
+    :attr:`nonfinite_measurements`.
     """
 
     def __init__(self, design: LQGDesign):
@@ -147,8 +150,13 @@ class LQGController:
 
     def reset(self) -> None:
         self.xi = np.zeros(self.design.Ac.shape[0])
+        self.nonfinite_measurements = 0
 
     def make_step(self, y: np.ndarray) -> np.ndarray:
         d = self.design
-        self.xi = d.Ac @ self.xi + d.Bc @ np.asarray(y, dtype=float).reshape(self.p)
+        y = np.asarray(y, dtype=float).reshape(self.p)
+        if not np.all(np.isfinite(y)):
+            self.nonfinite_measurements += 1
+            y = d.C @ self.xi[:d.C.shape[1]]
+        self.xi = d.Ac @ self.xi + d.Bc @ y
         return d.Cc @ self.xi

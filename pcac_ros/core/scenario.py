@@ -79,6 +79,8 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- plant_sim -----------------------------------------------------------------------
     Param("input_timeout", float, 10.0, "lockstep: seconds the plant waits for u and w before "
           "it aborts the run", PLANT, "> 0", _pos),
+    Param("wait_for_recorder", bool, False, "lockstep: do not start until a recorder subscribes "
+          "to every topic of the run", PLANT, "true or false"),
     # --- disturbance ---------------------------------------------------------------------
     Param("amplitude", float, 1.0, "disturbance amplitude", DIST, "finite", _finite),
     Param("frequency", float, None, "disturbance frequency [rad/s]; default: the plant's "

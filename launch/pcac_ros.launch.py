@@ -1,0 +1,87 @@
+"""Launch one pcac_ros scenario: plant_sim + disturbance + recorder + the scenario's controller.
+
+    ros2 launch pcac_ros pcac_ros.launch.py params_file:=config/pcac_ts0.25.yaml
+    ros2 launch pcac_ros pcac_ros.launch.py params_file:=config/lqg_im_ts5.yaml controller:=lqg
+
+Arguments:
+  params_file  (required) scenario ROS 2 params YAML (config/<controller>_ts<T_s>.yaml, or
+               $(ros2 pkg prefix --share pcac_ros)/config/...), given to every node
+  controller   lqg | pcac | open_loop; default: the file's `/**: ros__parameters: controller`.
+               lqg starts lqg_controller, pcac starts pcac_controller, open_loop starts none.
+  namespace    optional namespace for all nodes (default: none; topic names are absolute)
+
+DDS policy as in pcac_ros/ros_env.py: ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST for the
+nodes unless already set; ROS_DOMAIN_ID is left to the caller's environment.
+
+Requires the ROS 2 ``launch`` and ``launch_ros`` packages (a ROS 2 install; not the PyPI wheels).
+"""
+
+import yaml
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration
+from launch_ros.actions import Node
+
+CONTROLLERS = ("lqg", "pcac", "open_loop")
+CONTROLLER_EXECUTABLE = {"lqg": "lqg_controller", "pcac": "pcac_controller", "open_loop": None}
+ALWAYS = ("plant_sim", "disturbance", "recorder")
+
+
+def _controller_from_file(params_file: str) -> str:
+    with open(params_file, encoding="utf-8") as f:
+        doc = yaml.safe_load(f) or {}
+    shared = (doc.get("/**") or {}).get("ros__parameters") or {}
+    return str(shared.get("controller", ""))
+
+
+def _nodes(context, *_args, **_kwargs):
+    params_file = LaunchConfiguration("params_file").perform(context)
+    controller = LaunchConfiguration("controller").perform(context)
+    namespace = LaunchConfiguration("namespace").perform(context)
+    if not controller:
+        controller = _controller_from_file(params_file)
+    if controller not in CONTROLLERS:
+        raise RuntimeError(
+            f"pcac_ros.launch.py: controller must be one of {', '.join(CONTROLLERS)} "
+            f"(argument controller:=..., or `controller` under /** in {params_file}); "
+            f"got {controller!r}"
+        )
+    executables = list(ALWAYS)
+    if CONTROLLER_EXECUTABLE[controller]:
+        executables.insert(2, CONTROLLER_EXECUTABLE[controller])
+    return [
+        Node(
+            package="pcac_ros",
+            executable=exe,
+            name=exe,
+            namespace=namespace,
+            parameters=[params_file],
+            output="screen",
+            emulate_tty=True,
+        )
+        for exe in executables
+    ]
+
+
+def generate_launch_description() -> LaunchDescription:
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "params_file",
+                description="Scenario ROS 2 params YAML (config/<controller>_ts<T_s>.yaml); required",
+            ),
+            DeclareLaunchArgument(
+                "controller",
+                default_value="",
+                description="lqg | pcac | open_loop (default: `controller` in params_file)",
+            ),
+            DeclareLaunchArgument(
+                "namespace", default_value="", description="Namespace for all pcac_ros nodes"
+            ),
+            SetEnvironmentVariable(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
+            ),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

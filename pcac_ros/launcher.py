@@ -1,0 +1,264 @@
+"""``pcac-ros run``: start a scenario's ROS 2 graph as separate processes, record, score.
+
+Every node is started as its own process with exactly what ``ros2 run`` would execute::
+
+    <prefix>/lib/pcac_ros/<node> --ros-args --params-file <scenario.yaml> [-p bag_path:=...]
+
+where ``<prefix>`` is pcac_ros's ament prefix (:func:`pcac_ros.ros_env.find_executable`). The
+scenario file given to the nodes is the user's file resolved with the ``--param`` overrides and
+``--mode`` (written next to the bag as ``<bag>.yaml``, so the run can be repeated with ``ros2 run``
+alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a free
+``ROS_DOMAIN_ID`` unless the user set them.
+
+Order: the recorder starts first and the plant waits (``wait_for_recorder``) until the recorder,
+the disturbance and the controller have subscribed, so nothing published is lost. The plant
+announces the end of the run on ``/pcac/stats``; the other nodes publish their statistics and
+exit; the recorder is then stopped with SIGINT, which finalizes the MCAP file.
+
+Exit codes: 0 done; 1 a node failed or the run aborted (the failing node and its message are
+printed, the other nodes are stopped, the bag written so far is kept); 2 bad scenario;
+130 Ctrl-C (all nodes stopped, bag finalized).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime
+from pathlib import Path
+
+from . import ros_env
+from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, _fmt, load_params
+from .core.scenario import controller_label, dump_scenario_yaml
+
+NODE_STOP_TIMEOUT_S = 10.0
+
+
+def nodes_for(params: dict) -> list[str]:
+    nodes = ["recorder", "plant_sim", "disturbance"]
+    if params["controller"] == "lqg":
+        nodes.append("lqg_controller")
+    elif params["controller"] == "pcac":
+        nodes.append("pcac_controller")
+    return nodes
+
+
+def default_bag_path(config: str, mode: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+    root = Path.cwd() / "bags"
+    return root / f"{Path(config).stem}_{mode}_{stamp}.mcap"
+
+
+class Graph:
+    """The processes of one run."""
+
+    def __init__(self, params: dict, bag: Path, log_dir: Path, env: dict):
+        self.params, self.bag, self.log_dir, self.env = params, bag, log_dir, env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+
+    def command(self, node: str, params_file: Path) -> list[str]:
+        exe = ros_env.find_executable(node)
+        cmd = [exe, "--ros-args", "--params-file", str(params_file)]
+        if node == "recorder":
+            cmd += ["-p", f"scenario_file:={params_file}"]
+        else:
+            cmd += ["--log-level", "warn"] if node != "plant_sim" else []
+        return cmd
+
+    def start(self, node: str, params_file: Path):
+        log = self.log_dir / f"{node}.log"
+        self.logs[node] = log
+        fh = open(log, "wb")
+        self.procs[node] = subprocess.Popen(self.command(node, params_file), env=self.env,
+                                            stdout=fh, stderr=subprocess.STDOUT,
+                                            stdin=subprocess.DEVNULL, start_new_session=True)
+        fh.close()
+
+    def log_tail(self, node: str, lines: int = 8) -> str:
+        try:
+            text = self.logs[node].read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        errors = [ln for ln in text if "error" in ln.lower()]
+        return "\n".join((errors or text)[-lines:])
+
+    def alive(self) -> dict[str, subprocess.Popen]:
+        return {n: p for n, p in self.procs.items() if p.poll() is None}
+
+    def stop(self, nodes=None, sig=signal.SIGINT, timeout=NODE_STOP_TIMEOUT_S):
+        targets = {n: p for n, p in self.procs.items() if (nodes is None or n in nodes)}
+        for p in targets.values():
+            if p.poll() is None:
+                try:
+                    p.send_signal(sig)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for n, p in targets.items():
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool = True,
+              wall_limit_s: float | None = None) -> dict:
+    """Run one scenario as a ROS 2 graph and return the scored result (raises CliError)."""
+    from .scoring import score_bag
+    mode = params["clock_mode"]
+    bag = Path(bag) if bag else default_bag_path(config, mode)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    if bag.exists():
+        raise CliError(f"bag {bag} exists already; choose another --bag", EXIT_USAGE)
+    resolved = dict(params, wait_for_recorder=True, bag_path=str(bag))
+    params_file = bag.with_suffix(".yaml")
+    params_file.write_text(f"# resolved scenario of {config} for {bag.name}\n"
+                           + dump_scenario_yaml(resolved))
+    log_dir = Path(tempfile.mkdtemp(prefix=f"pcac_ros_{bag.stem}_"))
+    env = ros_env.ros_environ()
+    graph = Graph(resolved, bag, log_dir, env)
+    t0 = time.monotonic()
+    interrupted = False
+    failure = None
+    bar = None
+    try:
+        for node in nodes_for(params):
+            graph.start(node, params_file)
+        if progress and sys.stderr.isatty():
+            from tqdm import tqdm
+            steps = int(params["duration"] / params["sample_interval"] + 1e-9)
+            bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
+                       file=sys.stderr, leave=False)
+        while True:
+            plant = graph.procs["plant_sim"]
+            for name, p in graph.procs.items():
+                code = p.poll()
+                if code not in (None, 0) and name != "plant_sim":
+                    failure = (name, code)
+                    break
+            if failure:
+                break
+            if plant.poll() is not None:
+                if plant.returncode != 0:
+                    failure = ("plant_sim", plant.returncode)
+                break
+            if bar is not None:
+                bar.n = _progress_from_log(graph.logs["plant_sim"], bar.n)
+                bar.refresh()
+            if wall_limit_s and time.monotonic() - t0 > wall_limit_s:
+                failure = ("plant_sim", "wall-clock limit")
+                break
+            time.sleep(0.05)
+        if not failure:
+            # plant finished: the controller and disturbance end by themselves after its
+            # end-of-run message; give them a moment, then stop the recorder (finalizes the bag)
+            others = [n for n in graph.procs if n not in ("recorder", "plant_sim")]
+            deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
+            while any(graph.procs[n].poll() is None for n in others) and \
+                    time.monotonic() < deadline:
+                time.sleep(0.05)
+            graph.stop(others)
+            graph.stop(["recorder"])
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if interrupted or failure:
+            graph.stop([n for n in graph.procs if n != "recorder"])
+            graph.stop(["recorder"])
+    wall = time.monotonic() - t0
+    if interrupted:
+        print(f"pcac-ros run: interrupted; all nodes stopped, bag finalized: {bag}",
+              file=sys.stderr)
+        raise CliError("interrupted", EXIT_INTERRUPTED)
+    if failure:
+        name, code = failure
+        raise CliError(f"node {name} failed (exit {code}): {graph.log_tail(name)}\n"
+                       f"other nodes stopped; bag so far: {bag}; logs: {log_dir}", EXIT_FAILURE)
+    rec = graph.procs["recorder"].returncode
+    if rec not in (0, None):
+        raise CliError(f"recorder exited with {rec}: {graph.log_tail('recorder')}")
+    result = score_bag(bag)
+    result.update({"wall_s": wall, "logs": str(log_dir), "scenario": config})
+    return result
+
+
+def _progress_from_log(log: Path, current: int) -> int:
+    try:
+        with open(log, "rb") as fh:
+            fh.seek(max(0, os.path.getsize(log) - 400))
+            tail = fh.read().decode(errors="replace")
+    except OSError:
+        return current
+    idx = tail.rfind("progress ")
+    if idx < 0:
+        return current
+    try:
+        return int(tail[idx + 9:].split("/")[0])
+    except ValueError:
+        return current
+
+
+RESULT_KEYS = ("controller", "clock_mode", "sample_interval", "steps", "rms", "rms_sampled",
+               "wall_s", "bag")
+
+
+def public(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k != "params"}
+
+
+def cmd_run(args) -> int:
+    params = load_params(args.config, args.param)
+    if args.mode:
+        params["clock_mode"] = args.mode
+    result = run_graph(params, args.config, args.bag, progress=not args.json)
+    if args.json:
+        print(json.dumps(public(result)))
+    else:
+        for k in RESULT_KEYS + ("deadline_misses", "jitter_ms", "compute_ms", "qp_status",
+                                "warning"):
+            if k in result:
+                print(f"{k:16s} {_fmt(result[k])}")
+    return EXIT_OK
+
+
+def add_run_parser(sub):
+    p = sub.add_parser("run", help="run a scenario as a ROS 2 graph, record it to MCAP, score it")
+    p.add_argument("config", help="scenario file (ROS 2 params YAML)")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="override a scenario parameter (repeatable)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="clock mode (default: the "
+                   "scenario's clock_mode)")
+    p.add_argument("--bag", type=Path, help="MCAP file to write (default: bags/<scenario>_<mode>_<time>.mcap)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_run)
+
+
+def demo_graph(args) -> int:
+    """README main job: resonance at T_s = 0.25 s, LQG + internal model and PCAC as ROS graphs."""
+    from .cli import config_dir, load_params as _load
+    rows = []
+    for name in ("lqg_im_ts0.25", "pcac_ts0.25"):
+        config = str(config_dir() / f"{name}.yaml")
+        params = _load(config, None)
+        print(f"running {name} as a ROS 2 graph (lock-step) ...", file=sys.stderr, flush=True)
+        rows.append(run_graph(params, config, None, progress=True))
+    if getattr(args, "json", False):
+        print(json.dumps([public(r) for r in rows]))
+        return EXIT_OK
+    print(f"\nResonance disturbance, T_s = 0.25 s, RMS of y over the last "
+          f"{rows[0]['window'][1] - rows[0]['window'][0]:g} s (scored from the bags)")
+    print(f"{'':24s}" + "".join(f"{r['controller']:>16s}" for r in rows))
+    for key, label in (("rms", "RMS intersample"), ("rms_sampled", "RMS samples"),
+                       ("steps", "steps"), ("wall_s", "wall s")):
+        print(f"{label:24s}" + "".join(f"{_fmt(r[key]):>16s}" for r in rows))
+    for r in rows:
+        print(f"bag {r['controller']}: {r['bag']}")
+    return EXIT_OK

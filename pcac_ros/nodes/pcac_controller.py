@@ -1,0 +1,22 @@
+"""``pcac_controller``: predictive cost adaptive control, Section IV.
+
+Wraps :class:`pcac_ros.core.pcac.PCAC` (RLS + VRF, block observable canonical realization,
+MPC as a QP on OSQP); parameters in section ``pcac_controller``.
+"""
+import sys
+
+from ._common import run_node
+from ._controller_node import ControllerNode
+
+
+class PCACControllerNode(ControllerNode):
+    node_name = "pcac_controller"
+    controller_kind = "pcac"
+
+
+def main(args=None):
+    sys.exit(run_node(PCACControllerNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,489 @@
+"""``recorder``: record a run's topics into a crash-safe MCAP bag (no rosbag2 needed).
+
+Subscribes to the run's topics with ``raw=True`` (the serialized CDR bytes are written as
+they came off the wire, never decoded/re-encoded) and writes them through
+:class:`pcac_ros.bag.BagWriter`.
+
+Run::
+
+    python -m pcac_ros.nodes.recorder --ros-args -p bag_path:=bags/run.mcap \\
+        [--params-file config/pcac_ts0.1.yaml]
+
+Parameters (all read-only; every other parameter of the params file is accepted too and
+stored, with these, in the ``pcac_ros.scenario`` metadata record at open):
+
+``bag_path`` (string, required)
+    output ``.mcap`` file.
+``topics`` (string array, default the DESIGN.md topics)
+    topics to record; an entry may be ``name:pkg/msg/Type`` to give the type explicitly,
+    otherwise :func:`pcac_ros.topics.type_for_topic` guesses it (``clock`` -> Clock,
+    ``stats`` -> String, else Float64). Remapping (``-r``) applies as usual.
+``clock_mode`` (string, default ``lockstep``)
+    with ``lockstep`` the node uses sim time (``use_sim_time`` is set True), so log times are
+    the plant's ``/clock`` (0 until the first ``/clock`` arrives).
+``flush_interval_s`` (double, default 0.5)
+    end chunk + fsync at least this often: a SIGKILL loses at most this much.
+``drain_s`` (double, default 1.0)
+    on SIGINT/SIGTERM keep receiving (to catch the other nodes' final ``stats``) until no
+    message arrived for 0.3 s or ``drain_s`` elapsed, then finalize; a second signal
+    finalizes at once.
+``scenario_file`` (string, default '')
+    if set, the YAML file is also stored (record ``pcac_ros.scenario_file``) and its
+    parameters of every section are merged into ``pcac_ros.scenario``.
+
+QoS: reliable, KEEP_ALL, volatile (nothing is dropped on the subscriber side; note that a
+publisher with KEEP_LAST history can still overwrite samples the recorder has not
+acknowledged yet, so fine-grid publishers should use KEEP_ALL or a deep history). A publisher
+offering best-effort cannot match a reliable subscription: the recorder logs a warning
+naming the topic. Each channel's ``offered_qos_profiles`` are the discovered publishers'
+QoS (like rosbag2), falling back to the recorder's own profile.
+
+Signals: rclpy's own signal handlers are disabled (they shut the context down at once, so
+no final stats could be received); SIGINT, SIGTERM and SIGHUP set a stop flag instead, the
+node drains, writes the ``pcac_ros.stats`` metadata record and the MCAP summary, and exits 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import importlib
+import json
+import os
+import signal
+import struct
+import sys
+import time
+from typing import Any, Dict, List, Optional
+
+
+def _prepare_env() -> None:
+    """Keep DDS on this host before rclpy is imported (pcac_ros.ros_env if present)."""
+    try:
+        from pcac_ros import ros_env  # type: ignore[attr-defined]
+    except ImportError:
+        ros_env = None
+    if ros_env is not None:
+        try:
+            ros_env.apply()
+        except Exception as e:  # noqa: BLE001 - never fail recording because of this
+            print(f'recorder: pcac_ros.ros_env.apply() failed: {e}', file=sys.stderr)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+_prepare_env()
+
+import rclpy  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rclpy.serialization import deserialize_message  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from pcac_ros import topics as T  # noqa: E402
+from pcac_ros.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter,  # noqa: E402
+                          qos_profile, qos_profiles_yaml)
+
+NODE_NAME = 'recorder'
+READY_TEXT = 'recorder ready'
+
+#: what the recorder subscribes with
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+_INFINITE_NS = 9223372036854775807
+QUIET_S = 0.3  # drain ends after this long without a message
+
+
+def _duration_ns(d: Any) -> Optional[int]:
+    """rclpy Duration -> ns, None for 'infinite' (or unspecified, which DDS treats so)."""
+    try:
+        ns = int(d.nanoseconds)
+    except AttributeError:
+        return None
+    if ns <= 0 or ns >= _INFINITE_NS or ns >= 0x7FFFFFFF * 1_000_000_000:
+        return None
+    return ns
+
+
+def qos_to_dict(q: QoSProfile) -> Dict[str, Any]:
+    """rclpy QoSProfile -> :func:`pcac_ros.bag.qos_profile` dict (rosbag2 spelling)."""
+    def name(policy: Any) -> str:
+        return getattr(policy, 'name', str(policy)).lower()
+    return qos_profile(
+        history=name(q.history), depth=int(q.depth), reliability=name(q.reliability),
+        durability=name(q.durability), deadline_ns=_duration_ns(q.deadline),
+        lifespan_ns=_duration_ns(q.lifespan), liveliness=name(q.liveliness),
+        liveliness_lease_duration_ns=_duration_ns(q.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
+
+
+def _clock_ns(data: bytes, default: int) -> int:
+    """Time (ns) of a serialized rosgraph_msgs/Clock (CDR, either endianness)."""
+    if len(data) < 12:
+        return default
+    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def _msg_class(type_name: str) -> Any:
+    module, cls = T.python_class_path(type_name)
+    return getattr(importlib.import_module(module), cls)
+
+
+def _flatten_params(doc: Any) -> Dict[str, Any]:
+    """All ``ros__parameters`` of a ROS 2 params YAML document, nested keys joined by '.'."""
+    out: Dict[str, Any] = {}
+
+    def walk(prefix: str, d: Any) -> None:
+        if isinstance(d, dict):
+            for k, v in d.items():
+                walk(f'{prefix}.{k}' if prefix else str(k), v)
+        else:
+            out[prefix] = d
+
+    def find(d: Any) -> None:
+        if isinstance(d, dict):
+            for k, v in d.items():
+                if k == 'ros__parameters':
+                    walk('', v)
+                else:
+                    find(v)
+    find(doc)
+    return out
+
+
+class Recorder(Node):
+    """Records raw messages of the configured topics into one MCAP file."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
+                         **kwargs)
+        self.bag_path = str(self._param(
+            'bag_path', '', 'Output MCAP file (required, non-empty).'))
+        topics = self._param('topics', list(T.DEFAULT_TOPICS),
+                             'Topics to record ("name" or "name:pkg/msg/Type").')
+        if isinstance(topics, str):  # tolerate a single string / comma separated list
+            topics = [t.strip() for t in topics.split(',') if t.strip()]
+        self.clock_mode = str(self._param(
+            'clock_mode', 'lockstep', 'lockstep: sim time from /clock; else wall time.'))
+        self.flush_interval_s = float(self._param(
+            'flush_interval_s', 0.5, 'Max seconds between chunk end + fsync.'))
+        self.drain_s = float(self._param(
+            'drain_s', 1.0, 'Max seconds to keep receiving after a stop request.'))
+        scenario_file = str(self._param(
+            'scenario_file', '', 'Optional scenario YAML to store in the bag.'))
+        if not self.bag_path:
+            raise ValueError('parameter bag_path is required (e.g. -p bag_path:=bags/run.mcap)')
+        if self.clock_mode == 'lockstep':
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+
+        metadata: Dict[str, Any] = {}
+        file_md: Optional[Dict[str, str]] = None
+        if scenario_file:
+            metadata, file_md = self._load_scenario_file(scenario_file)
+        metadata.update(self._all_parameters())
+        self.writer = BagWriter(self.bag_path, metadata, flush_interval_s=self.flush_interval_s)
+        self.writer.add_metadata(RECORDING_METADATA, {
+            'node': self.get_fully_qualified_name(),
+            'start_wall_time_ns': time.time_ns(),
+            'clock_mode': self.clock_mode,
+            'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', ''),
+            'ros_automatic_discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', ''),
+            'rmw_implementation': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'),
+            'topics': list(topics),
+        })
+        if file_md is not None:
+            self.writer.add_metadata('pcac_ros.scenario_file', file_md)
+
+        self._stats_texts: List[Any] = []  # (json text, publishing node name)
+        self._lost: Dict[str, int] = {}
+        self._subs: Dict[str, Any] = {}
+        self._types: Dict[str, str] = {}
+        self._clock_topic: Optional[str] = None  # resolved name of the Clock topic
+        self._stats_topics: set = set()          # resolved names of String */stats topics
+        self._sim_now = 0
+        self._registered: set = set()  # topics with a channel in the bag
+        self._started = time.monotonic()
+        self.last_message_wall = time.monotonic()
+        try:
+            for spec in topics:
+                name, type_name = T.parse_topic_spec(spec)
+                self._subscribe(name, type_name)
+        except Exception:
+            self.writer.close()
+            raise
+        # lockstep: log time = the latest /clock the recorder itself received (what sim time
+        # is; exact even when the executor is not spun between messages)
+        self._sim_from_clock = self.clock_mode == 'lockstep' and self._clock_topic is not None
+        self.get_logger().info(
+            f'{READY_TEXT}: recording {", ".join(self._subs)} to {self.bag_path} '
+            f'(clock_mode={self.clock_mode})')
+
+    # --- parameters ---------------------------------------------------------------------
+    def _param(self, name: str, default: Any, description: str) -> Any:
+        """Declare (or adopt the auto-declared override of) a read-only parameter."""
+        desc = ParameterDescriptor(description=description, read_only=True)
+        if self.has_parameter(name):  # came from the command line / params file
+            param = self.get_parameter(name)
+            desc.type = param.type_.value
+            try:
+                self.set_descriptor(name, desc)
+            except Exception:  # noqa: BLE001 - descriptor is documentation only
+                pass
+            return param.value
+        return self.declare_parameter(name, default, desc).value
+
+    def _all_parameters(self) -> Dict[str, Any]:
+        names = self.list_parameters([], 0).names
+        return {p.name: p.value for p in self.get_parameters(names)}
+
+    def _load_scenario_file(self, path: str):
+        try:
+            with open(path, encoding='utf-8') as f:
+                text = f.read()
+        except OSError as e:
+            self.get_logger().warning(f'scenario_file {path}: {e}')
+            return {}, None
+        flat: Dict[str, Any] = {}
+        try:
+            import yaml
+            flat = _flatten_params(yaml.safe_load(text))
+        except Exception as e:  # noqa: BLE001
+            self.get_logger().warning(f'scenario_file {path}: cannot parse YAML: {e}')
+        return flat, {'path': os.path.abspath(path), 'yaml': text}
+
+    # --- subscriptions ------------------------------------------------------------------
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        cls = _msg_class(type_name)
+        holder: Dict[str, Any] = {}
+
+        def on_incompatible(info: Any, t: str = topic) -> None:
+            self.get_logger().warning(
+                f'incompatible QoS on {t} (policy {info.last_policy_kind}): the recorder '
+                f'requests reliable; messages of that publisher are NOT recorded')
+
+        def on_lost(info: Any, t: str = topic) -> None:
+            self._lost[t] = int(info.total_count)
+
+        callbacks = SubscriptionEventCallbacks(incompatible_qos=on_incompatible,
+                                               message_lost=on_lost)
+        sub = self.create_subscription(
+            cls, topic, lambda data, info: self._on_message(holder['name'], data, info),
+            RECORD_QOS, raw=True, event_callbacks=callbacks)
+        name = holder['name'] = sub.topic_name  # resolved (remapped, expanded) name
+        self._subs[name] = sub
+        self._types[name] = type_name
+        if type_name == T.CLOCK_TYPE and self._clock_topic is None:
+            self._clock_topic = name
+        if type_name == T.STRING and name.rstrip('/').rsplit('/', 1)[-1] == 'stats':
+            self._stats_topics.add(name)
+
+    def _offered_qos(self, topic: str) -> str:
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+            profiles = [qos_to_dict(i.qos_profile) for i in infos]
+        except Exception:  # noqa: BLE001
+            profiles = []
+        return qos_profiles_yaml(profiles or [qos_to_dict(RECORD_QOS)])
+
+    def _on_message(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
+        """Executor path (rare: only when the executor gets to a message first)."""
+        self._record(topic, data, info)
+        self.last_message_wall = time.monotonic()
+
+    def _record(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
+        type_name = self._types[topic]
+        if type_name == T.CLOCK_TYPE and topic == self._clock_topic:
+            self._sim_now = _clock_ns(data, self._sim_now)
+        if self._sim_from_clock:
+            now = self._sim_now
+        else:
+            now = self.get_clock().now().nanoseconds
+        if topic not in self._registered:
+            self.writer.add_topic(topic, type_name, self._offered_qos(topic))
+            self._registered.add(topic)
+        self.writer.write(topic, data, now, info.get('source_timestamp') or now)
+        if topic in self._stats_topics:
+            try:
+                text = deserialize_message(data, String).data
+            except Exception:  # noqa: BLE001
+                return
+            self._stats_texts.append((text, self._publisher_node(topic, info)))
+
+    def _publisher_node(self, topic: str, info: Dict[str, Any]) -> str:
+        """Name of the node whose publisher sent a message (from its GID), or ''."""
+        gid = (info.get('publisher_gid') or {}).get('data')
+        if not gid:
+            return ''
+        try:
+            for ep in self.get_publishers_info_by_topic(topic):
+                if bytes(ep.endpoint_gid)[:len(gid)] == bytes(gid)[:len(ep.endpoint_gid)]:
+                    return ep.node_name
+        except Exception:  # noqa: BLE001
+            pass
+        return ''
+
+    def take_all(self) -> int:
+        """Take every message waiting in the subscriptions (no executor), write them in
+        reception order (per-topic order always kept), return how many."""
+        lists = []
+        for topic, sub in self._subs.items():
+            handle, msg_type = sub.handle, sub.msg_type
+            items = []
+            while True:
+                r = handle.take_message(msg_type, True)
+                if r is None:
+                    break
+                items.append((r[1].get('received_timestamp') or 0, topic, r[0], r[1]))
+            if items:
+                lists.append(items)
+        if not lists:
+            return 0
+        merged = lists[0] if len(lists) == 1 else heapq.merge(*lists, key=lambda m: m[0])
+        n = 0
+        for _, topic, data, info in merged:
+            self._record(topic, data, info)
+            n += 1
+        self.last_message_wall = time.monotonic()
+        return n
+
+    # --- shutdown -----------------------------------------------------------------------
+    def final_stats(self) -> Dict[str, str]:
+        """The ``pcac_ros.stats`` record: each node's last stats JSON + the recorder's."""
+        out: Dict[str, str] = {}
+        for i, (text, publisher_node) in enumerate(self._stats_texts):
+            key = publisher_node or f'stats_{i}'
+            try:
+                obj = json.loads(text)
+                if isinstance(obj, dict) and obj.get('node'):
+                    key = str(obj['node'])
+            except ValueError:
+                pass
+            out[key] = text  # a node's last stats message wins
+        out[NODE_NAME] = json.dumps({
+            'node': NODE_NAME,
+            'message_counts': self.writer.message_counts,
+            'messages_lost': self._lost,
+            'flushes': self.writer.flush_count,
+            'wall_duration_s': round(time.monotonic() - self._started, 6),
+        })
+        return out
+
+    def close(self) -> None:
+        """Finalize the bag (idempotent): empty channels, stats record, summary, footer."""
+        if self.writer.closed:
+            return
+        for topic, type_name in self._types.items():
+            if topic not in self.writer.topics:  # topic present, 0 messages
+                self.writer.add_topic(topic, type_name,
+                                      qos_profiles_yaml([qos_to_dict(RECORD_QOS)]))
+        self.writer.close({STATS_METADATA: self.final_stats()})
+        counts = ', '.join(f'{t}={n}' for t, n in self.writer.message_counts.items())
+        self.get_logger().info(f'bag closed: {self.bag_path} ({counts})')
+
+
+_STOP: Dict[str, Any] = {'signum': None, 'count': 0}
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    # never raise here: a KeyboardInterrupt inside BagWriter.write could corrupt the chunk
+    _STOP['signum'] = signum
+    _STOP['count'] += 1
+
+
+class _Waiter:
+    """Wait on the recording subscriptions alone (rcl wait set): far cheaper than an executor
+    wake-up (~0.4 ms of Python each), so the recorder keeps up with fine-grid bursts."""
+
+    def __init__(self, node: Recorder, executor: SingleThreadedExecutor):
+        self.node = node
+        self.executor = executor
+        self._stack = contextlib.ExitStack()
+        self.ws = None
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            self.handles = [sub.handle for sub in node._subs.values()]
+            self._stack.enter_context(node.context.handle)
+            for h in self.handles:
+                self._stack.enter_context(h)
+            self.ws = _rclpy.WaitSet(len(self.handles), 0, 0, 0, 0, 0, node.context.handle)
+        except Exception:  # noqa: BLE001 - private API changed: plain executor fallback
+            self._stack.close()
+            self.ws = None
+        self._last_spin = 0.0
+
+    def step(self, timeout_s: float) -> None:
+        node = self.node
+        if self.ws is None:
+            self.executor.spin_once(timeout_sec=timeout_s)
+        elif node.take_all() == 0:
+            self.ws.clear_entities()
+            for h in self.handles:
+                self.ws.add_subscription(h)
+            self.ws.wait(int(timeout_s * 1e9))
+            node.take_all()
+        now = time.monotonic()
+        if self.ws is not None and now - self._last_spin >= 0.05:
+            # parameter services, time source, QoS events
+            self._last_spin = now
+            self.executor.spin_once(timeout_sec=0)
+        node.writer.maybe_flush()
+
+    def close(self) -> None:
+        self._stack.close()
+
+
+def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None:
+    waiter = _Waiter(node, executor)
+    try:
+        while rclpy.ok() and _STOP['signum'] is None:
+            waiter.step(0.1)
+        if _STOP['signum'] is None:
+            return
+        # drain: the other nodes publish their final stats as they shut down
+        end = time.monotonic() + node.drain_s
+        node.last_message_wall = max(node.last_message_wall, time.monotonic())
+        while (rclpy.ok() and _STOP['count'] < 2 and time.monotonic() < end
+               and time.monotonic() - node.last_message_wall < QUIET_S):
+            waiter.step(0.05)
+        if _STOP['count'] < 2:
+            node.take_all()
+    finally:
+        waiter.close()
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: Optional[Recorder] = None
+    rc = 0
+    try:
+        node = Recorder()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until_stopped(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as e:  # noqa: BLE001
+        print(f'recorder: error: {e}', file=sys.stderr)
+        rc = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            finally:
+                node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == '__main__':
+    sys.exit(main())

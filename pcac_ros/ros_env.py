@@ -1,0 +1,369 @@
+"""ROS 2 environment policy for every pcac_ros process (pure Python: never imports rclpy).
+
+Each variable is set only where the user has not set it (an empty value counts as unset):
+
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    DDS discovery stays on this machine (no multicast to the LAN).
+``ROS_DOMAIN_ID=<id in 1..101>``
+    A pseudo-random domain that no other pcac_ros process holds: one ``flock`` lock file per id
+    (``/tmp/pcac_ros.ros_domain_id.<id>.lock``, directory overridable with ``PCAC_ROS_LOCK_DIR``).
+    The lock is kept for the life of this process (module state), so concurrent test runs get
+    different domains; child processes inherit the *value* through their environment.
+``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``
+    The RMW shipped by the ros-kilted wheels (and the ROS 2 default).
+``AMENT_PREFIX_PATH``
+    Extended with pcac_ros's ament prefix (the one with ``lib/pcac_ros/<node>``, e.g. the repo's
+    ``install/pcac_ros`` built by ``scripts/bootstrap.sh``) when pcac_ros is not already resolvable
+    there, and with ``sys.prefix`` when that is itself an ament prefix holding rclpy (the
+    ros-kilted wheels register themselves in ``.venv/share/ament_index``).
+
+Use :func:`apply` before importing rclpy, :func:`ros_environ` to build a child's environment, and
+:func:`find_executable` for the ``ros2 run`` path of a node.
+
+Command line (also works as ``python pcac_ros/ros_env.py``, without importing the package)::
+
+    python -m pcac_ros.ros_env                print the policy as shell `export` lines
+    python -m pcac_ros.ros_env --check        verify <prefix>/lib/pcac_ros/<node> for every node
+    python -m pcac_ros.ros_env -- CMD [ARG..] exec CMD with the policy applied; the domain-id lock
+                                              is passed on to CMD and held for its lifetime
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import random
+import sys
+import threading
+import time
+import warnings
+from pathlib import Path
+from typing import Iterator, Mapping, MutableMapping, Optional
+
+PACKAGE = "pcac_ros"
+NODE_EXECUTABLES = ("plant_sim", "disturbance", "lqg_controller", "pcac_controller", "recorder")
+
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101
+DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
+DEFAULT_RMW = "rmw_fastrtps_cpp"
+
+_MARKER = Path("share", "ament_index", "resource_index", "packages", PACKAGE)
+_LOCK_NAME = "pcac_ros.ros_domain_id.{}.lock"
+
+_lock_mutex = threading.Lock()
+_held_domain: Optional[tuple[int, int]] = None  # (domain id, locked fd), kept for process lifetime
+
+
+class ExecutableNotFoundError(FileNotFoundError):
+    """A pcac_ros node executable is not in any ament prefix."""
+
+
+# --------------------------------------------------------------------------- domain id
+
+
+def _is_set(environ: Mapping[str, str], key: str) -> bool:
+    return bool(environ.get(key, ""))
+
+
+def lock_dir() -> str:
+    """Directory of the per-domain-id lock files (fixed, so that all our processes agree)."""
+    return os.environ.get("PCAC_ROS_LOCK_DIR") or "/tmp"
+
+
+def _try_lock(domain_id: int) -> Optional[int]:
+    path = os.path.join(lock_dir(), _LOCK_NAME.format(domain_id))
+    fd = None
+    for flags in (os.O_RDWR | os.O_CREAT, os.O_RDONLY):
+        try:
+            fd = os.open(path, flags | os.O_CLOEXEC, 0o666)
+            break
+        except OSError:
+            continue
+    if fd is None:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    with contextlib.suppress(OSError):  # informational only: who holds it
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+def acquire_domain_id() -> int:
+    """Return this process's ROS domain id, locking a free one in 1..101 on first use.
+
+    Ids are tried in a pseudo-random order; the first whose lock file no other process holds is
+    taken and kept until :func:`release_domain_id` or process exit. If every id is held (more than
+    101 concurrent runs), a random id is returned without a lock and a warning is issued.
+    """
+    global _held_domain
+    with _lock_mutex:
+        if _held_domain is not None:
+            return _held_domain[0]
+        ids = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1))
+        random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
+        for domain_id in ids:
+            fd = _try_lock(domain_id)
+            if fd is not None:
+                _held_domain = (domain_id, fd)
+                return domain_id
+        warnings.warn(
+            f"pcac_ros.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are locked in "
+            f"{lock_dir()}; using {ids[0]} unlocked",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return ids[0]
+
+
+def held_domain_id() -> Optional[int]:
+    """The domain id this process holds a lock for, if any."""
+    return None if _held_domain is None else _held_domain[0]
+
+
+def release_domain_id() -> None:
+    """Release this process's domain-id lock (the next :func:`acquire_domain_id` picks anew)."""
+    global _held_domain
+    with _lock_mutex:
+        if _held_domain is not None:
+            with contextlib.suppress(OSError):
+                os.close(_held_domain[1])
+            _held_domain = None
+
+
+# --------------------------------------------------------------------------- ament prefix
+
+
+def _split(path_list: Optional[str]) -> list[str]:
+    return [p for p in (path_list or "").split(os.pathsep) if p]
+
+
+def registers_package(prefix: "os.PathLike[str] | str") -> bool:
+    """True if ``prefix`` is an ament prefix that registers pcac_ros (the ament index marker)."""
+    return (Path(prefix) / _MARKER).is_file()
+
+
+def is_package_prefix(prefix: "os.PathLike[str] | str") -> bool:
+    """True if ``prefix`` registers pcac_ros *and* has the ``lib/pcac_ros`` executables dir."""
+    return registers_package(prefix) and (Path(prefix) / "lib" / PACKAGE).is_dir()
+
+
+def candidate_prefixes() -> list[str]:
+    """pcac_ros ament prefixes found without AMENT_PREFIX_PATH, best first.
+
+    * ``$PCAC_ROS_PREFIX`` if set;
+    * the prefix this module is installed in (``<prefix>/lib/pythonX.Y/site-packages/pcac_ros``,
+      a colcon install);
+    * ``<repo>/install/pcac_ros`` (colcon default isolated layout) and ``<repo>/install``
+      (``--merge-install``) next to this source tree (bootstrap / ``--symlink-install``);
+    * ``sys.prefix`` (e.g. colcon ``--merge-install --install-base .venv``).
+
+    Only prefixes with both the ament marker and ``lib/pcac_ros`` are returned.
+    """
+    found: list[Path] = []
+    override = os.environ.get("PCAC_ROS_PREFIX")
+    if override:
+        found.append(Path(override))
+    here = Path(__file__).absolute()
+    for module_file in (here, here.resolve()):
+        pkg_dir = module_file.parent
+        if pkg_dir.parent.name in ("site-packages", "dist-packages") and len(pkg_dir.parents) > 3:
+            found.append(pkg_dir.parents[3])
+        root = pkg_dir.parent
+        found += [root / "install" / PACKAGE, root / "install"]
+    found.append(Path(sys.prefix))
+    result: list[str] = []
+    for prefix in found:
+        p = str(prefix)
+        if p not in result and is_package_prefix(p):
+            result.append(p)
+    return result
+
+
+def resolve_prefix(ament_prefix_path: Optional[str]) -> Optional[str]:
+    """First prefix on ``ament_prefix_path`` that registers pcac_ros (ament_index semantics)."""
+    for prefix in _split(ament_prefix_path):
+        if os.path.exists(prefix) and registers_package(prefix):
+            return prefix
+    return None
+
+
+def extended_ament_prefix_path(environ: Optional[Mapping[str, str]] = None) -> str:
+    """AMENT_PREFIX_PATH of ``environ`` extended so that pcac_ros resolves to a complete prefix.
+
+    If pcac_ros already resolves (first registering prefix) to a prefix with ``lib/pcac_ros``, the
+    user's order is kept. Otherwise the first found candidate prefix is *prepended* (it must win
+    over an incomplete registration). ``sys.prefix`` is appended when it is an ament prefix with
+    rclpy (the ROS wheels' own index), like a sourced underlay.
+    """
+    environ = os.environ if environ is None else environ
+    parts = _split(environ.get("AMENT_PREFIX_PATH"))
+    current = resolve_prefix(os.pathsep.join(parts))
+    if current is None or not is_package_prefix(current):
+        candidates = candidate_prefixes()
+        if candidates:  # absent, or listed but shadowed by an incomplete registration: move first
+            parts = [candidates[0]] + [p for p in parts if p != candidates[0]]
+    venv_prefix = sys.prefix
+    if venv_prefix not in parts and (
+        Path(venv_prefix) / "share" / "ament_index" / "resource_index" / "packages" / "rclpy"
+    ).is_file():
+        parts.append(venv_prefix)
+    return os.pathsep.join(parts)
+
+
+# --------------------------------------------------------------------------- environment
+
+
+def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
+    """Return a copy of ``environ`` (default ``os.environ``) with the pcac_ros ROS policy applied.
+
+    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``ROS_DOMAIN_ID`` (a free, locked id, see
+    :func:`acquire_domain_id`) and ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp`` unless already set, and
+    extends ``AMENT_PREFIX_PATH`` (see :func:`extended_ament_prefix_path`).
+    """
+    env = dict(os.environ if environ is None else environ)
+    if not _is_set(env, "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DEFAULT_DISCOVERY_RANGE
+    if not _is_set(env, "ROS_DOMAIN_ID"):
+        env["ROS_DOMAIN_ID"] = str(acquire_domain_id())
+    if not _is_set(env, "RMW_IMPLEMENTATION"):
+        env["RMW_IMPLEMENTATION"] = DEFAULT_RMW
+    ament = extended_ament_prefix_path(env)
+    if ament:
+        env["AMENT_PREFIX_PATH"] = ament
+    return env
+
+
+def apply(environ: Optional[MutableMapping[str, str]] = None) -> dict[str, str]:
+    """Apply :func:`ros_environ` in place to ``environ`` (default ``os.environ``).
+
+    Call before ``import rclpy`` (the RMW reads these at init). Returns the variables it changed.
+    """
+    target = os.environ if environ is None else environ
+    if target is os.environ and "rclpy" in sys.modules:
+        warnings.warn(
+            "pcac_ros.ros_env.apply() called after rclpy was imported; call it first",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    new = ros_environ(target)
+    changed = {k: v for k, v in new.items() if target.get(k) != v}
+    target.update(changed)
+    return changed
+
+
+@contextlib.contextmanager
+def _ament_prefix_path_set(value: str) -> Iterator[None]:
+    old = os.environ.get("AMENT_PREFIX_PATH")
+    if old == value:
+        yield
+        return
+    os.environ["AMENT_PREFIX_PATH"] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("AMENT_PREFIX_PATH", None)
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = old
+
+
+def find_executable(node_name: str) -> str:
+    """Path ``<prefix>/lib/pcac_ros/<node_name>`` as ``ros2 run pcac_ros <node_name>`` would run it.
+
+    The prefix comes from ``ament_index_python.packages.get_package_prefix('pcac_ros')`` on the
+    current AMENT_PREFIX_PATH extended as in :func:`extended_ament_prefix_path` (os.environ itself
+    is not changed). Raises :class:`ExecutableNotFoundError` naming what was looked for.
+    """
+    search = extended_ament_prefix_path(os.environ)
+    resolved: Optional[str] = None
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError:  # no ament_index_python: same lookup by hand
+        resolved = resolve_prefix(search)
+    else:
+        with _ament_prefix_path_set(search):
+            try:
+                resolved = get_package_prefix(PACKAGE)
+            except (PackageNotFoundError, EnvironmentError):
+                resolved = None
+    tried: list[str] = []
+    for prefix in ([resolved] if resolved else []) + [
+        p for p in _split(search) if p != resolved and registers_package(p)
+    ]:
+        exe = os.path.join(prefix, "lib", PACKAGE, node_name)
+        tried.append(exe)
+        if os.path.isfile(exe) and os.access(exe, os.X_OK):
+            return exe
+    raise ExecutableNotFoundError(
+        f"pcac_ros executable {node_name!r} not found: looked for <prefix>/lib/{PACKAGE}/{node_name} "
+        f"with <prefix> = ament_index_python get_package_prefix({PACKAGE!r}) "
+        f"(resolved: {resolved or 'package not registered'}; tried: {tried or 'nothing'}) "
+        f"on AMENT_PREFIX_PATH={search or '<unset>'!s}. Build the ament prefix with "
+        f"./scripts/bootstrap.sh (or `colcon build` in a ROS 2 workspace) and put it on "
+        f"AMENT_PREFIX_PATH (e.g. `source install/setup.bash`)."
+    )
+
+
+# --------------------------------------------------------------------------- command line
+
+_POLICY_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_IMPLEMENTATION", "AMENT_PREFIX_PATH")
+
+
+def _shell_quote(value: str) -> str:
+    import shlex
+
+    return shlex.quote(value)
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--" in argv:
+        i = argv.index("--")
+        opts, cmd = argv[:i], argv[i + 1 :]
+    else:
+        opts, cmd = argv, []
+    if any(o in ("-h", "--help") for o in opts):
+        print(__doc__)
+        return 0
+    verbose = "-v" in opts or "--verbose" in opts
+    if "--check" in opts:
+        ok = True
+        for node in NODE_EXECUTABLES:
+            try:
+                print(f"{node}: {find_executable(node)}")
+            except ExecutableNotFoundError as exc:
+                print(f"{node}: MISSING: {exc}", file=sys.stderr)
+                ok = False
+        print(f"AMENT_PREFIX_PATH={extended_ament_prefix_path()}")
+        return 0 if ok else 1
+    env = ros_environ()
+    if verbose or (cmd and "--announce" in opts):
+        print(
+            "pcac_ros.ros_env: " + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),
+            file=sys.stderr,
+        )
+    if not cmd:
+        for key in _POLICY_VARS:
+            if key in env:
+                print(f"export {key}={_shell_quote(env[key])}")
+        return 0
+    if _held_domain is not None:  # hand the lock to CMD: it stays held for CMD's lifetime
+        os.set_inheritable(_held_domain[1], True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    try:
+        os.execvpe(cmd[0], cmd, env)
+    except OSError as exc:
+        print(f"pcac_ros.ros_env: cannot run {cmd[0]!r}: {exc}", file=sys.stderr)
+        return 127
+    return 0  # not reached
+
+
+if __name__ == "__main__":
+    sys.exit(main())

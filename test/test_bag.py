@@ -1,0 +1,649 @@
+"""Tests of pcac_ros.bag, pcac_ros.topics and the recorder node.
+
+Pure tests exercise BagWriter/read_bag without ROS. The recorder tests start real separate
+processes (a small rclpy publisher and ``python -m pcac_ros.nodes.recorder``), each test
+with its own ROS_DOMAIN_ID (150..230, never 0) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
+and check the bags with two independent readers: ``mcap`` + ``mcap_ros2`` and
+``rosbags.highlevel.AnyReader``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from pcac_ros import bag as B
+from pcac_ros import topics as T
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+# --------------------------------------------------------------------------- helpers
+
+_DOMAIN_IDS = random.Random(os.getpid() ^ time.time_ns()).sample(range(150, 231), 60)
+
+
+def ros_env() -> dict:
+    """Environment for one ROS test: its own domain id, localhost-only discovery."""
+    env = os.environ.copy()
+    env['ROS_DOMAIN_ID'] = str(_DOMAIN_IDS.pop())
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONPATH'] = str(REPO) + (os.pathsep + env['PYTHONPATH']
+                                     if env.get('PYTHONPATH') else '')
+    env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+@pytest.fixture
+def procs():
+    """Track started processes; kill (by pid) whatever is still running at teardown."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def read_with_mcap(path) -> dict:
+    """Independent reader 1: mcap SeekingReader + mcap_ros2 decoder."""
+    out = {'topics': {}, 'metadata': {}}
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        out['header'] = reader.get_header()
+        summary = reader.get_summary()
+        out['summary'] = summary
+        for md in reader.iter_metadata():
+            out['metadata'][md.name] = dict(md.metadata)
+        for schema, channel, msg, dec in reader.iter_decoded_messages(log_time_order=False):
+            out['topics'].setdefault(channel.topic, []).append((msg.log_time, dec))
+    return out
+
+
+def read_with_rosbags(path) -> dict:
+    """Independent reader 2: rosbags AnyReader (types from the bag's own schemas)."""
+    from rosbags.highlevel import AnyReader
+    out = {'topics': {}, 'connections': {}}
+    with AnyReader([Path(path)]) as reader:
+        for c in reader.connections:
+            out['connections'][c.topic] = c
+        for conn, ts, raw in reader.messages(connections=reader.connections):
+            out['topics'].setdefault(conn.topic, []).append(
+                (ts, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def wait_for_text(path: Path, text: str, timeout: float, proc=None) -> str:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        content = path.read_text(errors='replace') if path.exists() else ''
+        if text in content:
+            return content
+        if proc is not None and proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    content = path.read_text(errors='replace') if path.exists() else ''
+    raise AssertionError(f'{text!r} not seen in {path} within {timeout}s:\n{content}')
+
+
+# A stand-in for plant_sim/controller: per sample k it publishes /clock = k*T, y = k, u = -k
+# and `fine` fine-grid values on w and y_intersample; at the end one stats String.
+PUBLISHER = textwrap.dedent('''
+    import json, sys, time
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+    from std_msgs.msg import Float64, String
+    from rosgraph_msgs.msg import Clock
+
+    samples, fine, rate = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+    name_in_stats = len(sys.argv) < 5 or sys.argv[4] != 'anonymous'
+    T_NS = 100_000_000
+    rclpy.init()
+    node = rclpy.create_node('testpub')
+    q = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                   reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(Float64, t, q)
+            for t in ('/pcac/y', '/pcac/u', '/pcac/w', '/pcac/y_intersample')}
+    clock = node.create_publisher(Clock, '/clock', q)
+    stats = node.create_publisher(String, '/pcac/stats', q)
+    allpubs = list(pubs.values()) + [clock, stats]
+
+    def publish(pub, msg):
+        while True:  # KEEP_ALL: publish() raises if the reader lags > resource limits
+            try:
+                pub.publish(msg)
+                return
+            except Exception:
+                time.sleep(0.001)
+
+    t0 = time.monotonic()
+    while any(p.get_subscription_count() < 1 for p in allpubs):
+        if time.monotonic() - t0 > 30:
+            sys.exit('no subscriber matched')
+        time.sleep(0.02)
+    time.sleep(0.2)
+    print('publishing', time.time(), flush=True)
+    start = time.monotonic()
+    for k in range(samples):
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(k * T_NS, 10**9)
+        publish(clock, c)
+        publish(pubs['/pcac/y'], Float64(data=float(k)))
+        publish(pubs['/pcac/u'], Float64(data=-float(k)))
+        for i in range(fine):
+            publish(pubs['/pcac/w'], Float64(data=k + i / fine))
+            publish(pubs['/pcac/y_intersample'], Float64(data=-(k + i / fine)))
+        if k % 10 == 9:
+            print('sent', k + 1, flush=True)
+        if rate > 0:
+            delay = start + (k + 1) / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    st = {'samples': samples}
+    if name_in_stats:
+        st['node'] = 'testpub'
+    publish(stats, String(data=json.dumps(st)))
+    for p in allpubs:
+        p.wait_for_all_acked(Duration(seconds=20))
+    print('done', time.time(), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+''')
+
+
+def expected_series(samples: int, fine: int) -> dict:
+    return {
+        T.CLOCK: [k * 100_000_000 for k in range(samples)],
+        T.Y: [float(k) for k in range(samples)],
+        T.U: [-float(k) for k in range(samples)],
+        T.W: [k + i / fine for k in range(samples) for i in range(fine)],
+        T.Y_INTERSAMPLE: [-(k + i / fine) for k in range(samples) for i in range(fine)],
+    }
+
+
+def start_recorder(tmp_path: Path, env: dict, procs: list, extra: list | None = None,
+                   params_file: Path | None = None, bag_name='run.mcap'):
+    bag = tmp_path / bag_name
+    log = tmp_path / (bag_name + '.log')
+    cmd = [PY, '-m', 'pcac_ros.nodes.recorder', '--ros-args', '-p', f'bag_path:={bag}']
+    for p in extra or []:
+        cmd += ['-p', p]
+    if params_file is not None:
+        cmd += ['--params-file', str(params_file)]
+    with open(log, 'wb') as logf:
+        proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=logf, stderr=subprocess.STDOUT)
+    procs.append(proc)
+    wait_for_text(log, B_READY, 60, proc)
+    return proc, bag, log
+
+
+B_READY = 'recorder ready'
+
+
+def start_publisher(tmp_path: Path, env: dict, procs: list, samples: int, fine: int,
+                    rate: float, *extra: str):
+    script = tmp_path / 'testpub.py'
+    script.write_text(PUBLISHER)
+    out = tmp_path / 'testpub.log'
+    with open(out, 'wb') as f:
+        proc = subprocess.Popen([PY, str(script), str(samples), str(fine), str(rate), *extra],
+                                cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT)
+    procs.append(proc)
+    return proc, out
+
+
+def write_sample_bag(path, samples=200, fine=10, metadata=None, **kw) -> dict:
+    exp = expected_series(samples, fine)
+    with B.BagWriter(path, metadata if metadata is not None else {'T_s': 0.1, 'N': fine},
+                     **kw) as w:
+        for k in range(samples):
+            t = k * 100_000_000
+            w.write(T.CLOCK, B.cdr_clock(t), t)
+            w.write(T.Y, B.cdr_float64(exp[T.Y][k]), t)
+            w.write(T.U, B.cdr_float64(exp[T.U][k]), t)
+            for i in range(fine):
+                w.write(T.W, B.cdr_float64(exp[T.W][k * fine + i]), t)
+                w.write(T.Y_INTERSAMPLE, B.cdr_float64(exp[T.Y_INTERSAMPLE][k * fine + i]), t)
+        w.write(T.STATS, B.cdr_string(json.dumps({'node': 'plant_sim', 'misses': 0})),
+                samples * 100_000_000)
+        w.close({B.STATS_METADATA: {'plant_sim': json.dumps({'misses': 0})}})
+    return exp
+
+
+# --------------------------------------------------------------------------- topics.py
+
+def test_topic_constants():
+    assert (T.Y, T.U, T.W, T.Y_INTERSAMPLE, T.STATS, T.CLOCK) == (
+        '/pcac/y', '/pcac/u', '/pcac/w', '/pcac/y_intersample', '/pcac/stats', '/clock')
+    assert T.FLOAT64 == 'std_msgs/msg/Float64'
+    assert T.CLOCK_TYPE == 'rosgraph_msgs/msg/Clock'
+    assert T.STRING == 'std_msgs/msg/String'
+    assert T.TOPIC_TYPES[T.CLOCK] == T.CLOCK_TYPE and T.TOPIC_TYPES[T.STATS] == T.STRING
+    assert set(T.DEFAULT_TOPICS) == set(T.TOPIC_TYPES)
+    assert T.type_for_topic('/ns/pcac/stats') == T.STRING
+    assert T.type_for_topic('/sim/clock') == T.CLOCK_TYPE
+    assert T.type_for_topic('/other/y') == T.FLOAT64
+    assert T.parse_topic_spec('/x:std_msgs/String') == ('/x', T.STRING)
+
+
+def test_schema_texts_are_rosbag2_ros2msg():
+    clock = T.SCHEMAS[T.CLOCK_TYPE]
+    sep = '\n' + '=' * 80 + '\nMSG: builtin_interfaces/Time\n'
+    assert sep in clock
+    top, dep = clock.split(sep)
+    assert top.rstrip().endswith('builtin_interfaces/Time clock')
+    assert 'int32 sec' in dep and 'uint32 nanosec' in dep
+    assert top.startswith('# This message communicates the current time.')
+    assert T.SCHEMAS[T.FLOAT64].rstrip().endswith('float64 data')
+    assert T.SCHEMAS[T.STRING].rstrip().endswith('string data')
+    assert '# It is deprecated as of Foxy' in T.SCHEMAS[T.FLOAT64]
+    # the hard-coded fallback equals what the installed wheels ship
+    assert T.SCHEMAS == T.BUILTIN_SCHEMAS
+    for t in (T.FLOAT64, T.STRING, T.CLOCK_TYPE):
+        path = T.find_msg_file(t)
+        if path is not None:
+            assert Path(path).read_text() == T.BUILTIN_MSG_TEXTS[t]
+
+
+def test_topics_and_bag_do_not_import_rclpy():
+    code = ('import sys; import pcac_ros.topics, pcac_ros.bag; '
+            'bad = [m for m in sys.modules if m.split(".")[0] in ("rclpy", "rosidl_runtime_py")]; '
+            'sys.exit("imported: %s" % bad if bad else 0)')
+    r = subprocess.run([PY, '-c', code], cwd=REPO, capture_output=True, text=True,
+                       env={**os.environ, 'PYTHONPATH': str(REPO)})
+    assert r.returncode == 0, r.stderr + r.stdout
+
+
+# --------------------------------------------------------------------------- BagWriter
+
+def test_cdr_helpers_match_mcap_ros2_decoding(tmp_path):
+    path = tmp_path / 'cdr.mcap'
+    with B.BagWriter(path, {}) as w:
+        w.write(T.W, B.cdr_float64(-1.25e-3), 1)
+        w.write(T.STATS, B.cdr_string('héllo {"a": 1}'), 2)
+        w.write(T.CLOCK, B.cdr_clock(3_500_000_001), 3)
+    bag = B.read_bag(path)
+    assert bag.values(T.W).tolist() == [-1.25e-3]
+    assert bag.strings(T.STATS) == ['héllo {"a": 1}']
+    assert bag.values(T.CLOCK).tolist() == [3_500_000_001]
+    # same bytes as rclpy's serializer (checked once against rclpy in development)
+    assert B.cdr_float64(1.5).hex() == '00010000000000000000f83f'
+    assert B.cdr_string('abc').hex() == '000100000400000061626300'
+    assert B.cdr_clock(3_000_000_005).hex() == '000100000300000005000000'
+
+
+def test_writer_roundtrip_all_readers(tmp_path):
+    path = tmp_path / 'rt.mcap'
+    exp = write_sample_bag(path, metadata={'T_s': 0.1, 'controller': 'pcac', 'flag': True,
+                                           'list': [1, 2], 'name': 'x'})
+    bag = B.read_bag(path)
+    assert bag.complete and not bag.truncated and bag.warning is None
+    assert bag.profile == 'ros2' and bag.library.startswith('pcac_ros')
+    for topic, vals in exp.items():
+        assert bag.values(topic).tolist() == vals, topic
+    assert bag.values(T.W).dtype == np.float64
+    assert bag.log_times(T.Y).tolist() == exp[T.CLOCK]
+    assert bag.scenario == {'T_s': '0.1', 'controller': 'pcac', 'flag': 'true',
+                            'list': '[1, 2]', 'name': 'x'}
+    assert bag.stats == {'plant_sim': {'misses': 0}}
+    assert bag.stats_messages == [json.dumps({'node': 'plant_sim', 'misses': 0})]
+    assert bag.topics[T.W].type_name == T.FLOAT64
+    assert 'reliability: reliable' in bag.topics[T.W].offered_qos_profiles
+
+    m = read_with_mcap(path)
+    assert m['header'].profile == 'ros2'
+    assert set(m['metadata']) == {B.SCENARIO_METADATA, B.STATS_METADATA}
+    assert m['metadata'][B.SCENARIO_METADATA]['T_s'] == '0.1'
+    for ch in m['summary'].channels.values():
+        assert ch.message_encoding == 'cdr'
+        assert 'offered_qos_profiles' in ch.metadata
+        schema = m['summary'].schemas[ch.schema_id]
+        assert schema.encoding == 'ros2msg'
+        assert schema.data.decode() == T.SCHEMAS[schema.name]
+    assert [d.data for _, d in m['topics'][T.W]] == exp[T.W]
+    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in m['topics'][T.CLOCK]] == \
+        exp[T.CLOCK]
+    assert m['summary'].statistics.message_count == sum(len(v) for v in exp.values()) + 1
+
+    r = read_with_rosbags(path)
+    assert [d.data for _, d in r['topics'][T.Y_INTERSAMPLE]] == exp[T.Y_INTERSAMPLE]
+    assert [d.clock.sec for _, d in r['topics'][T.CLOCK]] == [t // 10**9 for t in exp[T.CLOCK]]
+    assert r['topics'][T.STATS][0][1].data == json.dumps({'node': 'plant_sim', 'misses': 0})
+    conn = r['connections'][T.W]
+    assert conn.msgtype == T.FLOAT64
+    assert conn.ext.serialization_format == 'cdr'
+    qos = conn.ext.offered_qos_profiles
+    assert len(qos) == 1 and qos[0].reliability.name == 'RELIABLE'
+    assert qos[0].history.name == 'KEEP_ALL'
+    assert r['connections'][T.CLOCK].msgdef.data == T.SCHEMAS[T.CLOCK_TYPE]
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_writer_compressions_readable(tmp_path, compression):
+    path = tmp_path / f'c_{compression}.mcap'
+    exp = write_sample_bag(path, samples=50, compression=compression)
+    assert B.read_bag(path).values(T.W).tolist() == exp[T.W]
+    assert [d.data for _, d in read_with_rosbags(path)['topics'][T.W]] == exp[T.W]
+
+
+def test_qos_yaml_parsed_by_rosbags():
+    from rosbags.rosbag2.metadata import parse_qos
+    text = B.qos_profiles_yaml([
+        B.qos_profile(),
+        B.qos_profile(history='keep_last', depth=10, reliability='best_effort',
+                      durability='transient_local', deadline_ns=1_500_000_000),
+    ])
+    q = parse_qos(text)
+    assert [x.history.name for x in q] == ['KEEP_ALL', 'KEEP_LAST']
+    assert [x.reliability.name for x in q] == ['RELIABLE', 'BEST_EFFORT']
+    assert q[1].durability.name == 'TRANSIENT_LOCAL' and q[1].depth == 10
+    assert (q[1].deadline.sec, q[1].deadline.nsec) == (1, 500_000_000)
+    assert (q[0].deadline.sec, q[0].deadline.nsec) == (9223372036, 854775807)
+
+
+def test_metadata_on_disk_right_at_open(tmp_path):
+    path = tmp_path / 'open.mcap'
+    w = B.BagWriter(path, {'T_s': 0.05, 'seed': 7})
+    try:
+        snap = tmp_path / 'snap.mcap'
+        shutil.copyfile(path, snap)  # what a SIGKILL right now would leave
+        bag = B.read_bag(snap, warn=False)
+        assert bag.truncated and not bag.complete
+        assert bag.scenario == {'T_s': '0.05', 'seed': '7'}
+        assert bag.topics == {}
+        w.add_metadata('pcac_ros.extra', {'a': 1})
+        shutil.copyfile(path, snap)
+        assert B.read_bag(snap, warn=False).metadata['pcac_ros.extra'] == {'a': '1'}
+    finally:
+        w.close()
+    assert B.read_bag(path).complete
+
+
+def test_periodic_flush_makes_data_durable(tmp_path):
+    path = tmp_path / 'flush.mcap'
+    w = B.BagWriter(path, {'x': 1}, flush_interval_s=0.05)
+    try:
+        for i in range(100):
+            w.write(T.W, B.cdr_float64(i), i)
+        snap = tmp_path / 'snap.mcap'
+        shutil.copyfile(path, snap)
+        before = B.read_bag(snap, warn=False).count(T.W)
+        time.sleep(0.06)
+        assert w.maybe_flush()  # an idle recorder calls this from its loop
+        assert not w.maybe_flush()  # nothing pending
+        shutil.copyfile(path, snap)
+        with pytest.warns(B.BagTruncatedWarning):
+            bag = B.read_bag(snap)
+        assert before < 100
+        assert bag.values(T.W).tolist() == list(map(float, range(100)))
+        assert bag.truncated and 'not finalized' in bag.warning and str(snap) in bag.warning
+    finally:
+        w.close()
+
+
+def test_truncated_at_every_cut_reads_a_prefix(tmp_path):
+    path = tmp_path / 'full.mcap'
+    exp = write_sample_bag(path, samples=300, fine=10, chunk_size=4096)
+    data = path.read_bytes()
+    cut_path = tmp_path / 'cut.mcap'
+    last = -1
+    cuts = sorted(set(list(range(9, 400, 7)) + list(range(400, len(data), 997))
+                      + [len(data) - 1, len(data) - 8, len(data) - 30]))
+    for cut in cuts:
+        cut_path.write_bytes(data[:cut])
+        try:
+            bag = B.read_bag(cut_path, warn=False)
+        except B.BagError as e:
+            assert cut < 80 and 'ends inside its header record' in str(e), (cut, e)
+            continue
+        assert bag.truncated and not bag.complete, cut
+        n = bag.count(T.W)
+        assert n >= last, cut  # more bytes never mean fewer messages
+        last = n
+        for topic in (T.W, T.Y, T.CLOCK):
+            got = bag.values(topic).tolist() if topic in bag else []
+            assert got == exp[topic][:len(got)], (cut, topic)
+        if cut > 200:
+            assert bag.scenario == {'T_s': '0.1', 'N': '10'}
+    assert last == len(exp[T.W])  # everything before the summary is readable
+
+
+def test_corrupted_chunk_stops_at_damage(tmp_path):
+    path = tmp_path / 'bad.mcap'
+    exp = write_sample_bag(path, samples=300, chunk_size=4096)
+    with open(path, 'rb') as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    victim = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    mid = victim.chunk_start_offset + victim.chunk_length - 40  # inside the chunk's data
+    data[mid:mid + 16] = b'\xff' * 16
+    path.write_bytes(bytes(data))
+    bag = B.read_bag(path, warn=False)
+    assert bag.truncated and bag.warning
+    n = bag.count(T.W)
+    assert 0 < n < len(exp[T.W])
+    assert bag.values(T.W).tolist() == exp[T.W][:n]
+
+
+def test_writer_errors(tmp_path):
+    w = B.BagWriter(tmp_path / 'e.mcap', {})
+    w.close()
+    w.close()  # idempotent
+    with pytest.raises(B.BagError, match='closed'):
+        w.write(T.W, B.cdr_float64(1), 0)
+    with pytest.raises(B.BagError, match='exists'):
+        B.BagWriter(tmp_path / 'e.mcap', {}, overwrite=False)
+    with pytest.raises(ValueError):
+        B.BagWriter(tmp_path / 'f.mcap', {}, compression='bz2')
+
+
+def test_metadata_value_conversion():
+    import array
+    assert B.metadata_value(True) == 'true'
+    assert B.metadata_value(0.1) == '0.1'
+    assert float(B.metadata_value(1 / 3)) == 1 / 3
+    assert B.metadata_value(array.array('d', [1.0, 2.5])) == '[1.0, 2.5]'
+    assert B.metadata_value(['a', 'b']) == '["a", "b"]'
+    assert B.metadata_value(np.float64(2.0)) == '2.0'
+
+
+# --------------------------------------------------------------------------- BagError
+
+def test_bagerror_empty_file(tmp_path):
+    p = tmp_path / 'empty.mcap'
+    p.write_bytes(b'')
+    with pytest.raises(B.BagError, match=r'empty\.mcap: empty file'):
+        B.read_bag(p)
+
+
+def test_bagerror_text_file(tmp_path):
+    p = tmp_path / 'notes.mcap'
+    p.write_text('this is not a bag\n' * 10)
+    with pytest.raises(B.BagError, match=r'notes\.mcap: not an MCAP file .*text'):
+        B.read_bag(p)
+
+
+def test_bagerror_binary_and_missing(tmp_path):
+    p = tmp_path / 'rand.mcap'
+    p.write_bytes(bytes(range(256)))
+    with pytest.raises(B.BagError, match='not an MCAP file'):
+        B.read_bag(p)
+    with pytest.raises(B.BagError, match='no such bag file'):
+        B.read_bag(tmp_path / 'nope.mcap')
+    (tmp_path / 'emptydir').mkdir()
+    with pytest.raises(B.BagError, match='directory with 0 .mcap'):
+        B.read_bag(tmp_path / 'emptydir')
+
+
+def test_bagerror_missing_topics(tmp_path):
+    path = tmp_path / 'partial.mcap'
+    with B.BagWriter(path, {}) as w:
+        w.write(T.Y, B.cdr_float64(1.0), 0)
+        w.add_topic(T.U)  # channel without messages
+    bag = B.read_bag(path)
+    B.require_topics(bag, [T.Y])
+    with pytest.raises(B.BagError) as ei:
+        B.require_topics(bag, [T.Y, T.U, T.W])
+    msg = str(ei.value)
+    assert str(path) in msg and '/pcac/u (0 messages)' in msg
+    assert '/pcac/w (not recorded)' in msg and '/pcac/y (1)' in msg
+    with pytest.raises(B.BagError, match='topic /pcac/w not in bag'):
+        bag.values(T.W)
+
+
+def test_directory_with_one_mcap(tmp_path):
+    d = tmp_path / 'run'
+    d.mkdir()
+    write_sample_bag(d / 'run_0.mcap', samples=3)
+    assert B.read_bag(d).count(T.Y) == 3
+
+
+# --------------------------------------------------------------------------- recorder (ROS)
+
+def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
+    env = ros_env()
+    params = tmp_path / 'scenario.yaml'
+    params.write_text(textwrap.dedent('''
+        /**:
+          ros__parameters:
+            T_s: 0.1
+            controller: pcac
+            clock_mode: lockstep
+            horizon: 20
+        recorder:
+          ros__parameters:
+            flush_interval_s: 0.25
+        plant_sim:
+          ros__parameters:
+            x0: 0.5
+    '''))
+    rec, bag_path, log = start_recorder(tmp_path, env, procs, params_file=params,
+                                        extra=[f'scenario_file:={params}'])
+    samples, fine = 300, 10
+    pub, pub_log = start_publisher(tmp_path, env, procs, samples, fine, rate=0)
+    assert pub.wait(timeout=120) == 0, pub_log.read_text()
+    rec.send_signal(signal.SIGTERM)
+    assert rec.wait(timeout=30) == 0, log.read_text()
+    assert 'bag closed' in log.read_text()
+
+    exp = expected_series(samples, fine)
+    bag = B.read_bag(bag_path)
+    assert bag.complete and not bag.truncated
+    for topic, vals in exp.items():
+        assert bag.values(topic).tolist() == vals, topic
+    B.require_topics(bag, list(T.DEFAULT_TOPICS))
+    # lock-step log times are sim time: /clock is stamped with its own value
+    assert bag.log_times(T.CLOCK).tolist() == exp[T.CLOCK]
+    # data messages carry the sim time at their reception (a DDS retransmission can make
+    # them arrive after later /clock messages, so only bounds and monotonicity hold)
+    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE):
+        lt = bag.log_times(topic)
+        assert np.all(np.diff(lt) >= 0) and lt[0] >= 0 and lt[-1] <= exp[T.CLOCK][-1], topic
+    # publish times are the publishers' source timestamps (wall clock, in order)
+    assert np.all(np.diff(bag.topics[T.W].publish_time_ns) >= 0)
+    assert abs(bag.topics[T.W].publish_time_ns[0] / 1e9 - time.time()) < 300
+    # every parameter it was given, incl. the params file and (via scenario_file) plant_sim's
+    sc = bag.scenario
+    assert sc['T_s'] == '0.1' and sc['controller'] == 'pcac' and sc['horizon'] == '20'
+    assert sc['flush_interval_s'] == '0.25' and sc['use_sim_time'] == 'true'
+    assert sc['bag_path'] == str(bag_path) and sc['x0'] == '0.5'
+    assert 'plant_sim' in bag.metadata['pcac_ros.scenario_file']['yaml']
+    assert bag.metadata[B.RECORDING_METADATA]['ros_domain_id'] == env['ROS_DOMAIN_ID']
+    assert bag.stats['testpub'] == {'node': 'testpub', 'samples': samples}
+    assert bag.stats['recorder']['message_counts'][T.W] == samples * fine
+    assert 'reliability: reliable' in bag.topics[T.W].offered_qos_profiles
+
+    m = read_with_mcap(bag_path)
+    assert m['header'].profile == 'ros2'
+    assert m['metadata'][B.SCENARIO_METADATA] == bag.scenario
+    assert B.STATS_METADATA in m['metadata']
+    for ch in m['summary'].channels.values():
+        assert ch.message_encoding == 'cdr'
+        assert ch.metadata['offered_qos_profiles'].startswith('- history:')
+        schema = m['summary'].schemas[ch.schema_id]
+        assert (schema.encoding, schema.data.decode()) == ('ros2msg', T.SCHEMAS[schema.name])
+    assert [d.data for _, d in m['topics'][T.W]] == exp[T.W]
+    assert [d.data for _, d in m['topics'][T.U]] == exp[T.U]
+
+    r = read_with_rosbags(bag_path)
+    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE):
+        assert [d.data for _, d in r['topics'][topic]] == exp[topic], topic
+        assert r['connections'][topic].ext.offered_qos_profiles, topic
+    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in r['topics'][T.CLOCK]] == \
+        exp[T.CLOCK]
+    assert json.loads(r['topics'][T.STATS][0][1].data)['node'] == 'testpub'
+    assert r['connections'][T.CLOCK].msgtype == T.CLOCK_TYPE
+
+
+def test_recorder_sigint_finalizes(tmp_path, procs):
+    env = ros_env()
+    rec, bag_path, log = start_recorder(tmp_path, env, procs, extra=['controller:=lqg'])
+    pub, pub_log = start_publisher(tmp_path, env, procs, 40, 5, 0, 'anonymous')
+    assert pub.wait(timeout=120) == 0, pub_log.read_text()
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=30) == 0, log.read_text()
+    bag = B.read_bag(bag_path)
+    assert bag.complete
+    assert bag.count(T.W) == 200 and bag.count(T.CLOCK) == 40
+    assert bag.scenario['controller'] == 'lqg'
+    # stats without a 'node' field are keyed by the publishing node's name
+    assert bag.stats['testpub'] == {'samples': 40}
+    assert read_with_rosbags(bag_path)['connections'][T.W].msgtype == T.FLOAT64
+
+
+def _last_sent(log: Path) -> int:
+    sent = [int(line.split()[1]) for line in log.read_text().splitlines()
+            if line.startswith('sent ')]
+    return sent[-1] if sent else 0
+
+
+def test_recorder_sigkill_leaves_readable_prefix(tmp_path, procs):
+    env = ros_env()
+    rec, bag_path, log = start_recorder(tmp_path, env, procs, extra=['T_s:=0.1'])
+    rate, fine = 100.0, 10  # samples/s; 22 messages per sample
+    pub, pub_log = start_publisher(tmp_path, env, procs, 1000, fine, rate)
+    wait_for_text(pub_log, 'publishing', 60, pub)
+    time.sleep(2.5)
+    sent_before = _last_sent(pub_log)  # samples fully published before the kill
+    rec.kill()  # SIGKILL: no chance to finalize
+    rec.wait(timeout=10)
+    pub.kill()
+    pub.wait(timeout=10)
+    sent_after = _last_sent(pub_log)
+
+    with pytest.warns(B.BagTruncatedWarning):
+        bag = B.read_bag(bag_path)
+    assert bag.truncated and not bag.complete and 'not finalized' in bag.warning
+    assert bag.scenario['T_s'] == '0.1' and bag.scenario['bag_path'] == str(bag_path)
+    got = bag.count(T.Y)
+    # at most ~flush_interval (0.5 s) + loop slack of data is lost
+    assert sent_before - 1.2 * rate <= got <= sent_after + 10, (got, sent_before, sent_after)
+    assert got > 0.5 * sent_before
+    exp = expected_series(1000, fine)
+    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE, T.CLOCK):
+        n = bag.count(topic)
+        assert n > 0 and bag.values(topic).tolist() == exp[topic][:n], topic
+    with pytest.raises(Exception):  # the summary-based reader cannot open it
+        read_with_rosbags(bag_path)
+
+
+def test_recorder_requires_bag_path(tmp_path):
+    env = ros_env()
+    r = subprocess.run([PY, '-m', 'pcac_ros.nodes.recorder'], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0
+    assert 'bag_path' in r.stderr + r.stdout
