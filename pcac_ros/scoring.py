@@ -11,13 +11,12 @@ import math
 import warnings
 
 import numpy as np
-import yaml
 
 from . import topics
 from .bag import BagData, BagError, read_bag, require_topics
 from .core import metrics
 from .core.plant import substeps_for
-from .core.scenario import PARAMETERS, ScenarioError, controller_label, validate
+from .core.scenario import PARAMETERS, ScenarioError, controller_label, parse_value, validate
 
 
 def scenario_from_bag(bag: BagData) -> dict:
@@ -27,15 +26,10 @@ def scenario_from_bag(bag: BagData) -> dict:
         raise BagError(f"{bag.path}: no scenario metadata record (pcac_ros.scenario): "
                        "not a pcac_ros recording")
     params = {}
-    for name, text in raw.items():
-        if name not in PARAMETERS:
-            continue                      # e.g. use_sim_time, recorder-only extras
-        spec = PARAMETERS[name]
-        value = text if spec.type is str else yaml.safe_load(text)
-        if spec.type is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        params[name] = value
     try:
+        for name, text in raw.items():
+            if name in PARAMETERS:        # skip use_sim_time, recorder-only extras
+                params[name] = parse_value(name, text)
         return validate(params)
     except ScenarioError as exc:
         raise BagError(f"{bag.path}: scenario metadata is invalid: {exc}") from None

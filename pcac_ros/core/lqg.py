@@ -65,6 +65,13 @@ def _riccati_pair(A, B, C, R1, R2, V1, V2):
         raise LQGDesignError("Riccati solution is not finite")
     K = np.linalg.solve(B.T @ P @ B + R2, B.T @ P @ A)             # (10)
     L = A @ Q @ C.T @ np.linalg.inv(C @ Q @ C.T + V2)               # (8)
+    # SciPy can return a finite but non-stabilizing solution (e.g. an uncontrollable mode on
+    # the unit circle); such a design is not an LQG controller, so it is reported, not used
+    rho_reg = float(np.max(np.abs(np.linalg.eigvals(A - B @ K))))
+    rho_obs = float(np.max(np.abs(np.linalg.eigvals(A - L @ C))))
+    if not (rho_reg < 1.0 and rho_obs < 1.0):
+        raise LQGDesignError(f"Riccati solution is not stabilizing: spectral radius of A - BK "
+                             f"is {rho_reg:.6g}, of A - LC is {rho_obs:.6g} (both must be < 1)")
     return P, Q, K, L
 
 

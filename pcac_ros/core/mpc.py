@@ -147,6 +147,8 @@ class MPCQP:
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50) for the current ``u_k``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+            return self._fallback(u_k, "non-finite problem data")
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
         # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
         cost_scale = float(np.max(np.diag(H)))
@@ -158,7 +160,7 @@ class MPCQP:
             # warm start with the previous plan shifted by one step (receding horizon)
             xs = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
             self.solver.warm_start(x=xs, y=self.last_y)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         osqp_status = str(res.info.status)
         iters = int(res.info.iter)
         x, y = res.x, res.y
@@ -169,21 +171,32 @@ class MPCQP:
         if usable:
             U, n_ref = self.active_set_refine(H, g, lo, hi, x, y)
             if U is not None:
-                self.last_U, self.last_y = U, y
-                return QPResult(U, "exact", osqp_status, iters, n_ref)
+                return self._accept(U, y, u_k, "exact", osqp_status, iters, n_ref)
             U = self.dense_active_set_solve(H, g, lo, hi)
             if U is not None:
-                self.last_U = U
-                return QPResult(U, "active_set", osqp_status, iters, n_ref)
-            U = self.project_plan(np.asarray(x, float), u_k)
-            self.last_U, self.last_y = U, y
-            return QPResult(U, "osqp", osqp_status, iters, n_ref)
+                return self._accept(U, y, u_k, "active_set", osqp_status, iters, n_ref)
+            return self._accept(self.project_plan(np.asarray(x, float), u_k), y, u_k, "osqp",
+                                osqp_status, iters, n_ref)
+        return self._fallback(u_k, osqp_status, iters)
+
+    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref) -> QPResult:
+        # the KKT/feasibility checks allow ~1e-9 relative slack; the move actually applied must
+        # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
+        U = np.array(U, dtype=float)
+        U[:self.m] = self.project_first_move(U[:self.m], u_k)
+        self.last_U, self.last_y = U, y
+        return QPResult(U, status, osqp_status, iters, n_ref)
+
+    def _fallback(self, u_k, osqp_status, iters: int = 0) -> QPResult:
         if self.last_U is not None:
             U = self.project_plan(np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]]), u_k)
         else:
             U = np.tile(u_k, self.ell)
-        self.last_U, self.last_y = U, None
-        return QPResult(U, "fallback", osqp_status, iters, 0)
+        # OSQP's iterates may be NaN after a failed solve: restart them from the fallback plan
+        zeros = np.zeros(self.A_con.shape[0])
+        self.solver.warm_start(x=U, y=zeros)
+        self.last_U, self.last_y = U, zeros
+        return QPResult(U, "fallback", str(osqp_status), iters, 0)
 
     def dense_active_set_solve(self, H, g, lo, hi):
         """Solve the QP with DAQP and accept it only if it passes the KKT check."""

@@ -69,7 +69,7 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     Param("natural_frequency", float, 2 * math.pi, "plant modal frequency w_n [rad/s] (51)",
           SHARED, "> 0", _pos),
     Param("damping_ratio", float, 0.01, "plant modal damping zeta (51)", SHARED,
-          "0 <= value < 0.7071 (a peak-amplification frequency exists)",
+          "0 <= value < 1/sqrt(2) = 0.70710678 (a peak-amplification frequency exists)",
           lambda v: 0 <= v < 1 / math.sqrt(2)),
     Param("substeps", int, 0, "fine steps N per sample interval; 0: N = max(10, ceil(T_s/0.005))",
           SHARED, ">= 0", lambda v: v >= 0),
@@ -153,9 +153,22 @@ def parse_value(name: str, text: str) -> Any:
         value = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"parameter '{name}': cannot parse value {text!r}: {exc}") from None
-    if name in PARAMETERS and PARAMETERS[name].type is str and not isinstance(value, str):
-        value = text
-    return coerce(name, value)
+    return coerce(name, _text_value(name, value, text))
+
+
+def _text_value(name: str, value: Any, text: str) -> Any:
+    """YAML 1.1 reads ``1e-8`` (no dot) as a string; a float parameter takes it as a number."""
+    spec = PARAMETERS.get(name)
+    if spec is None:
+        return value
+    if spec.type is str and not isinstance(value, str):
+        return text
+    if spec.type is float and isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def validate(params: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,421 @@
+"""Block observable canonical realization (37)-(42), prediction (43)-(46), and the QP (47)-(50).
+
+References are independent: the ARX recursion (24) run by hand, closed-form unconstrained
+minimizers (``np.linalg.solve``), DAQP (a dense active-set solver) and a KKT check written here.
+"""
+import math
+
+import daqp
+import numpy as np
+import pytest
+from scipy.optimize import nnls
+from scipy.signal import cont2discrete
+
+from pcac_ros.core.mpc import STATUSES, MPCQP
+from pcac_ros.core.plant import paper_plant
+from pcac_ros.core.realization import (block_observable_realization, markov_parameters,
+                                       prediction_matrices, state_estimate)
+
+
+# --- ARX helpers (independent of realization.py) ------------------------------------------------
+def random_arx(rng, n, p, m, radius=0.9):
+    """Random ARX coefficients F (n,p,p), G (n,p,m) with a stable AR part."""
+    if p == 1:
+        # AR polynomial from random roots inside |z| < radius (conjugate pairs + a real root)
+        roots = []
+        while len(roots) < n - 1:
+            z = radius * np.sqrt(rng.random()) * np.exp(1j * np.pi * rng.random())
+            roots += [z, np.conj(z)]
+        if len(roots) < n:
+            roots.append(radius * rng.uniform(-1, 1))
+        a = np.real(np.poly(roots[:n]))
+        return a[1:].reshape(n, 1, 1), rng.standard_normal((n, 1, m))
+    while True:
+        F = 0.4 * rng.standard_normal((n, p, p))
+        G = rng.standard_normal((n, p, m))
+        comp = np.zeros((n * p, n * p))
+        for i in range(n):
+            comp[:p, i * p:(i + 1) * p] = -F[i]
+        comp[p:, :-p] = np.eye((n - 1) * p)
+        if np.abs(np.linalg.eigvals(comp)).max() < radius:
+            return F, G
+
+
+def arx_simulate(F, G, y_hist, u_hist, u_future):
+    """Run y_k = -sum F_i y_{k-i} + sum G_i u_{k-i} forward.
+
+    y_hist, u_hist: oldest first, lists of vectors (the past, including the current y_k, u_k);
+    u_future: inputs applied after u_k. Returns the predicted outputs y_{k+1}, y_{k+2}, ...
+    (one more than len(u_future))."""
+    n = F.shape[0]
+    ys, us = list(y_hist), list(u_hist)
+    out = []
+    for j in range(len(u_future) + 1):
+        y = np.zeros(F.shape[1])
+        for i in range(1, n + 1):
+            y += -F[i - 1] @ ys[-i] + G[i - 1] @ us[-i]
+        out.append(y)
+        ys.append(y)
+        if j < len(u_future):
+            us.append(u_future[j])
+    return np.array(out)
+
+
+def arx_impulse_response(F, G, count):
+    """Markov parameters by the ARX recursion with an impulse on each input channel."""
+    n, p, m = F.shape[0], F.shape[1], G.shape[2]
+    H = np.zeros((count, p, m))
+    for ch in range(m):
+        K = count + 1
+        u = np.zeros((K, m))
+        u[0, ch] = 1.0
+        y = np.zeros((K, p))
+        for k in range(K):
+            for i in range(1, n + 1):
+                if k - i >= 0:
+                    y[k] += -F[i - 1] @ y[k - i] + G[i - 1] @ u[k - i]
+        H[:, :, ch] = y[1:]
+    return H
+
+
+# --- realization --------------------------------------------------------------------------------
+@pytest.mark.parametrize("n,p,m", [(1, 1, 1), (4, 1, 1), (20, 1, 1), (3, 2, 2), (2, 2, 1)])
+def test_realization_structure_and_impulse_response(n, p, m):
+    rng = np.random.default_rng(n * 10 + p * 3 + m)
+    F, G = random_arx(rng, n, p, m)
+    A, B, C = block_observable_realization(F, G)
+    assert A.shape == (n * p, n * p) and B.shape == (n * p, m) and C.shape == (p, n * p)
+    # (41)-(42) block by block
+    for i in range(n):
+        np.testing.assert_array_equal(A[i * p:(i + 1) * p, :p], -F[i])
+        np.testing.assert_array_equal(B[i * p:(i + 1) * p], G[i])
+        for j in range(1, n):
+            blk = A[i * p:(i + 1) * p, j * p:(j + 1) * p]
+            np.testing.assert_array_equal(blk, np.eye(p) if j == i + 1 else 0)
+    np.testing.assert_array_equal(C, np.hstack([np.eye(p)] + [np.zeros((p, p))] * (n - 1)))
+    # impulse response of (A, B, C) equals the ARX model's
+    count = 3 * n + 5
+    H_ref = arx_impulse_response(F, G, count)
+    H = markov_parameters(A, B, C, count)
+    Hm = np.stack([C @ np.linalg.matrix_power(A, i) @ B for i in range(count)])
+    # the AR recursion of a 20th-order polynomial amplifies round-off: scale the tolerance
+    tol = 1e-12 * max(1.0, np.abs(F).max()) ** 2 * count * max(1.0, np.abs(H_ref).max())
+    np.testing.assert_allclose(H, H_ref, rtol=0, atol=tol)
+    np.testing.assert_allclose(Hm, H_ref, rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("n,p,m", [(1, 1, 1), (5, 1, 1), (20, 1, 1), (3, 2, 2)])
+def test_state_estimate_gives_one_step_prediction(n, p, m):
+    """(37)-(40): C_hat (A_hat x_hat_k + B_hat u_k) = y_hat_{k+1} of (24), and x_hat_{1,k} = y_k."""
+    rng = np.random.default_rng(100 + n)
+    F, G = random_arx(rng, n, p, m)
+    A, B, C = block_observable_realization(F, G)
+    for _ in range(5):
+        y_hist = list(rng.standard_normal((n + 1, p)))     # y_{k-n} .. y_k (oldest first)
+        u_hist = list(rng.standard_normal((n + 1, m)))     # u_{k-n} .. u_k
+        y_k, u_k = y_hist[-1], u_hist[-1]
+        y_past = np.array(y_hist[-2::-1])                   # newest first: y_{k-1} .. y_{k-n}
+        u_past = np.array(u_hist[-2::-1])
+        x_hat = state_estimate(F, G, y_k, y_past, u_past)
+        np.testing.assert_array_equal(x_hat[:p], y_k)
+        x1 = A @ x_hat + B @ u_k
+        y_next = arx_simulate(F, G, y_hist, u_hist, [])[0]
+        np.testing.assert_allclose(C @ x1, y_next, rtol=1e-12, atol=1e-12)
+        # (40) entry by entry
+        for i in range(2, n + 1):
+            xi = sum(-F[i + j - 2] @ y_past[j - 1] + G[i + j - 2] @ u_past[j - 1]
+                     for j in range(1, n - i + 2))
+            np.testing.assert_allclose(x_hat[(i - 1) * p:i * p], xi, rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("n,p,m,ell", [(4, 1, 1, 12), (20, 1, 1, 50), (3, 2, 2, 8)])
+def test_prediction_matrices_equal_arx_multistep_simulation(n, p, m, ell):
+    """(43): Gamma x_{1|k} + T U equals y_{k+1} .. y_{k+ell} of the ARX model driven by the
+    future inputs U = (u_{k+1}, .., u_{k+ell})."""
+    rng = np.random.default_rng(200 + n + ell)
+    F, G = random_arx(rng, n, p, m)
+    A, B, C = block_observable_realization(F, G)
+    Gamma, T = prediction_matrices(A, B, C, ell)
+    assert Gamma.shape == (ell * p, n * p) and T.shape == (ell * p, ell * m)
+    y_hist = list(rng.standard_normal((n + 1, p)))
+    u_hist = list(rng.standard_normal((n + 1, m)))
+    x_hat = state_estimate(F, G, y_hist[-1], np.array(y_hist[-2::-1]), np.array(u_hist[-2::-1]))
+    x1 = A @ x_hat + B @ u_hist[-1]
+    U = rng.standard_normal((ell, m))
+    Y_ref = arx_simulate(F, G, y_hist, u_hist, list(U[:-1]))       # ell outputs
+    Y = Gamma @ x1 + T @ U.reshape(-1)
+    np.testing.assert_allclose(Y, Y_ref.reshape(-1), rtol=1e-9, atol=1e-10)
+    # Gamma rows are C A^{i-1} (45)
+    for i in range(ell):
+        np.testing.assert_allclose(Gamma[i * p:(i + 1) * p], C @ np.linalg.matrix_power(A, i),
+                                   rtol=1e-10, atol=1e-12)
+    # T: block lower-triangular Toeplitz, zero first block row, row i = [H_{i-1} .. H_1 0 .. 0]
+    H = arx_impulse_response(F, G, ell)
+    for i in range(ell):
+        for j in range(ell):
+            blk = T[i * p:(i + 1) * p, j * m:(j + 1) * m]
+            if j >= i:
+                np.testing.assert_array_equal(blk, 0.0)
+            else:
+                np.testing.assert_allclose(blk, H[i - j - 1], rtol=1e-10, atol=1e-12)
+
+
+# --- QP -----------------------------------------------------------------------------------------
+def paper_T(ts, ell=50):
+    """A realistic T: Markov parameters of the paper plant's ZOH model (SciPy)."""
+    pl = paper_plant()
+    Ad, Bd, Cd, _, _ = cont2discrete((pl.A, pl.B, pl.C, np.zeros((1, 1))), ts, method="zoh")
+    H = [Cd @ np.linalg.matrix_power(Ad, i) @ Bd for i in range(ell)]
+    T = np.zeros((ell, ell))
+    for i in range(1, ell):
+        for j in range(i):
+            T[i, j] = H[i - j - 1][0, 0]
+    Gamma = np.vstack([Cd @ np.linalg.matrix_power(Ad, i) for i in range(ell)])
+    return Gamma, T
+
+
+def cost_matrices(q, r, T, free, u_k, m):
+    """H, g of U^T H U + 2 g^T U from (48) written out: q|free + T U|^2 + r|D U - E u_k|^2."""
+    nU = T.shape[1]
+    D = np.eye(nU) - np.eye(nU, k=-m)
+    E = np.zeros((nU, m))
+    E[:m] = np.eye(m)
+    return q * T.T @ T + r * D.T @ D, q * T.T @ free - r * D.T @ E @ u_k
+
+
+def bounds_rows(ell, m, u_k, u_max, du_max):
+    nU = ell * m
+    D = np.eye(nU) - np.eye(nU, k=-m)
+    A = np.vstack([np.eye(nU), D])
+    shift = np.zeros(nU)
+    shift[:m] = u_k
+    lo = np.concatenate([np.full(nU, -u_max), -du_max + shift])
+    hi = np.concatenate([np.full(nU, u_max), du_max + shift])
+    return A, lo, hi
+
+
+def kkt_check(H, g, A, lo, hi, U, tol_feas=1e-9, tol_stat=1e-9):
+    """KKT conditions of min 1/2 U^T H U + g^T U s.t. lo <= A U <= hi, checked independently."""
+    AU = A @ U
+    scale = 1 + np.maximum(np.abs(lo), np.abs(hi))
+    assert np.all(AU >= lo - tol_feas * scale) and np.all(AU <= hi + tol_feas * scale)
+    act_lo = np.abs(AU - lo) <= 1e-7 * scale
+    act_hi = np.abs(AU - hi) <= 1e-7 * scale
+    W = act_lo | act_hi
+    grad = H @ U + g
+    if W.any():
+        # multipliers with the right signs (nu >= 0 on upper, <= 0 on lower active bounds):
+        # nonnegative least squares on sign-adjusted columns, so degenerate active sets
+        # (dependent rows, multipliers not unique) are handled correctly
+        side = np.where(act_hi[W], 1.0, -1.0)
+        cols = A[W].T * side[None, :]
+        mu, _ = nnls(cols, -grad, maxiter=50 * cols.shape[1])
+        res = grad + cols @ mu
+    else:
+        res = grad
+    ref = np.abs(H).max() * np.abs(U).max() + np.abs(g).max() + 1e-300
+    assert np.abs(res).max() <= tol_stat * ref, np.abs(res).max() / ref
+    return int(W.sum())
+
+
+def daqp_solution(H, g, A, lo, hi):
+    x, _, flag, _ = daqp.solve(H, g, A, hi, lo, np.zeros(A.shape[0], dtype=np.int32))
+    assert flag == 1
+    return np.asarray(x)
+
+
+def test_hessian_gradient_reproduce_cost_48():
+    """U^T H U + 2 g^T U + const equals (48) for any U (here: differences of U cancel const)."""
+    rng = np.random.default_rng(300)
+    ell, p, m, q, r = 6, 2, 2, 7.0, 0.3
+    qp = MPCQP(ell, p, m, q, r, -1, 1, -1, 1)
+    T = rng.standard_normal((ell * p, ell * m))
+    free, ref, u_k = rng.standard_normal(ell * p), rng.standard_normal(ell * p), rng.standard_normal(m)
+    H, g = qp.hessian_gradient(free, T, u_k, reference=ref)
+
+    def cost48(U):
+        Y = free + T @ U
+        dU = U - np.concatenate([u_k, U[:-m]])
+        return q * np.sum((Y - ref) ** 2) + r * np.sum(dU ** 2)
+
+    U1, U2 = rng.standard_normal(ell * m), rng.standard_normal(ell * m)
+    quad = lambda U: U @ H @ U + 2 * g @ U
+    assert quad(U1) - quad(U2) == pytest.approx(cost48(U1) - cost48(U2), rel=1e-10)
+    H2, g2 = cost_matrices(q, r, T, free - ref, u_k, m)
+    np.testing.assert_allclose(H, H2, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(g, g2, rtol=1e-12, atol=1e-12)
+
+
+def test_qp_unconstrained_well_conditioned_equals_closed_form():
+    rng = np.random.default_rng(301)
+    ell = 20
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -1e6, 1e6, -1e6, 1e6)
+    for _ in range(3):
+        M = rng.standard_normal((ell, ell))
+        H = M.T @ M + ell * np.eye(ell)
+        g = rng.standard_normal(ell)
+        res = qp.solve_qp(H, g, np.zeros(1))
+        U_star = np.linalg.solve(H, -g)
+        assert res.status == "exact"
+        np.testing.assert_allclose(res.U, U_star, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("ts,x_scale", [(0.05, 1e-3), (0.05, 1.0), (0.25, 1e-3)])
+def test_qp_unconstrained_ill_conditioned_realistic_T(ts, x_scale):
+    """Paper weights, T of the paper plant: cond(H) ~ 2e8 at T_s = 0.05, ~4e10 at 0.25."""
+    Gamma, T = paper_T(ts)
+    rng = np.random.default_rng(302)
+    x1 = x_scale * rng.standard_normal(4)
+    u_k = np.array([0.5 * x_scale])
+    qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -1e9, 1e9, -1e9, 1e9)
+    H, g = cost_matrices(1000.0, 1e-4, T, Gamma @ x1, u_k, 1)
+    cond = np.linalg.cond(H)
+    assert cond > 1e8
+    res = qp.solve(Gamma @ x1, T, u_k)
+    U_star = np.linalg.solve(H, -g)
+    assert res.status in STATUSES and res.status == "exact"
+    scale = np.abs(U_star).max()
+    # first move to 1e-8 relative; the whole plan to the accuracy cond(H) allows
+    assert abs(res.U[0] - U_star[0]) <= 1e-8 * scale
+    assert np.abs(res.U - U_star).max() <= 50 * cond * 2.2e-16 * scale
+    # backward error: a true stationary point of the quadratic
+    assert np.abs(H @ res.U + g).max() <= 1e-12 * (np.abs(H).max() * scale + np.abs(g).max())
+
+
+@pytest.mark.parametrize("ts,x_scale", [(0.05, 1.0), (0.05, 10.0), (0.25, 1.0), (0.25, 10.0),
+                                        (0.25, 100.0)])
+def test_qp_constrained_matches_daqp_and_kkt(ts, x_scale):
+    Gamma, T = paper_T(ts)
+    rng = np.random.default_rng(303)
+    x1 = x_scale * rng.standard_normal(4)
+    u_k = np.array([1.0])
+    qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+    res = qp.solve(Gamma @ x1, T, u_k)
+    assert res.status in STATUSES
+    assert res.status in ("exact", "active_set")
+    H, g = cost_matrices(1000.0, 1e-4, T, Gamma @ x1, u_k, 1)
+    A, lo, hi = bounds_rows(50, 1, u_k, 10.0, 5.0)
+    n_active = kkt_check(H, g, A, lo, hi, res.U)
+    assert n_active > 0                                   # constraints really are active
+    U_ref = daqp_solution(H, g, A, lo, hi)
+    assert abs(res.U[0] - U_ref[0]) < 1e-8
+    # the checker can fail: a feasible but suboptimal plan (towards U = 0, feasible for
+    # u_k = 1) is rejected
+    with pytest.raises(AssertionError):
+        kkt_check(H, g, A, lo, hi, 0.99 * res.U)
+    # same objective value (to round-off of the objective itself)
+    f = lambda U: 0.5 * U @ H @ U + g @ U
+    assert f(res.U) <= f(U_ref) + 1e-10 * (abs(f(U_ref)) + 1)
+
+
+def test_qp_sequence_with_warm_start_matches_daqp():
+    """Consecutive QPs as PCAC poses them (one solver, warm-started, u_k = previous move)."""
+    Gamma, T = paper_T(0.25)
+    rng = np.random.default_rng(304)
+    qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+    u_k = np.zeros(1)
+    x1 = 3 * rng.standard_normal(4)
+    for _ in range(15):
+        res = qp.solve(Gamma @ x1, T, u_k)
+        H, g = cost_matrices(1000.0, 1e-4, T, Gamma @ x1, u_k, 1)
+        A, lo, hi = bounds_rows(50, 1, u_k, 10.0, 5.0)
+        U_ref = daqp_solution(H, g, A, lo, hi)
+        assert res.status in STATUSES
+        assert abs(res.U[0] - U_ref[0]) < 1e-8
+        kkt_check(H, g, A, lo, hi, res.U)
+        u_k = res.U[:1].copy()
+        x1 = 0.9 * x1 + rng.standard_normal(4)
+
+
+def test_qp_mimo_p2_m2():
+    rng = np.random.default_rng(305)
+    n, p, m, ell = 3, 2, 2, 10
+    F, G = random_arx(rng, n, p, m)
+    A_hat, B_hat, C_hat = block_observable_realization(F, G)
+    Gamma, T = prediction_matrices(A_hat, B_hat, C_hat, ell)
+    u_max, du_max = np.array([1.0, 2.0]), np.array([0.5, 0.8])
+    qp = MPCQP(ell, p, m, 100.0, 1e-2, -u_max, u_max, -du_max, du_max)
+    u_k = np.array([0.3, -1.5])
+    for scale in (1e-3, 5.0):
+        x1 = scale * rng.standard_normal(n * p)
+        res = qp.solve(Gamma @ x1, T, u_k)
+        assert res.status in STATUSES
+        H, g = cost_matrices(100.0, 1e-2, T, Gamma @ x1, u_k, m)
+        nU = ell * m
+        D = np.eye(nU) - np.eye(nU, k=-m)
+        A = np.vstack([np.eye(nU), D])
+        shift = np.zeros(nU)
+        shift[:m] = u_k
+        lo = np.concatenate([np.tile(-u_max, ell), np.tile(-du_max, ell) + shift])
+        hi = np.concatenate([np.tile(u_max, ell), np.tile(du_max, ell) + shift])
+        U_ref = daqp_solution(H, g, A, lo, hi)
+        np.testing.assert_allclose(res.U[:m], U_ref[:m], rtol=0, atol=1e-8)
+        kkt_check(H, g, A, lo, hi, res.U)
+        # every level and move bound, channel by channel
+        Um = res.U.reshape(ell, m)
+        assert np.all(np.abs(Um) <= u_max * (1 + 1e-12))
+        moves = np.diff(np.vstack([u_k, Um]), axis=0)
+        assert np.all(np.abs(moves) <= du_max * (1 + 1e-12) + 1e-12)
+
+
+GARBAGE = {
+    "nan_H": lambda n, rng: (np.full((n, n), np.nan), rng.standard_normal(n)),
+    "inf_H": lambda n, rng: (np.full((n, n), np.inf), rng.standard_normal(n)),
+    "nan_g": lambda n, rng: (np.eye(n), np.full(n, np.nan)),
+    "indefinite_H": lambda n, rng: (-np.eye(n) + 0.1 * np.ones((n, n)), rng.standard_normal(n)),
+    "mixed_sign_H": lambda n, rng: (np.diag(np.r_[np.ones(n // 2), -np.ones(n - n // 2)]),
+                                    rng.standard_normal(n)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(GARBAGE))
+def test_qp_garbage_input_gives_finite_feasible_first_move(kind):
+    ell = 10
+    rng = np.random.default_rng(306)
+    qp = MPCQP(ell, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+    for u_k in (np.array([8.0]), np.array([-3.0])):
+        H, g = GARBAGE[kind](ell, rng)
+        res = qp.solve_qp(H, g, u_k)
+        assert res.status in STATUSES
+        u1 = res.U[0]
+        assert np.isfinite(u1)
+        assert -10.0 <= u1 <= 10.0
+        assert u_k[0] - 5.0 <= u1 <= u_k[0] + 5.0
+
+
+@pytest.mark.parametrize("kind", sorted(GARBAGE))
+def test_qp_recovers_after_garbage_input(kind):
+    """One garbage QP must not poison the solver: the next well-posed QP is solved exactly."""
+    ell = 10
+    rng = np.random.default_rng(307)
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -10.0, 10.0, -5.0, 5.0)
+    M = rng.standard_normal((ell, ell))
+    H_ok = M.T @ M + np.eye(ell)
+    g_ok = 0.1 * rng.standard_normal(ell)
+    qp.solve_qp(*GARBAGE[kind](ell, rng), np.zeros(1))
+    for _ in range(2):
+        res = qp.solve_qp(H_ok, g_ok, np.zeros(1))
+        assert res.status == "exact", (res.status, res.osqp_status)
+        np.testing.assert_allclose(res.U, np.linalg.solve(H_ok, -g_ok), rtol=1e-9, atol=1e-12)
+
+
+def test_qp_first_move_respects_bounds_to_round_off_on_hard_qps():
+    """The first move satisfies (49)-(50) to round-off (mpc.py: 'exactly') on the paper-plant QPs
+    at large T_s, where cond(H) ~ 1e12-1e15 and the dense active-set path is used."""
+    rng = np.random.default_rng(308)
+    worst = 0.0
+    for ts in (1.0, 2.0, 5.0):
+        Gamma, T = paper_T(ts)
+        qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+        u_k = np.zeros(1)
+        for _ in range(12):
+            x1 = 2 * rng.standard_normal(4)
+            res = qp.solve(Gamma @ x1, T, u_k)
+            assert res.status in STATUSES
+            u1 = res.U[0]
+            assert np.isfinite(u1)
+            lo, hi = max(-10.0, u_k[0] - 5.0), min(10.0, u_k[0] + 5.0)
+            worst = max(worst, lo - u1, u1 - hi)
+            u_k = np.array([u1])
+    print(f"\nworst first-move bound violation on hard QPs: {worst:.3e}")
+    assert worst <= 1e-12
