@@ -154,6 +154,43 @@ def flush_publishers(*publishers, timeout_s: float = 5.0) -> None:
         pub.wait_for_all_acked(Duration(seconds=timeout_s))
 
 
+def publish_blocking(publisher, msg, timeout_s: float = 30.0) -> None:
+    """Publish with back-pressure: Fast DDS caps a KEEP_ALL writer's history (5000 samples) and
+    refuses new samples while a reliable reader (e.g. a busy recorder) has not acknowledged the
+    old ones; then we wait for it instead of losing data or failing. Raises after ``timeout_s``.
+    """
+    from rclpy._rclpy_pybind11 import RCLError
+    deadline = None
+    while True:
+        try:
+            publisher.publish(msg)
+            return
+        except RCLError:
+            now = time.monotonic()
+            deadline = deadline or now + timeout_s
+            if now > deadline:
+                raise
+            time.sleep(0.001)
+
+
+def drain(subscription, msg_type, handler) -> int:
+    """Take every message already queued on ``subscription`` and pass each to ``handler``.
+
+    Called from the subscription's callback: the executor dispatches one message per wait-set
+    round (~0.1 ms of Python per message), while the fine-grid topics bring N messages per
+    sample interval in one burst, so the rest of a burst is taken directly.
+    """
+    count = 0
+    handle = subscription.handle
+    while True:
+        with handle:
+            taken = handle.take_message(msg_type, False)
+        if taken is None:
+            return count
+        handler(taken[0])
+        count += 1
+
+
 def finite(value: float) -> bool:
     return math.isfinite(value)
 

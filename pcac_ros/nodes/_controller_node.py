@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import time
 
-from ._common import (DATA_QOS, STATS_QOS, FinishRun, Node, ParameterError,
+from ._common import (DATA_QOS, publish_blocking, STATS_QOS, FinishRun, Node, ParameterError,
                       declare_scenario_parameters, flush_publishers, percentiles_ms,
                       publish_stats, topics)
 
@@ -54,7 +54,7 @@ class ControllerNode(Node):
         u = self.controller.make_step(np.array([msg.data]))
         self.compute_seconds.append(time.perf_counter() - t0)
         self._msg.data = float(u[0])
-        self.pub_u.publish(self._msg)
+        publish_blocking(self.pub_u, self._msg)
 
     def stats(self) -> dict:
         out = {"event": "end", "steps": len(self.compute_seconds),

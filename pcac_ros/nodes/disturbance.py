@@ -1,8 +1,8 @@
 """``disturbance``: publishes the harmonic disturbance on the fine grid.
 
-On each ``/clock`` tick ``k T_s`` from the plant it publishes on ``/pcac/w`` the samples the plant
-needs to integrate interval k: ``w(i h)`` for ``i = 0..N`` at k = 0 and ``i = kN+1..(k+1)N``
-after, so every fine point is published exactly once, in order. The values come from
+On each ``/clock`` tick ``k T_s`` from the plant it publishes on ``/pcac/w`` the samples up to the
+end of interval k+1 (one interval ahead of the plant's need): ``w(i h)`` for ``i = 0..2N`` at
+k = 0 and ``i = (k+1)N+1..(k+2)N`` after, so every fine point is published exactly once, in order. The values come from
 :meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`, bit-identical to the
 in-process engine. The node ends when the plant announces the end of the run on ``/pcac/stats``.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import sys
 
-from ._common import (DATA_QOS, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
+from ._common import (DATA_QOS, publish_blocking, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
                       publish_stats, run_node, topics, flush_publishers)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -31,6 +31,8 @@ class DisturbanceNode(Node):
         plant = build_plant(p)                  # only for the fine grid: N and h
         self.N, self.h, self.Ts = plant.N, plant.h, plant.sample_interval
         self.next_index = 0                     # first fine index not yet published
+        from ..core.engine import step_count
+        self.last_index = step_count(p["duration"], self.Ts) * self.N
         self.pub_w = self.create_publisher(Float64, topics.W, DATA_QOS)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
         self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS)
@@ -41,14 +43,16 @@ class DisturbanceNode(Node):
     def on_clock(self, msg: Clock):
         t = msg.clock.sec + msg.clock.nanosec * 1e-9
         k = int(round(t / self.Ts))
-        last = (k + 1) * self.N                 # interval k needs indices up to (k+1) N
+        # interval k needs indices up to (k+1) N; one interval of look-ahead takes this node off
+        # the plant's critical path (w does not depend on the loop, so this changes no value)
+        last = min((k + 2) * self.N, self.last_index)
         if last < self.next_index:
             return
         values = self.disturbance.fine_samples(self.next_index, last + 1 - self.next_index, self.h)
         out = Float64()
         for v in values:
             out.data = float(v)
-            self.pub_w.publish(out)
+            publish_blocking(self.pub_w, out)
         self.next_index = last + 1
 
     def on_stats(self, msg: String):

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import time
 
-from ._common import (DATA_QOS, EXIT_ABORTED, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
+from ._common import (DATA_QOS, drain, publish_blocking, EXIT_ABORTED, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
                       finite, flush_publishers, percentiles_ms, publish_stats, run_node,
                       topics)
 
@@ -60,7 +60,7 @@ class PlantSim(Node):
         self.pub_yf = self.create_publisher(Float64, topics.Y_INTERSAMPLE, DATA_QOS)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
         self.create_subscription(Float64, topics.U, self.on_u, DATA_QOS)
-        self.create_subscription(Float64, topics.W, self.on_w, DATA_QOS)
+        self.sub_w = self.create_subscription(Float64, topics.W, self.on_w, DATA_QOS)
 
         self.x = np.zeros(self.plant.plant.n)
         self.u_applied = np.zeros(1)                 # u_k, held over interval k; u_0 = 0
@@ -135,6 +135,12 @@ class PlantSim(Node):
             self.try_advance()
 
     def on_w(self, msg: Float64):
+        self.store_w(msg)
+        drain(self.sub_w, Float64, self.store_w)
+        if self.lockstep:
+            self.try_advance()
+
+    def store_w(self, msg: Float64):
         v = msg.data
         if not finite(v):
             self.counts["nonfinite_w"] += 1
@@ -143,8 +149,6 @@ class PlantSim(Node):
         if self.w_count < self.w.size:
             self.w[self.w_count] = v
             self.w_count += 1
-        if self.lockstep:
-            self.try_advance()
 
     # --- lock-step -----------------------------------------------------------------------
     def try_advance(self):
@@ -154,13 +158,16 @@ class PlantSim(Node):
             have_w = self.w_count >= (k + 1) * self.N + 1
             if not (have_u and have_w):
                 return
-            self.integrate_interval()
+            y_fine = self.integrate_interval()
             self.last_progress = time.monotonic()
             if not self.open_loop:
                 self.u_applied[0] = self.u_received[k]
             if self.k >= self.K:
+                self.publish_fine(y_fine)
                 self.finish()
+            # y_{k+1} first, so the controller computes while the fine grid goes out
             self.publish_sample()
+            self.publish_fine(y_fine)
 
     def check_timeout(self):
         if not self.started or self.finished:
@@ -191,8 +198,9 @@ class PlantSim(Node):
             fill = self.w[self.w_count - 1] if self.w_count else 0.0
             self.w[self.w_count:need_w] = fill
             self.w_count = need_w
-        self.integrate_interval()
+        y_fine = self.integrate_interval()
         if self.k >= self.K:
+            self.publish_fine(y_fine)
             self.finish()
         if not self.open_loop:
             if len(self.u_received) >= self.k:
@@ -200,26 +208,27 @@ class PlantSim(Node):
             else:
                 self.counts["deadline_misses"] += 1
         self.publish_sample()
+        self.publish_fine(y_fine)
 
     # --- shared --------------------------------------------------------------------------
     def integrate_interval(self):
         k, N = self.k, self.N
         self.x, y_fine = self.plant.step(self.x, self.u_applied, self.w[k * N:(k + 1) * N + 1])
-        self.publish_fine(y_fine[:, 0])
         self.k = k + 1
         if self.K >= 10 and self.k % (self.K // 10) == 0:
             self.get_logger().info(f"progress {self.k}/{self.K}")
+        return y_fine[:, 0]
 
     def publish_sample(self):
         t = self.k * self.Ts
-        self.pub_clock.publish(Clock(clock=_stamp(t)))
-        self.pub_y.publish(Float64(data=float(self.plant.output(self.x)[0])))
+        publish_blocking(self.pub_clock, Clock(clock=_stamp(t)))
+        publish_blocking(self.pub_y, Float64(data=float(self.plant.output(self.x)[0])))
 
     def publish_fine(self, values):
         pub, msg = self.pub_yf, Float64()
         for v in values:
             msg.data = float(v)
-            pub.publish(msg)
+            publish_blocking(pub, msg)
 
     def stats(self) -> dict:
         wall = (time.monotonic() - self.start_wall) if self.start_wall else 0.0
