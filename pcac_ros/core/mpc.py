@@ -71,7 +71,7 @@ class MPCQP:
 
     def __init__(self, horizon: int, p: int, m: int, output_weight: float, move_weight: float,
                  u_min, u_max, du_min, du_max, osqp_settings: dict | None = None,
-                 max_refine_iterations: int = 30):
+                 max_refine_iterations: int = 5):
         self.ell, self.p, self.m = int(horizon), int(p), int(m)
         nU = self.ell * self.m
         self.nU = nU
