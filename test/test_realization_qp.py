@@ -419,3 +419,20 @@ def test_qp_first_move_respects_bounds_to_round_off_on_hard_qps():
             u_k = np.array([u1])
     print(f"\nworst first-move bound violation on hard QPs: {worst:.3e}")
     assert worst <= 1e-12
+
+
+def test_siso_fast_path_equals_general_prediction():
+    """lfilter-based free response / Markov parameters == Gamma x and T of (45)-(46)."""
+    from pcac_ros.core.realization import (block_observable_realization, prediction_matrices,
+                                           siso_free_response_and_markov, toeplitz_from_markov)
+    rng = np.random.default_rng(7)
+    n, ell = 20, 50
+    F = 0.2 * rng.normal(size=(n, 1, 1))
+    G = rng.normal(size=(n, 1, 1))
+    A, B, C = block_observable_realization(F, G)
+    x1 = rng.normal(size=n)
+    Gamma, T = prediction_matrices(A, B, C, ell)
+    free, h = siso_free_response_and_markov(F[:, 0, 0], G[:, 0, 0], x1, ell)
+    ref = Gamma @ x1
+    assert np.max(np.abs(free - ref)) <= 1e-12 * np.max(np.abs(ref))
+    assert np.max(np.abs(toeplitz_from_markov(h) - T)) <= 1e-12 * np.max(np.abs(T))

@@ -22,7 +22,8 @@ from collections import Counter
 import numpy as np
 
 from .mpc import MPCQP
-from .realization import block_observable_realization, prediction_matrices, state_estimate
+from .realization import (block_observable_realization, prediction_matrices,
+                          siso_free_response_and_markov, state_estimate, toeplitz_from_markov)
 from .rls import RecursiveLeastSquares, VariableRateForgetting
 
 
@@ -87,9 +88,14 @@ class PCAC:
         A, B, C = block_observable_realization(F, G)
         x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
         x1 = A @ x_hat + B @ self.u_now                                     # (37)
-        Gamma, T = prediction_matrices(A, B, C, self.horizon)               # (45)-(46)
+        if self.p == 1 and self.m == 1:
+            free, h = siso_free_response_and_markov(F[:, 0, 0], G[:, 0, 0], x1, self.horizon)
+            T = toeplitz_from_markov(h)                                     # (46)
+        else:
+            Gamma, T = prediction_matrices(A, B, C, self.horizon)           # (45)-(46)
+            free = Gamma @ x1
         t2 = time.perf_counter() if self.timing else 0.0
-        result = self.qp.solve(Gamma @ x1, T, self.u_now)                   # (47)-(50)
+        result = self.qp.solve(free, T, self.u_now)                         # (43), (47)-(50)
         self.last_result = result
         self.status_counts[result.status] += 1
         self.osqp_status_counts[result.osqp_status] += 1

@@ -92,3 +92,29 @@ def markov_parameters(A, B, C, count: int) -> np.ndarray:
         out.append(row @ B)
         row = row @ A
     return np.stack(out)
+
+
+def siso_free_response_and_markov(f: np.ndarray, g: np.ndarray, x1: np.ndarray, horizon: int):
+    """p = m = 1 fast path of (43)-(46): ``Gamma x_{1|k}`` and ``H_1 .. H_{ell-1}``.
+
+    The block observable canonical form (41) with p = m = 1 is the state of the transposed
+    direct-form-II filter ``G(z)/F(z)``, ``F(z) = 1 + f_1 z^-1 + .. + f_n z^-n``,
+    ``G(z) = g_1 z^-1 + .. + g_n z^-n``, which :func:`scipy.signal.lfilter` runs in C: the free
+    response from ``x_{1|k}`` and the impulse response are two filter calls instead of ``ell``
+    products with ``A_hat``. Equal to :func:`prediction_matrices` to round-off (tested).
+    """
+    from scipy.signal import lfilter
+    a = np.concatenate([[1.0], f])
+    b = np.concatenate([[0.0], g])
+    zeros = np.zeros(horizon)
+    free = lfilter(b, a, zeros, zi=x1)[0]                  # Gamma x_{1|k}
+    impulse = np.zeros(horizon)
+    impulse[0] = 1.0
+    h = lfilter(b, a, impulse)                              # [0, H_1, .., H_{ell-1}]
+    return free, h
+
+
+def toeplitz_from_markov(h: np.ndarray) -> np.ndarray:
+    """``T`` of (46) for p = m = 1 from ``h = [0, H_1, .., H_{ell-1}]``."""
+    ell = h.size
+    return h[_toeplitz_index(ell)]

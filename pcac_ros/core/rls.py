@@ -129,8 +129,8 @@ class RecursiveLeastSquares:
         """``(F, G)`` with ``F[i-1] = F_i`` (p x p) and ``G[i-1] = G_i`` (p x m)."""
         Th = self.coefficient_matrix(theta)
         n, p, m = self.n, self.p, self.m
-        F = np.stack([Th[:, i * p:(i + 1) * p] for i in range(n)])
-        G = np.stack([Th[:, n * p + i * m:n * p + (i + 1) * m] for i in range(n)])
+        F = Th[:, :n * p].reshape(p, n, p).transpose(1, 0, 2)
+        G = Th[:, n * p:].reshape(p, n, m).transpose(1, 0, 2)
         return F, G
 
     # --- update ---------------------------------------------------------------------------
