@@ -1,0 +1,95 @@
+"""`pcac-ros` command line: JSON output of `sim`, and bad input refused with a clear one-line
+error and exit code 2 before anything runs (never a traceback)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-m", "pcac_ros.cli"]
+
+
+def run(*args, cwd=ROOT):
+    return subprocess.run([*CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def test_sim_json_fields_and_values_match_engine():
+    from pcac_ros.core.engine import run_scenario
+    from pcac_ros.core.scenario import load_scenario_file
+    cfg = ROOT / "config" / "lqg_im_ts5.yaml"
+    r = run("sim", str(cfg), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("rms", "rms_sampled", "window", "steps", "controller", "wall_s"):
+        assert key in out
+    assert out["controller"] == "lqg_im" and out["steps"] == 80
+    assert out["window"] == [300.0, 400.0]
+    ref = run_scenario(load_scenario_file(cfg))
+    assert out["rms"] == ref.rms and out["rms_sampled"] == ref.rms_sampled
+
+
+def test_sim_json_pcac_reports_step_times_and_qp_status():
+    cfg = ROOT / "config" / "pcac_ts5.yaml"
+    r = run("sim", str(cfg), "--json", "--param", "duration=100.0", "--param", "score_window=50.0")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["steps"] == 20
+    assert out["step_ms_median"] > 0 and out["step_ms_p99"] >= out["step_ms_median"]
+    assert sum(out["qp_status"].values()) == 20
+    assert np.isfinite(out["rms"])
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--param", "no_such_param=1"], "no_such_param"),
+    (["--param", "sample_interval=-0.1"], "sample_interval"),
+    (["--param", "sample_interval=abc"], "sample_interval"),
+    (["--param", "model_order=0"], "model_order"),
+    (["--param", "model_order=2.5"], "model_order"),
+    (["--param", "tau_n=200"], "tau_n"),
+    (["--param", "u_max=0"], "u_max"),
+    (["--param", "internal_model=3"], "internal_model"),
+    (["--param", "controller=mpc"], "controller"),
+    (["--param", "novalue"], "NAME=VALUE"),
+])
+def test_bad_parameter_is_refused_with_its_name(args, needle):
+    r = run("sim", str(ROOT / "config" / "pcac_ts0.25.yaml"), *args)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert needle in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stdout == ""
+
+
+def test_out_of_range_message_names_value_and_range():
+    r = run("sim", str(ROOT / "config" / "pcac_ts0.25.yaml"), "--param", "sample_interval=-0.1")
+    assert "-0.1" in r.stderr and "> 0" in r.stderr
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("/**:\n  ros__parameters:\n    sample_interval: [0.1\n", "malformed YAML"),
+    ("just a string\n", "not a ROS 2 parameters file"),
+    ("/**:\n  ros__parameters:\n    bogus: 1.0\n", "bogus"),
+    ("/**:\n  ros__parameters:\n    sample_interval: fast\n", "sample_interval"),
+    ("pcac_controller:\n  ros__parameters:\n    internal_model: true\n", "internal_model"),
+    ("", "not a ROS 2 parameters file"),
+])
+def test_bad_scenario_file(tmp_path, content, needle):
+    f = tmp_path / "bad.yaml"
+    f.write_text(content)
+    r = run("sim", str(f))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and needle in r.stderr and str(f) in r.stderr
+
+
+def test_missing_scenario_file(tmp_path):
+    r = run("sim", str(tmp_path / "nope.yaml"))
+    assert r.returncode == 2 and "nope.yaml" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("sub", ["sim", "run", "score", "replay", "reproduce", "bench", "demo"])
+def test_help_is_available(sub):
+    r = run(sub, "--help")
+    assert r.returncode == 0 and "usage" in r.stdout
