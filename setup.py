@@ -7,9 +7,9 @@ Two ways this file gets installed:
   scripts to ``<prefix>/lib/pcac_ros/`` (the ``ros2 run`` layout) and the data files below register
   the package in ``<prefix>/share/ament_index``.
 * ``pip install -e .`` into the venv (``scripts/bootstrap.sh``): plain Python install for
-  ``import pcac_ros`` and ``.venv/bin/pcac-ros``. pip ignores setup.cfg's script dir, so a wheel
-  cannot produce the ``ros2 run`` layout; bootstrap sets ``PCAC_ROS_SKIP_AMENT_DATA=1`` so that the
-  venv is *not* registered as a (broken) ament prefix of pcac_ros. Any other install is unaffected.
+  ``import pcac_ros`` and ``.venv/bin/pcac-ros``. pip ignores setup.cfg's script dir and an
+  editable install skips data files, so the bootstrap sets ``PCAC_ROS_SKIP_AMENT_DATA=1`` here and
+  registers the venv as an ament prefix itself (``scripts/venv_ament_prefix.py``).
 """
 
 import os

@@ -53,7 +53,7 @@ stamp_key() {
     {
         echo "root=$ROOT"
         "$PY" -c 'import sys; print("python=" + sys.version.split()[0])' 2>/dev/null || echo "python=none"
-        sha256sum requirements.txt constraints.txt setup.py setup.cfg package.xml scripts/bootstrap.sh
+        sha256sum requirements.txt constraints.txt setup.py setup.cfg package.xml scripts/bootstrap.sh scripts/venv_ament_prefix.py
         ls -1 launch/*.launch.py config/*.yaml resource/* 2>/dev/null || true
     } | sha256sum | cut -d' ' -f1
 }
@@ -62,8 +62,10 @@ products_ok() {
     [[ -x "$PY" && -x "$VENV/bin/pcac-ros" ]] || return 1
     [[ -f "$ROOT/install/pcac_ros/share/ament_index/resource_index/packages/pcac_ros" ]] || return 1
     local n
+    [[ -f "$VENV/share/ament_index/resource_index/packages/pcac_ros" ]] || return 1
     for n in "${NODES[@]}"; do
         [[ -x "$ROOT/install/pcac_ros/lib/pcac_ros/$n" ]] || return 1
+        [[ -x "$VENV/lib/pcac_ros/$n" ]] || return 1
     done
 }
 
@@ -104,13 +106,15 @@ pip_install() {
 log "installing pinned requirements (requirements.txt, constraints.txt)"
 pip_install -r requirements.txt -c constraints.txt
 
-# Plain Python install for `import pcac_ros` and .venv/bin/pcac-ros; editable (PEP 660, so console
+# Python install for `import pcac_ros` and .venv/bin/pcac-ros; editable (PEP 660, so console
 # scripts land in .venv/bin; the legacy `setup.py develop` path would follow setup.cfg to
-# .venv/lib/pcac_ros) so that source edits are live. PCAC_ROS_SKIP_AMENT_DATA keeps the venv from
-# claiming to be an ament prefix of pcac_ros (its node scripts are in bin/, not lib/pcac_ros/):
-# that prefix is install/pcac_ros below.
+# .venv/lib/pcac_ros) so that source edits are live. An editable install skips data files, so
+# scripts/venv_ament_prefix.py then registers .venv as a complete ament prefix of pcac_ros
+# (index entry, share/pcac_ros, lib/pcac_ros/<node> launchers), as is install/pcac_ros below.
 log "installing pcac_ros (editable) into .venv"
 PCAC_ROS_SKIP_AMENT_DATA=1 pip_install --no-deps --no-build-isolation --use-pep517 -e "$ROOT"
+
+"$PY" "$ROOT/scripts/venv_ament_prefix.py" || die "registering .venv as an ament prefix failed"
 
 # The ros2 run layout: the same colcon build a ROS 2 workspace does. --symlink-install links the
 # python sources and data files, so only setup.py/setup.cfg/package.xml/file-list changes need a
@@ -138,4 +142,4 @@ mkdir -p "$ROOT/log"
 products_ok || die "products missing after install"
 
 stamp_key >"$STAMP"
-log "ready in $((SECONDS - START)) s: .venv (CLI .venv/bin/pcac-ros), ament prefix install/pcac_ros"
+log "ready in $((SECONDS - START)) s: .venv (CLI .venv/bin/pcac-ros; an ament prefix of pcac_ros), ament prefix install/pcac_ros"
