@@ -15,9 +15,12 @@ the disturbance and the controller have subscribed, so nothing published is lost
 announces the end of the run on ``/pcac/stats``; the other nodes publish their statistics and
 exit; the recorder is then stopped with SIGINT, which finalizes the MCAP file.
 
-Exit codes: 0 done; 1 a node failed or the run aborted (the failing node and its message are
-printed, the other nodes are stopped, the bag written so far is kept); 2 bad scenario;
-130 Ctrl-C (all nodes stopped, bag finalized).
+Exit codes: 0 done; 1 a node failed to start, died or aborted the run (the node is named with
+its own message -- for a controller or disturbance that dies in lock-step, the plant's
+``input_timeout`` message follows -- the other nodes are stopped, the bag written so far is
+finalized); 2 bad scenario (caught before any node starts); 130 SIGINT/Ctrl-C, 143 SIGTERM (all
+nodes stopped, bag finalized). The nodes get SIGTERM should the launcher itself die
+(``PR_SET_PDEATHSIG``). See docs/graph.md.
 """
 from __future__ import annotations
 
@@ -36,6 +39,8 @@ from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, 
 from .core.scenario import controller_label, dump_scenario_yaml
 
 NODE_STOP_TIMEOUT_S = 10.0
+#: exit code of `pcac-ros run` when it was stopped by SIGTERM (SIGINT/Ctrl-C: 130)
+EXIT_TERMINATED = 143
 
 
 def nodes_for(params: dict) -> list[str]:
@@ -51,6 +56,29 @@ def default_bag_path(config: str, mode: str) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
     root = Path.cwd() / "bags"
     return root / f"{Path(config).stem}_{mode}_{stamp}.mcap"
+
+
+def describe_exit(code) -> str:
+    """``exit 3`` / ``killed by SIGKILL``."""
+    if code is None:
+        return "running"
+    if isinstance(code, int) and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit {code}"
+
+
+def _die_with_parent():
+    """preexec_fn of the nodes: SIGTERM them if the launcher dies (even by SIGKILL)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except Exception:  # noqa: BLE001 - best effort (non-Linux)
+        pass
 
 
 class Graph:
@@ -73,31 +101,38 @@ class Graph:
     def start(self, node: str, params_file: Path):
         log = self.log_dir / f"{node}.log"
         self.logs[node] = log
-        fh = open(log, "wb")
-        self.procs[node] = subprocess.Popen(self.command(node, params_file), env=self.env,
-                                            stdout=fh, stderr=subprocess.STDOUT,
-                                            stdin=subprocess.DEVNULL, start_new_session=True)
-        fh.close()
+        with open(log, "wb") as fh:
+            self.procs[node] = subprocess.Popen(
+                self.command(node, params_file), env=self.env, stdout=fh,
+                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                preexec_fn=_die_with_parent)
 
-    def log_tail(self, node: str, lines: int = 8) -> str:
+    def log_text(self, node: str) -> str:
         try:
-            text = self.logs[node].read_text(errors="replace").strip().splitlines()
-        except OSError:
+            return self.logs[node].read_text(errors="replace")
+        except (OSError, KeyError):
             return ""
-        errors = [ln for ln in text if "error" in ln.lower()]
-        return "\n".join((errors or text)[-lines:])
+
+    def error_message(self, node: str, lines: int = 3) -> str:
+        """The node's own error message: its last error lines (else its last lines)."""
+        text = [ln.strip() for ln in self.log_text(node).strip().splitlines() if ln.strip()]
+        errors = [ln for ln in text if "error" in ln.lower() and not ln.startswith("File ")]
+        picked = (errors or text)[-lines:]
+        return " | ".join(picked) if picked else "(no output)"
 
     def alive(self) -> dict[str, subprocess.Popen]:
         return {n: p for n, p in self.procs.items() if p.poll() is None}
 
     def stop(self, nodes=None, sig=signal.SIGINT, timeout=NODE_STOP_TIMEOUT_S):
+        """Signal the nodes (SIGINT, plus SIGCONT for a stopped one), wait, SIGKILL leftovers."""
         targets = {n: p for n, p in self.procs.items() if (nodes is None or n in nodes)}
         for p in targets.values():
             if p.poll() is None:
-                try:
-                    p.send_signal(sig)
-                except ProcessLookupError:
-                    pass
+                for s in (sig, signal.SIGCONT):
+                    try:
+                        p.send_signal(s)
+                    except ProcessLookupError:
+                        pass
         deadline = time.monotonic() + timeout
         for n, p in targets.items():
             try:
@@ -106,10 +141,22 @@ class Graph:
                 p.kill()
                 p.wait()
 
+    def run_started(self) -> bool:
+        return "graph connected" in self.log_text("plant_sim")
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _on_sigterm(_signum, _frame):
+    raise _Terminated()
+
 
 def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool = True,
               wall_limit_s: float | None = None) -> dict:
     """Run one scenario as a ROS 2 graph and return the scored result (raises CliError)."""
+    from .bag import BagError, read_bag
     from .scoring import score_bag
     mode = params["clock_mode"]
     bag = Path(bag) if bag else default_bag_path(config, mode)
@@ -124,70 +171,115 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     env = ros_env.ros_environ()
     graph = Graph(resolved, bag, log_dir, env)
     t0 = time.monotonic()
-    interrupted = False
-    failure = None
+    interrupted = None
+    failure = None          # (node, text)
     bar = None
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        for node in nodes_for(params):
-            graph.start(node, params_file)
-        if progress and sys.stderr.isatty():
-            from tqdm import tqdm
-            steps = int(params["duration"] / params["sample_interval"] + 1e-9)
-            bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
-                       file=sys.stderr, leave=False)
-        while True:
-            plant = graph.procs["plant_sim"]
-            for name, p in graph.procs.items():
-                code = p.poll()
-                if code not in (None, 0) and name != "plant_sim":
-                    failure = (name, code)
-                    break
-            if failure:
-                break
-            if plant.poll() is not None:
-                if plant.returncode != 0:
-                    failure = ("plant_sim", plant.returncode)
-                break
+        try:
+            for node in nodes_for(params):
+                graph.start(node, params_file)
+            if progress and sys.stderr.isatty():
+                from tqdm import tqdm
+                steps = int(params["duration"] / params["sample_interval"] + 1e-9)
+                bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
+                           file=sys.stderr, leave=False)
+            failure = _supervise(graph, params, bar, t0, wall_limit_s)
+            if not failure:
+                # plant finished: the controller and disturbance end by themselves after its
+                # end-of-run message; give them a moment, then stop the recorder (finalizes)
+                others = [n for n in graph.procs if n not in ("recorder", "plant_sim")]
+                deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
+                while any(graph.procs[n].poll() is None for n in others) and \
+                        time.monotonic() < deadline:
+                    time.sleep(0.05)
+                graph.stop(others)
+                graph.stop(["recorder"])
+        except KeyboardInterrupt:
+            interrupted = ("interrupted (SIGINT)", EXIT_INTERRUPTED)
+        except _Terminated:
+            interrupted = ("terminated (SIGTERM)", EXIT_TERMINATED)
+        finally:
             if bar is not None:
-                bar.n = _progress_from_log(graph.logs["plant_sim"], bar.n)
-                bar.refresh()
-            if wall_limit_s and time.monotonic() - t0 > wall_limit_s:
-                failure = ("plant_sim", "wall-clock limit")
-                break
-            time.sleep(0.05)
-        if not failure:
-            # plant finished: the controller and disturbance end by themselves after its
-            # end-of-run message; give them a moment, then stop the recorder (finalizes the bag)
-            others = [n for n in graph.procs if n not in ("recorder", "plant_sim")]
-            deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
-            while any(graph.procs[n].poll() is None for n in others) and \
-                    time.monotonic() < deadline:
-                time.sleep(0.05)
-            graph.stop(others)
-            graph.stop(["recorder"])
-    except KeyboardInterrupt:
-        interrupted = True
+                bar.close()
+            if interrupted or failure:
+                # a second Ctrl-C while stopping must not leave nodes behind
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                graph.stop([n for n in graph.procs if n != "recorder"])
+                graph.stop(["recorder"])
+                signal.signal(signal.SIGINT, signal.default_int_handler)
     finally:
-        if bar is not None:
-            bar.close()
-        if interrupted or failure:
-            graph.stop([n for n in graph.procs if n != "recorder"])
-            graph.stop(["recorder"])
+        signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - t0
     if interrupted:
-        print(f"pcac-ros run: interrupted; all nodes stopped, bag finalized: {bag}",
-              file=sys.stderr)
-        raise CliError("interrupted", EXIT_INTERRUPTED)
+        text, code = interrupted
+        print(f"pcac-ros run: {text}; all nodes stopped, bag finalized: {bag}", file=sys.stderr)
+        raise CliError(text, code)
     if failure:
-        name, code = failure
-        raise CliError(f"node {name} failed (exit {code}): {graph.log_tail(name)}\n"
-                       f"other nodes stopped; bag so far: {bag}; logs: {log_dir}", EXIT_FAILURE)
+        name, text = failure
+        raise CliError(f"{text}\nother nodes stopped; bag so far: {bag}; logs: {log_dir}",
+                       EXIT_FAILURE)
     rec = graph.procs["recorder"].returncode
     if rec not in (0, None):
-        raise CliError(f"recorder exited with {rec}: {graph.log_tail('recorder')}")
-    result = score_bag(bag)
-    result.update({"wall_s": wall, "logs": str(log_dir), "scenario": config})
+        raise CliError(f"recorder {describe_exit(rec)}: {graph.error_message('recorder')}")
+    bad = {n: p.returncode for n, p in graph.procs.items() if p.returncode not in (0, None)}
+    try:
+        data = read_bag(bag, warn=False)
+        result = score_bag(bag, bag=data)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    stats = data.stats if isinstance(data.stats, dict) else {}
+    plant = stats.get("plant_sim", {}) if isinstance(stats.get("plant_sim"), dict) else {}
+    for key in ("late_ticks", "loop_ms"):
+        if key in plant:
+            result[key] = plant[key]
+    for name in ("pcac_controller", "lqg_controller"):
+        c = stats.get(name)
+        if isinstance(c, dict) and "nonfinite_y" in c:
+            result["nonfinite_y"] = c["nonfinite_y"]
+    result.update({"wall_s": wall, "logs": str(log_dir), "scenario": config,
+                   "stats": stats})
+    if bad:
+        text = "; ".join(f"{n} {describe_exit(c)}" for n, c in bad.items())
+        result["warning"] = f"{result['warning']}; {text}" if "warning" in result else text
     return result
+
+
+def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
+    """Poll the nodes until the plant has finished; return None or (node, failure text)."""
+    plant = graph.procs["plant_sim"]
+    while True:
+        for name, p in graph.procs.items():
+            code = p.poll()
+            if code in (None, 0) or name == "plant_sim":
+                continue
+            started = graph.run_started()
+            what = "died" if started else "failed to start"
+            text = f"node {name} {what} ({describe_exit(code)}): {graph.error_message(name)}"
+            if name != "recorder" and started and params["clock_mode"] == "lockstep" \
+                    and plant.poll() is None:
+                # the plant waits for this node's messages: let it say what it waited for
+                try:
+                    plant.wait(params["input_timeout"] + 5.0)
+                except subprocess.TimeoutExpired:
+                    pass
+            if plant.poll() not in (None, 0):
+                text += (f"\nplant_sim {describe_exit(plant.returncode)}: "
+                         f"{graph.error_message('plant_sim', 1)}")
+            return name, text
+        code = plant.poll()
+        if code is not None:
+            if code != 0:
+                what = "aborted the run" if graph.run_started() else "failed to start"
+                return "plant_sim", (f"node plant_sim {what} ({describe_exit(code)}): "
+                                     f"{graph.error_message('plant_sim')}")
+            return None
+        if bar is not None:
+            bar.n = _progress_from_log(graph.logs["plant_sim"], bar.n)
+            bar.refresh()
+        if wall_limit_s and time.monotonic() - t0 > wall_limit_s:
+            return "plant_sim", f"wall-clock limit of {wall_limit_s:g} s reached"
+        time.sleep(0.05)
 
 
 def _progress_from_log(log: Path, current: int) -> int:
@@ -208,6 +300,9 @@ def _progress_from_log(log: Path, current: int) -> int:
 
 RESULT_KEYS = ("controller", "clock_mode", "sample_interval", "steps", "rms", "rms_sampled",
                "wall_s", "bag")
+STATS_KEYS = ("steps_per_s", "deadline_misses", "w_misses", "late_ticks", "nonfinite_u",
+              "nonfinite_w", "nonfinite_y", "jitter_ms", "loop_ms", "compute_ms", "qp_status",
+              "warning")
 
 
 def public(result: dict) -> dict:
@@ -222,8 +317,7 @@ def cmd_run(args) -> int:
     if args.json:
         print(json.dumps(public(result)))
     else:
-        for k in RESULT_KEYS + ("deadline_misses", "jitter_ms", "compute_ms", "qp_status",
-                                "warning"):
+        for k in RESULT_KEYS + STATS_KEYS:
             if k in result:
                 print(f"{k:16s} {_fmt(result[k])}")
     return EXIT_OK

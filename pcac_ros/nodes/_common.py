@@ -1,15 +1,24 @@
 """Plumbing shared by the pcac_ros nodes: environment, parameters from the scenario schema,
-QoS, statistics, and a ``main()`` that turns bad parameters into a clear error and exit code 2.
+QoS, statistics, stop signals, a raw wait-set loop, and a ``main()`` that turns bad parameters
+into a one-line error and exit code 2.
 
 The nodes hold no numerics: they declare the parameters of
 :data:`pcac_ros.core.scenario.PARAMETERS`, validate them with the same function the CLI uses,
 and build the same core objects as :func:`pcac_ros.core.engine.run_scenario`.
+
+Why no executor in the data path: a ``SingleThreadedExecutor`` wake-up costs 0.3-0.7 ms of
+Python (it rebuilds its wait set from every entity of the node and runs a task per callback),
+which capped the lock-step graph at ~300 samples/s. Each node instead waits on an rcl wait set
+that holds only the subscriptions it needs at that moment (:class:`Inbox`) and takes messages
+directly; the executor is spun without blocking a few times per second so that the parameter
+services keep answering.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-import os
+import signal
 import sys
 import time
 
@@ -21,19 +30,23 @@ import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,  # noqa: E402
                                 ParameterDescriptor, ParameterType)
-from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from .. import topics  # noqa: E402
 from ..core import scenario  # noqa: E402
 
+EXIT_OK = 0
+EXIT_FAILURE = 1
 EXIT_BAD_PARAMETER = 2
 EXIT_ABORTED = 3
 
-#: Lock-step exchanges must lose nothing: reliable, keep everything until delivered.
+#: Lock-step exchanges must lose nothing: reliable, keep everything until delivered. Fast DDS
+#: caps a KEEP_ALL history at 5000 samples per writer/reader (resource limits); a writer whose
+#: history is full of unacknowledged samples refuses new ones (see :func:`publish_blocking`).
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 #: Statistics are published once, at the end; transient-local so a late recorder still gets them.
@@ -41,18 +54,51 @@ STATS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+#: longest a loop blocks before it looks at the stop flag again [s]
+POLL_S = 0.1
+#: how often the executor is spun (parameter services) [s]
+SERVICE_PERIOD_S = 0.25
+
 _ROS_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
               bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
 
 
 class FinishRun(Exception):
-    """Raised inside a callback to stop spinning; the node's ``exit_code`` is the exit code."""
+    """Raised inside a node's loop to end it; the node's ``exit_code`` is the exit code."""
 
 
 class ParameterError(Exception):
     """Raised by a node's constructor for a bad parameter; main() prints it and exits 2."""
 
 
+class StopRequested(Exception):
+    """SIGINT/SIGTERM/SIGHUP arrived (see :func:`stop_requested`)."""
+
+
+# --- stop signals ------------------------------------------------------------------------------
+_STOP = {"signum": None}
+
+
+def _on_signal(signum, _frame):
+    # never raise here: the loops look at the flag between waits (at most POLL_S apart)
+    _STOP["signum"] = signum
+
+
+def install_stop_handlers() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_signal)
+
+
+def stop_requested() -> bool:
+    return _STOP["signum"] is not None
+
+
+def stop_signal_name() -> str:
+    s = _STOP["signum"]
+    return signal.Signals(s).name if s is not None else ""
+
+
+# --- parameters ---------------------------------------------------------------------------------
 def _range_from_text(spec: scenario.Param):
     """Numeric ranges for descriptors where the schema's range is a simple bound."""
     text = spec.valid
@@ -122,9 +168,11 @@ def _declare(node: Node, spec: scenario.Param, default, descriptor):
             spec.name, rclpy.parameter.Parameter.Type.DOUBLE, float(override.value))
     try:
         value = node.declare_parameter(spec.name, default, descriptor).value
-    except InvalidParameterTypeException as exc:
-        raise ParameterError(f"parameter '{spec.name}' has the wrong type: {exc}; expected "
-                             f"{spec.type.__name__} ({spec.valid})") from None
+    except InvalidParameterTypeException:
+        given = override.value if override is not None else None
+        raise ParameterError(
+            f"parameter '{spec.name}' = {given!r} has the wrong type "
+            f"{type(given).__name__}: expected {spec.type.__name__} ({spec.valid})") from None
     except ParameterException as exc:
         raise ParameterError(f"parameter '{spec.name}': {exc} (valid: {spec.valid})") from None
     try:
@@ -133,6 +181,7 @@ def _declare(node: Node, spec: scenario.Param, default, descriptor):
         raise ParameterError(str(exc)) from None
 
 
+# --- statistics ---------------------------------------------------------------------------------
 def percentiles_ms(seconds) -> dict:
     a = np.asarray(seconds, dtype=float) * 1e3
     if a.size == 0:
@@ -147,17 +196,37 @@ def publish_stats(node: Node, publisher, stats: dict) -> None:
     publisher.publish(String(data=json.dumps(stats)))
 
 
-def flush_publishers(*publishers, timeout_s: float = 5.0) -> None:
-    """Wait, bounded, until every subscriber acknowledged what was published (reliable QoS)."""
+def flush_publishers(*publishers, timeout_s: float = 3.0) -> bool:
+    """Wait, bounded by ``timeout_s`` in all, until every subscriber acknowledged what was
+    published (reliable QoS). A reader that died keeps counting as matched until its
+    participant's lease expires, so the bound matters. True if everything was acknowledged."""
     from rclpy.duration import Duration
+    end = time.monotonic() + timeout_s
+    ok = True
     for pub in publishers:
-        pub.wait_for_all_acked(Duration(seconds=timeout_s))
+        left = max(0.0, end - time.monotonic())
+        ok = bool(pub.wait_for_all_acked(Duration(seconds=left))) and ok
+    return ok
 
 
+def plant_end_event(msg: String):
+    """The plant's end-of-run announcement on ``/pcac/stats`` ('end'/'abort'/'stopped'), or None."""
+    try:
+        info = json.loads(msg.data)
+    except ValueError:
+        return None
+    if isinstance(info, dict) and info.get("node") == "plant_sim" and \
+            info.get("event") in ("end", "abort", "stopped"):
+        return info["event"]
+    return None
+
+
+# --- publishing ---------------------------------------------------------------------------------
 def publish_blocking(publisher, msg, timeout_s: float = 30.0) -> None:
     """Publish with back-pressure: Fast DDS caps a KEEP_ALL writer's history (5000 samples) and
     refuses new samples while a reliable reader (e.g. a busy recorder) has not acknowledged the
-    old ones; then we wait for it instead of losing data or failing. Raises after ``timeout_s``.
+    old ones; then we wait for it instead of losing data or failing. Raises after ``timeout_s``
+    (the RCLError) or when a stop signal arrives (:class:`StopRequested`).
     """
     from rclpy._rclpy_pybind11 import RCLError
     deadline = None
@@ -170,74 +239,231 @@ def publish_blocking(publisher, msg, timeout_s: float = 30.0) -> None:
             deadline = deadline or now + timeout_s
             if now > deadline:
                 raise
+            if stop_requested():
+                raise StopRequested() from None
             time.sleep(0.001)
 
 
-def drain(subscription, msg_type, handler) -> int:
-    """Take every message already queued on ``subscription`` and pass each to ``handler``.
+class FastPublisher:
+    """A publisher of one message type with the per-message Python overhead cut down.
 
-    Called from the subscription's callback: the executor dispatches one message per wait-set
-    round (~0.1 ms of Python per message), while the fine-grid topics bring N messages per
-    sample interval in one burst, so the rest of a burst is taken directly.
+    Calls the rcl publisher handle directly (the handle is held "in use" for the node's lifetime
+    instead of being entered per message) and falls back to :func:`publish_blocking` when the
+    middleware refuses a sample (full KEEP_ALL history).
     """
-    count = 0
-    handle = subscription.handle
-    while True:
-        with handle:
-            taken = handle.take_message(msg_type, False)
-        if taken is None:
-            return count
-        handler(taken[0])
-        count += 1
+
+    def __init__(self, publisher, stack: contextlib.ExitStack):
+        from rclpy._rclpy_pybind11 import RCLError
+        self.publisher = publisher
+        self._handle = publisher.handle
+        stack.enter_context(self._handle)          # held "in use" until the node closes
+        self._error = RCLError
+        self.msg = publisher.msg_type()
+
+    def publish(self, msg) -> None:
+        try:
+            self._handle.publish(msg)
+        except self._error:
+            publish_blocking(self.publisher, msg)
+
+    def publish_values(self, values) -> None:
+        """Publish ``msg.data = v`` for every v (Python floats), in order."""
+        msg, publish = self.msg, self._handle.publish
+        it = iter(values)
+        for v in it:
+            msg.data = v
+            try:
+                publish(msg)
+            except self._error:
+                publish_blocking(self.publisher, msg)
+
+    def matched(self) -> int:
+        return self._handle.get_subscription_count()
 
 
-def finite(value: float) -> bool:
-    return math.isfinite(value)
+# --- start handshake ----------------------------------------------------------------------------
+#: Readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded).
+READY_TOPIC = "/pcac/ready"
+#: transient-local: the plant gets every node's latest announcement whenever it matches
+READY_QOS = STATS_QOS
 
 
-def make_executor():
-    """A SingleThreadedExecutor. (rclpy.experimental.EventsExecutor of the kilted wheels spins at
-    full CPU without dispatching timers here and ignores SIGTERM, so it is not used.)"""
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+class ReadyAnnouncer:
+    """Tells the plant how far this node's DDS endpoints are matched, before the run starts.
+
+    DDS matches a writer and a reader separately on each side; a message published before the
+    *reader's* side has matched the writer is lost for a volatile reader, and a publisher cannot
+    see that. So every node announces, on ``/pcac/ready``, ``{"node", "role", "matched":
+    {"pub:<topic>": n, "sub:<topic>": n}}`` (its writers' matched subscriptions and its readers'
+    matched publishers) whenever the counts change, and the plant starts the run only when
+    every side of every connection is matched (docs/graph.md, "Start").
+    """
+
+    def __init__(self, node: Node, role: str, publishers=(), subscriptions=()):
+        self.node, self.role = node, role
+        self.pub = node.create_publisher(String, READY_TOPIC, READY_QOS)
+        self.counters = {}
+        for pub in publishers:
+            self.counters[f"pub:{pub.topic_name}"] = pub.get_subscription_count
+        for sub in subscriptions:
+            self.counters[f"sub:{sub.topic_name}"] = sub.get_publisher_count
+        self.last = None
+
+    def poll(self) -> None:
+        counts = {k: int(f()) for k, f in self.counters.items()}
+        if counts != self.last:
+            self.last = counts
+            self.pub.publish(String(data=json.dumps(
+                {"node": self.node.get_name(), "role": self.role, "matched": counts})))
+
+
+# --- waiting ------------------------------------------------------------------------------------
+class Inbox:
+    """An rcl wait set over some of a node's subscriptions; messages go to their handlers.
+
+    ``wait(timeout, only=...)`` blocks until one of the chosen subscriptions has data (or the
+    timeout), then takes *everything* waiting on *all* subscriptions, in subscription order.
+    Messages of a subscription keep their order. Waiting only on the subscription whose message
+    the node needs next (e.g. the plant on ``u``) means the others (e.g. the disturbance stream)
+    never wake the process; they are taken with the next message.
+    """
+
+    def __init__(self, node: Node, entries, stack: contextlib.ExitStack):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        stack.enter_context(node.context.handle)
+        self.entries = []
+        for sub, handler in entries:
+            handle = sub.handle
+            stack.enter_context(handle)
+            self.entries.append((handle, sub.msg_type, handler))
+        self.ws = _rclpy.WaitSet(len(self.entries), 0, 0, 0, 0, 0, node.context.handle)
+        stack.enter_context(self.ws)
+
+    def take_all(self) -> int:
+        n = 0
+        for handle, msg_type, handler in self.entries:
+            take = handle.take_message
+            while True:
+                r = take(msg_type, False)
+                if r is None:
+                    break
+                handler(r[0], r[1])
+                n += 1
+        return n
+
+    def wait(self, timeout_s: float, only=None) -> int:
+        """Take what is there; if nothing, block up to ``timeout_s`` on the subscriptions with
+        indexes ``only`` (default all) and take again. Returns the number of messages taken."""
+        n = self.take_all()
+        if n:
+            return n
+        ws = self.ws
+        ws.clear_entities()
+        for i, (handle, _t, _h) in enumerate(self.entries):
+            if only is None or i in only:
+                ws.add_subscription(handle)
+        ws.wait(max(0, int(timeout_s * 1e9)))
+        return self.take_all()
+
+
+class LoopNode(Node):
+    """Base of the pcac_ros nodes: a ``run()`` loop instead of executor callbacks.
+
+    Subclasses create their subscriptions with :meth:`subscribe` (handler gets ``(msg, info)``;
+    the same handler also serves the rare message the executor dispatches while it runs the
+    services) and publishers with :meth:`fast_publisher`, then call :meth:`open_inbox`.
+    """
+
+    node_name = "node"
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        self.exit_code = EXIT_OK
+        self._stack = contextlib.ExitStack()
+        self._subs = []
+        self.inbox = None
+        self._exec = None
+        self._last_service = 0.0
+        self._resolved: dict = {}
+
+    def subscribe(self, msg_type, topic, handler, qos=DATA_QOS):
+        sub = self.create_subscription(msg_type, topic, lambda m: handler(m, None), qos)
+        self._subs.append((sub, handler))
+        self._resolved[topic] = sub.topic_name
+        return len(self._subs) - 1
+
+    def subscription(self, index: int):
+        return self._subs[index][0]
+
+    def fast_publisher(self, msg_type, topic, qos=DATA_QOS) -> FastPublisher:
+        pub = self.create_publisher(msg_type, topic, qos)
+        self._resolved[topic] = pub.topic_name
+        return FastPublisher(pub, self._stack)
+
+    def resolved(self, topic: str) -> str:
+        """The remapped, expanded name of one of this node's topics (default name in)."""
+        return self._resolved.get(topic, topic)
+
+    def open_inbox(self):
+        from rclpy.executors import SingleThreadedExecutor
+        self.inbox = Inbox(self, self._subs, self._stack)
+        self._exec = SingleThreadedExecutor(context=self.context)
+        self._exec.add_node(self)
+
+    def service(self, force: bool = False) -> None:
+        """Spin the executor without blocking (parameter services), at most every
+        SERVICE_PERIOD_S; raise StopRequested after a stop signal."""
+        if stop_requested():
+            raise StopRequested()
+        now = time.monotonic()
+        if force or now - self._last_service >= SERVICE_PERIOD_S:
+            self._last_service = now
+            self._exec.spin_once(timeout_sec=0)
+
+    def run(self) -> int:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self._stack.close()
+        if self._exec is not None:
+            self._exec.shutdown(timeout_sec=0)
 
 
 def run_node(factory, args=None) -> int:
-    """``rclpy.init``, build the node, spin, shut down; exit codes say what happened.
+    """``rclpy.init``, build the node, run its loop, shut down; exit codes say what happened.
 
-    0: finished or stopped by Ctrl-C/SIGTERM; 2: bad parameter; 3: the node aborted the run.
+    0: finished, or stopped by SIGINT/SIGTERM/SIGHUP (after publishing its statistics);
+    2: bad parameter (one line on stderr naming parameter, value and valid range);
+    3: the node aborted the run (its message says why).
     """
-    # rclpy's default signal handlers turn SIGINT and SIGTERM into a context shutdown, which
-    # ends spin() with ExternalShutdownException: one clean path for Ctrl-C and the launcher
-    rclpy.init(args=args)
+    # rclpy's own handlers would shut the context down at once (no final statistics could be
+    # published); a flag that the loops look at instead
+    install_stop_handlers()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    code = 0
+    code = EXIT_OK
+    name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
     try:
         node = factory()
-        executor = make_executor()
-        executor.add_node(node)
-        executor.spin()
-        code = getattr(node, "exit_code", 0)
+        code = node.run()
     except ParameterError as exc:
-        name = node.get_name() if node is not None else factory.__name__
-        print(f"[{getattr(factory, 'node_name', name)}] error: {exc}", file=sys.stderr, flush=True)
+        print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)
         code = EXIT_BAD_PARAMETER
     except FinishRun:
         code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = getattr(node, "exit_code", 0) if node is not None else 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
+    except (KeyboardInterrupt, StopRequested):
+        code = node.exit_code if node is not None else EXIT_OK
+    except Exception as exc:  # noqa: BLE001 - a bug or a middleware failure: say so, exit 1
+        import traceback
+        traceback.print_exc()
+        print(f"[{name}] error: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        code = EXIT_FAILURE
     finally:
         if node is not None:
             try:
-                node.on_shutdown()
+                node.close()
             except Exception as exc:  # noqa: BLE001 - report, never hide the exit code
-                print(f"[{node.get_name()}] shutdown error: {exc}", file=sys.stderr)
+                print(f"[{name}] shutdown error: {exc}", file=sys.stderr)
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
     return code
-
-
-

@@ -1,40 +1,46 @@
 """Base of the controller nodes: ``y_k`` in on ``/pcac/y``, ``u_{k+1}`` out on ``/pcac/u``.
 
 One answer per sample, computed by the core controller's ``make_step`` (the same object the
-in-process engine uses). Compute time per step is measured; at the end of the run (announced by
-the plant on ``/pcac/stats``) the node publishes its statistics and exits.
+in-process engine uses), in the order the samples arrive. A non-finite ``y_k`` is passed on to
+the core, which never lets it reach RLS or the QP (it substitutes its own prediction); the node
+counts it (``nonfinite_y``). Compute time per step is measured (``compute_ms``). At the end of the
+run (announced by the plant on ``/pcac/stats``) the node publishes its statistics and exits 0;
+SIGINT/SIGTERM do the same.
 """
 from __future__ import annotations
 
-import json
+import math
 import time
 
-from ._common import (DATA_QOS, publish_blocking, STATS_QOS, FinishRun, Node, ParameterError,
-                      declare_scenario_parameters, flush_publishers, percentiles_ms,
-                      publish_stats, topics)
+from ._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
+                      StopRequested, declare_scenario_parameters, flush_publishers,
+                      percentiles_ms, plant_end_event, publish_stats, topics)
 
 import numpy as np  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
 
-class ControllerNode(Node):
+class ControllerNode(LoopNode):
     node_name = "controller"
     controller_kind = ""
 
     def __init__(self):
-        super().__init__(self.node_name)
-        self.exit_code = 0
+        super().__init__()
         p = declare_scenario_parameters(self, self.node_name)
         p["controller"] = self.controller_kind
         self.params = p
         self.controller = self.build(p)
         self.compute_seconds: list[float] = []
         self.nonfinite_y = 0
-        self.pub_u = self.create_publisher(Float64, topics.U, DATA_QOS)
+        self.pending: list[float] = []
+        self.end_event = None
+        self.pub_u = self.fast_publisher(Float64, topics.U)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        self.create_subscription(Float64, topics.Y, self.on_y, DATA_QOS)
-        self.create_subscription(String, topics.STATS, self.on_stats, STATS_QOS)
-        self._msg = Float64()
+        self.SUB_Y = self.subscribe(Float64, topics.Y, self.on_y)
+        self.subscribe(String, topics.STATS, self.on_stats, STATS_QOS)
+        self.open_inbox()
+        self.announcer = ReadyAnnouncer(self, "controller", [self.pub_u.publisher],
+                                        [self.subscription(self.SUB_Y)])
 
     def build(self, params):
         from ..core.engine import build_controller
@@ -44,17 +50,55 @@ class ControllerNode(Node):
         except LQGDesignError as exc:
             raise ParameterError(f"LQG design failed: {exc}") from None
 
-    def on_y(self, msg: Float64):
-        if not np.isfinite(msg.data):
+    def on_y(self, msg: Float64, _info):
+        self.pending.append(msg.data)
+
+    def on_stats(self, msg: String, _info):
+        event = plant_end_event(msg)
+        if event is not None:
+            self.end_event = event
+
+    def answer(self, y: float) -> None:
+        if not math.isfinite(y):
             self.nonfinite_y += 1
-            self.get_logger().warning(f"non-finite y ({msg.data}) at step "
-                                      f"{len(self.compute_seconds)}: the controller substitutes "
-                                      "its own prediction")
+            if self.nonfinite_y <= 10:
+                self.get_logger().warning(
+                    f"non-finite y ({y}) at step {len(self.compute_seconds)}: the controller "
+                    "substitutes its own prediction")
+        y_k = np.array([y])          # a fresh array per step, as the engine passes
         t0 = time.perf_counter()
-        u = self.controller.make_step(np.array([msg.data]))
+        u = self.controller.make_step(y_k)
         self.compute_seconds.append(time.perf_counter() - t0)
-        self._msg.data = float(u[0])
-        publish_blocking(self.pub_u, self._msg)
+        msg = self.pub_u.msg
+        msg.data = float(u[0])
+        self.pub_u.publish(msg)
+
+    def run(self) -> int:
+        inbox = self.inbox
+        pending = self.pending
+        try:
+            while not pending and self.end_event is None:      # before the run: handshake
+                self.announcer.poll()
+                if inbox.wait(0.02) == 0:
+                    self.service()
+            while True:
+                if not pending:
+                    if self.end_event is not None:
+                        break
+                    if inbox.wait(POLL_S) == 0:
+                        self.service()
+                    continue
+                i = 0
+                while i < len(pending):      # answers in arrival order
+                    self.answer(pending[i])
+                    i += 1
+                del pending[:i]
+                if len(self.compute_seconds) & 63 == 0:
+                    self.service()
+        except StopRequested:
+            pass
+        self.finish()
+        return self.exit_code
 
     def stats(self) -> dict:
         out = {"event": "end", "steps": len(self.compute_seconds),
@@ -64,17 +108,10 @@ class ControllerNode(Node):
         if hasattr(c, "status_counts"):
             out["qp_status"] = dict(c.status_counts)
             out["osqp_status"] = dict(c.osqp_status_counts)
+        if hasattr(c, "nonfinite_measurements"):
+            out["nonfinite_measurements"] = int(c.nonfinite_measurements)
         return out
 
-    def on_stats(self, msg: String):
-        try:
-            info = json.loads(msg.data)
-        except ValueError:
-            return
-        if info.get("node") == "plant_sim" and info.get("event") in ("end", "abort"):
-            publish_stats(self, self.pub_stats, self.stats())
-            flush_publishers(self.pub_u, self.pub_stats)
-            raise FinishRun()
-
-    def on_shutdown(self):
-        pass
+    def finish(self):
+        publish_stats(self, self.pub_stats, self.stats())
+        flush_publishers(self.pub_u.publisher, self.pub_stats)

@@ -2,71 +2,88 @@
 
 On each ``/clock`` tick ``k T_s`` from the plant it publishes on ``/pcac/w`` the samples up to the
 end of interval k+1 (one interval ahead of the plant's need): ``w(i h)`` for ``i = 0..2N`` at
-k = 0 and ``i = (k+1)N+1..(k+2)N`` after, so every fine point is published exactly once, in order. The values come from
+k = 0 and ``i = (k+1)N+1..(k+2)N`` after, so every fine point is published exactly once, in
+order. The values come from
 :meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`, bit-identical to the
-in-process engine. The node ends when the plant announces the end of the run on ``/pcac/stats``.
+in-process engine (``w`` does not depend on the loop, so the look-ahead changes no value; it
+takes this node off the plant's critical path). Until the first ``/clock`` it announces its
+matched endpoints on ``/pcac/ready`` (start handshake, see _common.ReadyAnnouncer). The node ends when the plant announces
+the end of the run on ``/pcac/stats`` (or on SIGINT/SIGTERM), after publishing its statistics.
 """
 from __future__ import annotations
 
-import json
 import sys
 
-from ._common import (DATA_QOS, publish_blocking, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
-                      publish_stats, run_node, topics, flush_publishers)
+from ._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
+                      declare_scenario_parameters, flush_publishers, plant_end_event,
+                      publish_stats, run_node, topics)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..core.engine import build_disturbance, build_plant  # noqa: E402
+from ..core.engine import build_disturbance, build_plant, step_count  # noqa: E402
 
 
-class DisturbanceNode(Node):
+class DisturbanceNode(LoopNode):
     node_name = "disturbance"
 
     def __init__(self):
-        super().__init__(self.node_name)
-        self.exit_code = 0
+        super().__init__()
         self.params = p = declare_scenario_parameters(self, self.node_name)
         self.disturbance = build_disturbance(p)
         plant = build_plant(p)                  # only for the fine grid: N and h
         self.N, self.h, self.Ts = plant.N, plant.h, plant.sample_interval
         self.next_index = 0                     # first fine index not yet published
-        from ..core.engine import step_count
         self.last_index = step_count(p["duration"], self.Ts) * self.N
-        self.pub_w = self.create_publisher(Float64, topics.W, DATA_QOS)
+        self.clock_ns: list[int] = []
+        self.end_event = None
+        self.pub_w = self.fast_publisher(Float64, topics.W)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        self.create_subscription(Clock, topics.CLOCK, self.on_clock, DATA_QOS)
-        self.create_subscription(String, topics.STATS, self.on_stats, STATS_QOS)
+        sub_clock = self.subscribe(Clock, topics.CLOCK, self.on_clock)
+        self.subscribe(String, topics.STATS, self.on_stats, STATS_QOS)
+        self.open_inbox()
+        self.announcer = ReadyAnnouncer(self, "disturbance", [self.pub_w.publisher],
+                                        [self.subscription(sub_clock)])
         self.get_logger().info(f"disturbance: w(t) = {self.disturbance.amplitude} sin("
                                f"{self.disturbance.frequency} t + {self.disturbance.phase})")
 
-    def on_clock(self, msg: Clock):
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
-        k = int(round(t / self.Ts))
-        # interval k needs indices up to (k+1) N; one interval of look-ahead takes this node off
-        # the plant's critical path (w does not depend on the loop, so this changes no value)
+    def on_clock(self, msg: Clock, _info):
+        self.clock_ns.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+
+    def on_stats(self, msg: String, _info):
+        event = plant_end_event(msg)
+        if event is not None:
+            self.end_event = event
+
+    def publish_up_to(self, k: int) -> None:
+        # interval k needs indices up to (k+1) N; one interval of look-ahead
         last = min((k + 2) * self.N, self.last_index)
         if last < self.next_index:
             return
-        values = self.disturbance.fine_samples(self.next_index, last + 1 - self.next_index, self.h)
-        out = Float64()
-        for v in values:
-            out.data = float(v)
-            publish_blocking(self.pub_w, out)
+        values = self.disturbance.fine_samples(self.next_index, last + 1 - self.next_index,
+                                               self.h)
+        self.pub_w.publish_values(values.tolist())
         self.next_index = last + 1
 
-    def on_stats(self, msg: String):
+    def run(self) -> int:
+        Ts_ns = self.Ts * 1e9
         try:
-            info = json.loads(msg.data)
-        except ValueError:
-            return
-        if info.get("node") == "plant_sim" and info.get("event") in ("end", "abort"):
-            publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index})
-            flush_publishers(self.pub_stats)
-            raise FinishRun()
-
-    def on_shutdown(self):
-        pass
+            while not self.clock_ns and self.end_event is None:   # before the run: handshake
+                self.announcer.poll()
+                if self.inbox.wait(0.02) == 0:
+                    self.service()
+            while self.end_event is None:
+                if self.clock_ns:
+                    k = int(round(self.clock_ns[-1] / Ts_ns))
+                    self.clock_ns.clear()
+                    self.publish_up_to(k)
+                elif self.inbox.wait(POLL_S) == 0:
+                    self.service()
+        except StopRequested:
+            pass
+        publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index})
+        flush_publishers(self.pub_w.publisher, self.pub_stats)
+        return self.exit_code
 
 
 def main(args=None):

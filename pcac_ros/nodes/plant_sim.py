@@ -5,28 +5,47 @@ output on ``/pcac/y_intersample`` (every fine point ``i h`` once, in order, star
 ``y(0)``); subscribes to ``/pcac/u`` (``u_{k+1}``, one answer per ``y_k``) and ``/pcac/w`` (the
 disturbance on the fine grid). The numerics are :class:`pcac_ros.core.plant.SampledPlant`.
 
+Start: the plant waits until the graph is connected -- the disturbance (and the controller)
+publish to it and subscribe to what it publishes; with ``wait_for_recorder`` also the recorder
+subscribes to every topic -- and until its own publishers are matched (DDS) with all of them.
+
 ``clock_mode: lockstep`` (default)
-    After the graph is connected: publish ``y_k``; wait for ``u_{k+1}`` and the disturbance samples
-    of interval k; integrate the interval; publish its intersample output; repeat. No wall-clock
-    timer decides anything, so the run is deterministic and equals ``pcac-ros sim``. If an input
-    does not arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and says what
-    it waited for.
+    Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_{k+1}`` and the
+    disturbance samples of interval k; integrate the interval (``u_k`` held); publish
+    ``/clock`` = (k+1) T_s and ``y_{k+1}`` first (the controller computes while the fine grid
+    goes out), then the intersample output of interval k. No wall-clock timer decides anything,
+    so the run is deterministic and equals ``pcac-ros sim`` bit for bit. If an input does not
+    arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and says what it
+    waited for.
 ``clock_mode: realtime``
-    A wall-clock timer at ``T_s`` samples the plant. ``u_k`` must have arrived by tick k; otherwise
-    it is a deadline miss and the previous input is held (counted). Missing disturbance samples
-    hold the last sample (counted).
+    Tick k at wall time ``t_0 + k T_s`` (monotonic clock; a late tick is processed at once,
+    ticks are never skipped, so sim time stays ``k T_s``): take the inputs that have arrived;
+    integrate interval k-1 with the input held since tick k-1; publish ``/clock``, ``y_k`` and
+    the intersample output; then apply ``u_k`` (the answer to ``y_{k-1}``) for interval k. If
+    ``u_k`` has not arrived by tick k it is a *deadline miss*: the newest input that has
+    arrived (normally ``u_{k-1}``, the one being held) stays applied, and the miss is counted; a
+    late ``u_k`` is still taken in order and may be applied at a later tick. Missing disturbance
+    samples hold the last sample (``w_misses``). Statistics: ``deadline_misses``, ``w_misses``,
+    ``late_ticks`` (processed more than one T_s late), ``jitter_ms`` (|actual - nominal| tick
+    time: median, p99, max), ``loop_ms`` (y_k published -> u_{k+1} received).
 
 Non-finite values on ``u`` or ``w`` never reach the integration: the last finite value is held
 and the event counted (``nonfinite_u``, ``nonfinite_w`` in the statistics).
+
+Stop: SIGINT/SIGTERM end the run early: statistics with ``event: stopped`` are published (the
+other nodes end on it), exit 0. The end of a run is announced by the statistics message
+(``event`` ``end``, ``abort`` or ``stopped``) on ``/pcac/stats``.
 """
 from __future__ import annotations
 
 import json
 import time
 
-from ._common import (DATA_QOS, drain, publish_blocking, EXIT_ABORTED, STATS_QOS, FinishRun, Node, declare_scenario_parameters,
-                      finite, flush_publishers, percentiles_ms, publish_stats, run_node,
-                      topics)
+from ._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
+                      LoopNode,
+                      StopRequested, declare_scenario_parameters,
+                      flush_publishers, percentiles_ms, publish_stats, run_node,
+                      stop_requested, stop_signal_name, topics)
 
 import numpy as np  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -35,18 +54,20 @@ from std_msgs.msg import Float64, String  # noqa: E402
 
 from ..core.engine import build_plant, step_count  # noqa: E402
 
+#: how long the plant waits for the graph to connect at start at least [s]
+GRAPH_TIMEOUT_S = 30.0
+
 
 def _stamp(t_seconds: float) -> Time:
     ns = int(round(t_seconds * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-class PlantSim(Node):
+class PlantSim(LoopNode):
     node_name = "plant_sim"
 
     def __init__(self):
-        super().__init__(self.node_name)
-        self.exit_code = 0
+        super().__init__()
         self.params = p = declare_scenario_parameters(self, self.node_name)
         self.plant = build_plant(p)
         self.N, self.h, self.Ts = self.plant.N, self.plant.h, self.plant.sample_interval
@@ -55,35 +76,74 @@ class PlantSim(Node):
         self.open_loop = p["controller"] == "open_loop"
         self.timeout = p["input_timeout"]
 
-        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, DATA_QOS)
-        self.pub_y = self.create_publisher(Float64, topics.Y, DATA_QOS)
-        self.pub_yf = self.create_publisher(Float64, topics.Y_INTERSAMPLE, DATA_QOS)
+        self.pub_clock = self.fast_publisher(Clock, topics.CLOCK)
+        self.pub_y = self.fast_publisher(Float64, topics.Y)
+        self.pub_yf = self.fast_publisher(Float64, topics.Y_INTERSAMPLE)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        self.create_subscription(Float64, topics.U, self.on_u, DATA_QOS)
-        self.sub_w = self.create_subscription(Float64, topics.W, self.on_w, DATA_QOS)
+        self.SUB_U = self.subscribe(Float64, topics.U, self.on_u)
+        self.SUB_W = self.subscribe(Float64, topics.W, self.on_w)
+        self.ready: dict = {}                        # node name -> its latest announcement
+        self.SUB_READY = self.subscribe(String, READY_TOPIC, self.on_ready, READY_QOS)
+        self.open_inbox()
 
         self.x = np.zeros(self.plant.plant.n)
         self.u_applied = np.zeros(1)                 # u_k, held over interval k; u_0 = 0
         self.u_received: list[float] = []            # u_received[j] = u_{j+1} (answer to y_j)
+        self.u_recv_ns: list[int] = []               # wall time each u arrived (ns), if known
+        self.y_pub_ns: list[int] = []                # wall time each y_k was published (ns)
         self.w = np.zeros(self.K * self.N + 1)
         self.w_count = 0
         self.k = 0
         self.started = False
         self.finished = False
-        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0)
-        self.tick_times: list[float] = []
-        self.last_progress = time.monotonic()
+        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0,
+                           late_ticks=0)
+        self.tick_times: list[float] = []            # realtime: actual tick k time (monotonic)
+        self.tick_nominal: list[float] = []
         self.start_wall = None
         self._last_finite_u = 0.0
         self._last_finite_w = 0.0
-        self.graph_timer = self.create_timer(0.02, self.wait_for_graph)
-        self.watchdog = self.create_timer(0.5, self.check_timeout) if self.lockstep else None
         self.get_logger().info(
             f"plant_sim: T_s={self.Ts} s, N={self.N}, K={self.K} steps, mode={p['clock_mode']}")
 
+    # --- inputs --------------------------------------------------------------------------
+    def on_u(self, msg: Float64, info):
+        v = msg.data
+        if not (v == v and v not in (float("inf"), float("-inf"))):
+            self.counts["nonfinite_u"] += 1
+            if self.counts["nonfinite_u"] <= 10:
+                self.get_logger().warning(
+                    f"non-finite u ({v}) answering y_{len(self.u_received)}: holding the last "
+                    "finite input")
+            v = self._last_finite_u
+        self._last_finite_u = v
+        self.u_received.append(v)
+        self.u_recv_ns.append(info["received_timestamp"] if info is not None else 0)
+
+    def on_w(self, msg: Float64, info):
+        v = msg.data
+        if not (v == v and v not in (float("inf"), float("-inf"))):
+            self.counts["nonfinite_w"] += 1
+            if self.counts["nonfinite_w"] <= 10:
+                self.get_logger().warning(f"non-finite w ({v}) at fine index {self.w_count}: "
+                                          "holding the last finite sample")
+            v = self._last_finite_w
+        self._last_finite_w = v
+        if self.w_count < self.w.size:
+            self.w[self.w_count] = v
+            self.w_count += 1
+
+    def on_ready(self, msg: String, _info):
+        try:
+            info = json.loads(msg.data)
+            self.ready[str(info["node"])] = info
+        except (ValueError, KeyError, TypeError):
+            pass
+
     # --- graph start ---------------------------------------------------------------------
     def expected_peers(self) -> dict:
-        """(kind, topic) -> how many endpoints; subscriber counts include our own."""
+        """(kind, topic) -> how many endpoints the ROS graph must show (subscriber counts
+        include our own subscriptions)."""
         rec = 1 if self.params["wait_for_recorder"] else 0
         want = {
             ("sub", topics.CLOCK): 1 + rec,              # disturbance (+ recorder)
@@ -97,118 +157,178 @@ class PlantSim(Node):
             want[("sub", topics.U)] = 1 + rec
         return want
 
-    def wait_for_graph(self):
+    def missing_peers(self) -> list[str]:
+        """What keeps the run from starting: endpoints the ROS graph does not show yet, and
+        DDS matches not yet made -- on our side (our writers' subscribers, our readers'
+        publishers) and on the peers' side (their /pcac/ready announcements)."""
+        missing = []
         for (kind, topic), n in self.expected_peers().items():
-            have = (self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic))
+            topic = self.resolved(topic)
+            have = self.count_subscribers(topic) if kind == "sub" else \
+                self.count_publishers(topic)
             if have < n:
-                if time.monotonic() - self.last_progress > max(self.timeout, 30.0):
-                    what = "subscriber" if kind == "sub" else "publisher"
-                    self.abort(f"graph not connected: waited for {n} {what}(s) of "
-                               f"{topic}, found {have}")
-                return
-        self.graph_timer.cancel()
+                what = "subscriber" if kind == "sub" else "publisher"
+                missing.append(f"{n} {what}(s) of {topic} in the ROS graph (found {have})")
+        rec = 1 if self.params["wait_for_recorder"] else 0
+        own = [(self.pub_clock.matched(), 1 + rec, f"pub:{self.resolved(topics.CLOCK)}"),
+               (self.pub_yf.matched(), rec, f"pub:{self.resolved(topics.Y_INTERSAMPLE)}"),
+               (self.subscription(self.SUB_W).get_publisher_count(), 1,
+                f"sub:{self.resolved(topics.W)}")]
+        if not self.open_loop:
+            own += [(self.pub_y.matched(), 1 + rec, f"pub:{self.resolved(topics.Y)}"),
+                    (self.subscription(self.SUB_U).get_publisher_count(), 1,
+                     f"sub:{self.resolved(topics.U)}")]
+        for have, want, key in own:
+            if have < want:
+                missing.append(f"plant_sim {key} matched {have} of {want}")
+        for role, want in self.peer_requirements().items():
+            peers = [r for r in self.ready.values() if r.get("role") == role]
+            if not peers:
+                missing.append(f"a {role} announcing itself on {READY_TOPIC}")
+            for r in peers:
+                got = r.get("matched", {})
+                for key, n in want.items():
+                    if got.get(key, 0) < n:
+                        missing.append(f"{r['node']} {key} matched {got.get(key, 0)} of {n}")
+        return missing
+
+    def peer_requirements(self) -> dict:
+        """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}."""
+        rec = 1 if self.params["wait_for_recorder"] else 0
+        R = self.resolved
+        need = {"disturbance": {f"pub:{R(topics.W)}": 1 + rec, f"sub:{R(topics.CLOCK)}": 1}}
+        if not self.open_loop:
+            need["controller"] = {f"pub:{R(topics.U)}": 1 + rec, f"sub:{R(topics.Y)}": 1}
+        if rec:
+            recorded = [topics.CLOCK, topics.Y_INTERSAMPLE, topics.W]
+            if not self.open_loop:
+                recorded += [topics.Y, topics.U]
+            need["recorder"] = {f"sub:{R(t)}": 1 for t in recorded}
+        return need
+
+    def wait_for_graph(self):
+        t0 = time.monotonic()
+        limit = max(self.timeout, GRAPH_TIMEOUT_S)
+        while True:
+            missing = self.missing_peers()
+            if not missing:
+                break
+            if time.monotonic() - t0 > limit:
+                self.abort(f"graph not connected after {limit:g} s: waited for "
+                           + "; ".join(missing))
+            self.inbox.wait(0.02, only=(self.SUB_READY,))
+            self.service()
         self.started = True
         self.start_wall = time.monotonic()
-        self.last_progress = self.start_wall
-        self.get_logger().info("graph connected, starting the run")
-        self.publish_fine(np.array([self.plant.output(self.x)[0]]))     # y(0)
-        if self.lockstep:
-            self.publish_sample()
-            self.try_advance()
-        else:
-            self.rt_t0 = time.monotonic()
-            self.tick_times.append(self.rt_t0)
-            self.publish_sample()
-            self.create_timer(self.Ts, self.realtime_tick)
+        self.get_logger().info(f"graph connected after {self.start_wall - t0:.2f} s, "
+                               "starting the run")
 
-    # --- inputs --------------------------------------------------------------------------
-    def on_u(self, msg: Float64):
-        v = msg.data
-        if not finite(v):
-            self.counts["nonfinite_u"] += 1
-            self.get_logger().warning(f"non-finite u ({v}) at step {len(self.u_received)}: "
-                                      "holding the last finite input")
-            v = self._last_finite_u
-        self._last_finite_u = v
-        self.u_received.append(v)
-        if self.lockstep:
-            self.try_advance()
+    # --- run -----------------------------------------------------------------------------
+    def run(self) -> int:
+        try:
+            self.wait_for_graph()
+            self.publish_fine([float(self.plant.output(self.x)[0])])   # y(0)
+            if self.lockstep:
+                self.run_lockstep()
+            else:
+                self.run_realtime()
+        except StopRequested:
+            self.stopped()
+        return self.exit_code
 
-    def on_w(self, msg: Float64):
-        self.store_w(msg)
-        drain(self.sub_w, Float64, self.store_w)
-        if self.lockstep:
-            self.try_advance()
-
-    def store_w(self, msg: Float64):
-        v = msg.data
-        if not finite(v):
-            self.counts["nonfinite_w"] += 1
-            v = self._last_finite_w
-        self._last_finite_w = v
-        if self.w_count < self.w.size:
-            self.w[self.w_count] = v
-            self.w_count += 1
-
-    # --- lock-step -----------------------------------------------------------------------
-    def try_advance(self):
-        while self.started and not self.finished:
+    def run_lockstep(self):
+        N, K = self.N, self.K
+        inbox, only_u, only_w = self.inbox, (self.SUB_U,), (self.SUB_W,)
+        self.publish_sample()
+        last_progress = time.monotonic()
+        while True:
             k = self.k
-            have_u = self.open_loop or len(self.u_received) >= k + 1
-            have_w = self.w_count >= (k + 1) * self.N + 1
-            if not (have_u and have_w):
-                return
+            need_w = (k + 1) * N + 1
+            need_u = k + 1
+            # wait for u_{k+1}: the disturbance runs one interval ahead, so its samples are
+            # normally there already and never wake this process; they are taken with u
+            while True:
+                have_u = self.open_loop or len(self.u_received) >= need_u
+                have_w = self.w_count >= need_w
+                if have_u and have_w:
+                    break
+                got = inbox.wait(POLL_S, only=only_w if have_u else only_u)
+                if got == 0:
+                    self.service()
+                    if time.monotonic() - last_progress > self.timeout:
+                        self.input_timeout_abort()
             y_fine = self.integrate_interval()
-            self.last_progress = time.monotonic()
             if not self.open_loop:
                 self.u_applied[0] = self.u_received[k]
-            if self.k >= self.K:
+            if self.k >= K:
                 self.publish_fine(y_fine)
                 self.finish()
             # y_{k+1} first, so the controller computes while the fine grid goes out
             self.publish_sample()
             self.publish_fine(y_fine)
+            last_progress = time.monotonic()
+            if self.k & 63 == 0:
+                self.service()
 
-    def check_timeout(self):
-        if not self.started or self.finished:
-            return
-        if time.monotonic() - self.last_progress > self.timeout:
-            k = self.k
-            missing = []
-            if not self.open_loop and len(self.u_received) < k + 1:
-                missing.append(f"u_{k + 1} on {topics.U} from the controller "
-                               f"(answer to y_{k}; received {len(self.u_received)} inputs)")
-            need_w = (k + 1) * self.N + 1
-            if self.w_count < need_w:
-                missing.append(f"disturbance samples on {topics.W} up to index {need_w - 1} "
-                               f"(received {self.w_count})")
-            self.abort(f"no input for {self.timeout:g} s at step {k}/{self.K}: waited for "
-                       + " and ".join(missing))
-
-    # --- real time -----------------------------------------------------------------------
-    def realtime_tick(self):
-        if self.finished:
-            return
-        now = time.monotonic()
-        self.tick_times.append(now)
+    def input_timeout_abort(self):
         k = self.k
+        missing = []
+        if not self.open_loop and len(self.u_received) < k + 1:
+            missing.append(f"u_{k + 1} on {topics.U} from the controller (the answer to y_{k}; "
+                           f"received {len(self.u_received)} inputs)")
         need_w = (k + 1) * self.N + 1
         if self.w_count < need_w:
-            self.counts["w_misses"] += 1
-            fill = self.w[self.w_count - 1] if self.w_count else 0.0
-            self.w[self.w_count:need_w] = fill
-            self.w_count = need_w
-        y_fine = self.integrate_interval()
-        if self.k >= self.K:
-            self.publish_fine(y_fine)
-            self.finish()
-        if not self.open_loop:
-            if len(self.u_received) >= self.k:
-                self.u_applied[0] = self.u_received[self.k - 1]
-            else:
-                self.counts["deadline_misses"] += 1
+            missing.append(f"disturbance samples on {topics.W} up to fine index {need_w - 1} "
+                           f"(received {self.w_count})")
+        self.abort(f"no input for {self.timeout:g} s (input_timeout) at step {k}/{self.K}: "
+                   "waited for " + " and ".join(missing))
+
+    def run_realtime(self):
+        Ts, N, K = self.Ts, self.N, self.K
+        inbox = self.inbox
+        t0 = time.monotonic()
+        self.tick_times.append(t0)
+        self.tick_nominal.append(t0)
         self.publish_sample()
-        self.publish_fine(y_fine)
+        for k in range(1, K + 1):
+            nominal = t0 + k * Ts
+            # sleep to the tick without waking for messages (they are taken at the tick)
+            while True:
+                left = nominal - time.monotonic()
+                if left <= 0:
+                    break
+                time.sleep(min(left, POLL_S))
+                if stop_requested():
+                    raise StopRequested()
+            now = time.monotonic()
+            self.tick_times.append(now)
+            self.tick_nominal.append(nominal)
+            if now - nominal > Ts:
+                self.counts["late_ticks"] += 1
+            inbox.take_all()
+            # interval k-1 needs w up to index k N
+            need_w = k * N + 1
+            if self.w_count < need_w:
+                self.counts["w_misses"] += 1
+                fill = self.w[self.w_count - 1] if self.w_count else 0.0
+                self.w[self.w_count:need_w] = fill
+                self.w_count = need_w
+            y_fine = self.integrate_interval()            # with u_{k-1} (or what was held)
+            if k >= K:
+                self.publish_fine(y_fine)
+                self.finish()
+            self.publish_sample()
+            self.publish_fine(y_fine)
+            if not self.open_loop:
+                # u_k answers y_{k-1}: u_received[k-1]; late -> keep the newest that arrived
+                n = len(self.u_received)
+                if n >= k:
+                    self.u_applied[0] = self.u_received[k - 1]
+                else:
+                    self.counts["deadline_misses"] += 1
+                    if n:
+                        self.u_applied[0] = self.u_received[n - 1]
+            self.service()
 
     # --- shared --------------------------------------------------------------------------
     def integrate_interval(self):
@@ -217,51 +337,57 @@ class PlantSim(Node):
         self.k = k + 1
         if self.K >= 10 and self.k % (self.K // 10) == 0:
             self.get_logger().info(f"progress {self.k}/{self.K}")
-        return y_fine[:, 0]
+        return y_fine[:, 0].tolist()
 
     def publish_sample(self):
-        t = self.k * self.Ts
-        publish_blocking(self.pub_clock, Clock(clock=_stamp(t)))
-        publish_blocking(self.pub_y, Float64(data=float(self.plant.output(self.x)[0])))
+        """``/clock`` = k T_s, then ``y_k``."""
+        msg = self.pub_clock.msg
+        msg.clock = _stamp(self.k * self.Ts)
+        self.pub_clock.publish(msg)
+        y = self.pub_y.msg
+        y.data = float(self.plant.output(self.x)[0])
+        self.pub_y.publish(y)
+        self.y_pub_ns.append(time.time_ns())
 
     def publish_fine(self, values):
-        pub, msg = self.pub_yf, Float64()
-        for v in values:
-            msg.data = float(v)
-            publish_blocking(pub, msg)
+        self.pub_yf.publish_values(values)
 
     def stats(self) -> dict:
         wall = (time.monotonic() - self.start_wall) if self.start_wall else 0.0
         out = {"event": "end", "steps": self.k, "steps_planned": self.K,
                "clock_mode": self.params["clock_mode"], "wall_s": wall,
                "steps_per_s": self.k / wall if wall > 0 else None, **self.counts}
-        if not self.lockstep and len(self.tick_times) > 1:
-            ticks = np.asarray(self.tick_times)
-            nominal = ticks[0] + np.arange(ticks.size) * self.Ts
-            jitter = np.abs(ticks - nominal)
-            out["jitter_ms"] = percentiles_ms(jitter)
+        if not self.lockstep:
+            out["jitter_ms"] = percentiles_ms(
+                np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal)))
+        n = min(len(self.u_recv_ns), len(self.y_pub_ns))
+        if n:
+            recv = np.asarray(self.u_recv_ns[:n], dtype=float)
+            sent = np.asarray(self.y_pub_ns[:n], dtype=float)
+            ok = recv > 0
+            out["loop_ms"] = percentiles_ms((recv[ok] - sent[ok]) * 1e-9)
         return out
 
-    def finish(self):
+    def _end(self, event: str, **extra):
         self.finished = True
-        publish_stats(self, self.pub_stats, self.stats())
-        self.flush()
-        raise FinishRun()
+        publish_stats(self, self.pub_stats, {**self.stats(), "event": event, **extra})
+        # the recorder must have everything before we go; a dead peer must not hold us long
+        flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_y.publisher,
+                         self.pub_clock.publisher, timeout_s=3.0 if event == "end" else 1.5)
 
-    def flush(self):
-        """Wait (bounded) until every subscriber has acknowledged what we published."""
-        flush_publishers(self.pub_yf, self.pub_y, self.pub_clock, self.pub_stats)
+    def finish(self):
+        self._end("end")
+        raise FinishRun()
 
     def abort(self, message: str):
         self.get_logger().error(message)
         self.exit_code = EXIT_ABORTED
-        self.finished = True
-        publish_stats(self, self.pub_stats, {**self.stats(), "event": "abort", "error": message})
-        self.flush()
+        self._end("abort", error=message)
         raise FinishRun()
 
-    def on_shutdown(self):
-        pass
+    def stopped(self):
+        self.get_logger().warning(f"stopped by {stop_signal_name()} at step {self.k}/{self.K}")
+        self._end("stopped", signal=stop_signal_name())
 
 
 def main(args=None):

@@ -221,6 +221,10 @@ class Recorder(Node):
         # lockstep: log time = the latest /clock the recorder itself received (what sim time
         # is; exact even when the executor is not spun between messages)
         self._sim_from_clock = self.clock_mode == 'lockstep' and self._clock_topic is not None
+        # start handshake: tell the plant which recorded topics have matched publishers
+        from pcac_ros.nodes._common import ReadyAnnouncer
+        self.announcer = ReadyAnnouncer(self, 'recorder', (), list(self._subs.values()))
+        self.announcer.poll()
         self.get_logger().info(
             f'{READY_TEXT}: recording {", ".join(self._subs)} to {self.bag_path} '
             f'(clock_mode={self.clock_mode})')
@@ -430,10 +434,12 @@ class _Waiter:
             self.ws.wait(int(timeout_s * 1e9))
             node.take_all()
         now = time.monotonic()
-        if self.ws is not None and now - self._last_spin >= 0.05:
-            # parameter services, time source, QoS events
+        if now - self._last_spin >= 0.05:
+            # parameter services, time source, QoS events; matched-publisher announcements
             self._last_spin = now
-            self.executor.spin_once(timeout_sec=0)
+            if self.ws is not None:
+                self.executor.spin_once(timeout_sec=0)
+            node.announcer.poll()
         node.writer.maybe_flush()
 
     def close(self) -> None:

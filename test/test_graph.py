@@ -1,0 +1,679 @@
+"""Tests of the ROS 2 graph: plant_sim, disturbance, lqg/pcac_controller and recorder as real,
+separate processes, started through `pcac-ros run` or directly from the ament prefix
+(``install/pcac_ros/lib/pcac_ros/<node>``, what ``ros2 run`` executes).
+
+Every test gets its own ROS_DOMAIN_ID, locked with pcac_ros.ros_env's lock files for the
+test's lifetime (so parallel sessions and other engineers' runs never share it), and
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. Processes a test starts are killed (by pid) at its end
+should they still run.
+
+The recorder's own fault behaviour (SIGKILL leaves a bag readable up to the last flush) is
+tested in test/test_bag.py::test_recorder_sigkill_leaves_readable_prefix.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pcac_ros import bag as B
+from pcac_ros import ros_env
+from pcac_ros import topics as T
+from pcac_ros.core import scenario
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+# `pcac-ros` (python -m pcac_ros.cli would load cli twice: as __main__ and as pcac_ros.cli)
+PCAC_ROS = [PY, "-c", "import sys; from pcac_ros.cli import main; sys.exit(main())"]
+LIB = REPO / "install" / "pcac_ros" / "lib" / "pcac_ros"
+CONFIG = REPO / "config"
+
+pytestmark = pytest.mark.skipif(not LIB.is_dir(), reason="no ament prefix: run scripts/bootstrap.sh")
+
+
+# --------------------------------------------------------------------------- helpers
+
+@contextlib.contextmanager
+def locked_domain():
+    """A ROS domain id no other pcac_ros process holds (ros_env's flock files), held while
+    the block runs; yields the environment for child processes."""
+    ids = list(range(ros_env.DOMAIN_ID_MIN, ros_env.DOMAIN_ID_MAX + 1))
+    random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
+    for domain in ids:
+        fd = ros_env._try_lock(domain)                       # noqa: SLF001
+        if fd is not None:
+            break
+    else:
+        pytest.skip("every ROS domain id is locked")
+    try:
+        env = dict(os.environ)
+        for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",
+                    "ROS_LOCALHOST_ONLY"):
+            env.pop(key, None)
+        env["ROS_DOMAIN_ID"] = str(domain)
+        env = ros_env.ros_environ(env)
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+        env["PYTHONUNBUFFERED"] = "1"
+        yield env
+    finally:
+        os.close(fd)
+
+
+@pytest.fixture
+def env():
+    with locked_domain() as e:
+        yield e
+
+
+@pytest.fixture
+def procs():
+    """Track started processes; kill (by pid) whatever is still running at teardown."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def start(procs, cmd, env, log: Path, **kw) -> subprocess.Popen:
+    fh = open(log, "wb")
+    p = subprocess.Popen([str(c) for c in cmd], env=env, cwd=REPO, stdout=fh,
+                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **kw)
+    fh.close()
+    procs.append(p)
+    return p
+
+
+def node_cmd(node: str, *ros_args) -> list:
+    return [LIB / node, "--ros-args", *ros_args]
+
+
+def params_file(tmp_path: Path, config: str, **overrides) -> tuple[Path, dict]:
+    """The scenario ``config`` with overrides, resolved and written as a params file."""
+    params = scenario.load_scenario_file(CONFIG / f"{config}.yaml", overrides)
+    path = tmp_path / f"{config}_resolved.yaml"
+    # no bag_path in the file: a node section would win over the recorder's -p bag_path:=
+    path.write_text(scenario.dump_scenario_yaml(
+        {k: v for k, v in params.items() if k != "bag_path"}))
+    return path, params
+
+
+def run_cli(args, env, timeout=240) -> subprocess.CompletedProcess:
+    return subprocess.run(PCAC_ROS + [str(a) for a in args], env=env, cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def in_process(params: dict):
+    from pcac_ros.core.engine import run_scenario
+    return run_scenario(params)
+
+
+def wait_until(predicate, timeout: float, what: str, proc=None):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"{what}: process ended ({proc.returncode}) first")
+        time.sleep(0.05)
+    raise AssertionError(f"{what}: not within {timeout} s")
+
+
+def children(pid: int) -> dict[int, str]:
+    """pid -> command line of the direct children of ``pid``."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out[int(d)] = Path(f"/proc/{d}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+def node_pid(launcher: subprocess.Popen, node: str) -> int:
+    for pid, cmd in children(launcher.pid).items():
+        if f"lib/pcac_ros/{node} " in cmd:
+            return pid
+    raise AssertionError(f"{node} is not a child of the launcher")
+
+
+def log_of(pid: int) -> Path:
+    """The log file a launcher-started node writes to (its stdout)."""
+    return Path(os.readlink(f"/proc/{pid}/fd/1"))
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+# A stand-in for a node of the graph, in the test's own process tree.
+#   controller: answers each y_k with u_{k+1} = values[k] (NaN/inf allowed), optionally late
+#   plant:      publishes y_k = values[k] one at a time (lock-step), collects the answers, then
+#               announces the end of the run like plant_sim and collects the controller's stats
+FAKE = textwrap.dedent('''
+    import json, math, sys, time
+    import rclpy
+    from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
+    from std_msgs.msg import Float64, String
+
+    role, cfg_path, out_path = sys.argv[1:4]
+    cfg = json.load(open(cfg_path))
+    values = [float(v) for v in cfg["values"]]
+    DATA = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+    STATS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    rclpy.init()
+    node = rclpy.create_node("fake_" + role)
+    state = {"done": False, "k": 0, "answers": [], "stats": [], "ready": {}}
+    # start handshake (pcac_ros.nodes._common.ReadyAnnouncer): matched counts of both sides
+    ready_pub = node.create_publisher(String, "/pcac/ready", STATS)
+    def on_ready(msg):
+        info = json.loads(msg.data)
+        state["ready"][info["node"]] = info
+    node.create_subscription(String, "/pcac/ready", on_ready, STATS)
+
+    def on_stats(msg):
+        info = json.loads(msg.data)
+        state["stats"].append(info)
+        if role == "controller" and info.get("node") == "plant_sim":
+            state["done"] = True
+    node.create_subscription(String, "/pcac/stats", on_stats, STATS)
+
+    if role == "controller":
+        pub = node.create_publisher(Float64, "/pcac/u", DATA)
+        delays = {int(k): v for k, v in cfg.get("delays", {}).items()}
+        def on_y(msg):
+            k = state["k"]
+            while pub.get_subscription_count() < cfg["subscribers"]:
+                time.sleep(0.005)
+            if k in delays:
+                time.sleep(delays[k])
+            pub.publish(Float64(data=values[k] if k < len(values) else 0.0))
+            state["k"] = k + 1
+        sub = node.create_subscription(Float64, "/pcac/y", on_y, DATA)
+        last = None
+        while rclpy.ok() and not state["done"]:
+            if state["k"] == 0:
+                counts = {"pub:/pcac/u": pub.get_subscription_count(),
+                          "sub:/pcac/y": sub.get_publisher_count()}
+                if counts != last:
+                    ready_pub.publish(String(data=json.dumps(
+                        {"node": "fake_controller", "role": "controller", "matched": counts})))
+                    last = counts
+            rclpy.spin_once(node, timeout_sec=0.02)
+    else:
+        pub = node.create_publisher(Float64, "/pcac/y", DATA)
+        spub = node.create_publisher(String, "/pcac/stats", STATS)
+        sub = node.create_subscription(Float64, "/pcac/u",
+                                       lambda m: state["answers"].append(m.data), DATA)
+        def controller_ready():
+            m = state["ready"].get(cfg["controller"], {}).get("matched", {})
+            return m.get("sub:/pcac/y", 0) >= 1 and m.get("pub:/pcac/u", 0) >= 1
+        while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1
+               or not controller_ready()):
+            rclpy.spin_once(node, timeout_sec=0.01)
+        for k, y in enumerate(values):
+            pub.publish(Float64(data=y))
+            end = time.monotonic() + 30
+            while len(state["answers"]) < k + 1 and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.1)
+        spub.publish(String(data=json.dumps({"node": "plant_sim", "event": "end"})))
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not any(
+                s.get("node") == cfg["controller"] for s in state["stats"]):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    json.dump({"answers": state["answers"], "stats": state["stats"]}, open(out_path, "w"))
+    node.destroy_node()
+    rclpy.try_shutdown()
+''')
+
+
+def start_fake(procs, tmp_path, env, role, cfg) -> tuple[subprocess.Popen, Path, Path]:
+    script = tmp_path / "fake_node.py"
+    script.write_text(FAKE)
+    cfg_path, out = tmp_path / f"fake_{role}.json", tmp_path / f"fake_{role}_out.json"
+    cfg_path.write_text(json.dumps(cfg))
+    log = tmp_path / f"fake_{role}.log"
+    return start(procs, [PY, script, role, cfg_path, out], env, log), out, log
+
+
+def start_recorder(procs, tmp_path, env, pfile: Path, bag: Path, mode="lockstep", extra=()):
+    log = tmp_path / "recorder.log"
+    p = start(procs, node_cmd("recorder", "--params-file", pfile, "-p", f"bag_path:={bag}",
+                              "-p", f"scenario_file:={pfile}", "-p", f"clock_mode:={mode}",
+                              *extra),
+              env, log)
+    wait_until(lambda: "recorder ready" in log.read_text(errors="replace"), 60,
+               "recorder ready", p)
+    return p, log
+
+
+def stop_recorder(rec: subprocess.Popen, log: Path):
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=60) == 0, log.read_text()
+
+
+# --------------------------------------------------------------------------- 1. lock-step equality
+
+EQUALITY_SCENARIOS = ("lqg_im_ts0.25", "pcac_ts0.25")
+
+
+@pytest.fixture(scope="module")
+def lockstep_runs(tmp_path_factory):
+    """`pcac-ros run` of each scenario over the whole 400 s; name -> (result JSON, bag, s)."""
+    out = {}
+    for name in EQUALITY_SCENARIOS:
+        d = tmp_path_factory.mktemp(name)
+        bag = d / f"{name}.mcap"
+        with locked_domain() as e:
+            t0 = time.monotonic()
+            r = run_cli(["run", CONFIG / f"{name}.yaml", "--json", "--bag", bag], e)
+            wall = time.monotonic() - t0
+        assert r.returncode == 0, r.stderr
+        out[name] = (json.loads(r.stdout), bag, wall)
+    return out
+
+
+@pytest.mark.parametrize("name", EQUALITY_SCENARIOS)
+def test_lockstep_equals_in_process(lockstep_runs, name):
+    result, bag_path, wall = lockstep_runs[name]
+    params = scenario.load_scenario_file(CONFIG / f"{name}.yaml")
+    ref = in_process(params)
+    assert result["steps"] == ref.steps == 1600
+    assert abs(result["rms"] - ref.rms) <= 1e-9 * abs(ref.rms)
+    assert abs(result["rms_sampled"] - ref.rms_sampled) <= 1e-9 * abs(ref.rms_sampled)
+    bag = B.read_bag(bag_path)
+    assert bag.complete
+    # every sample and every fine point, in order, bit for bit
+    assert np.array_equal(bag.values(T.Y), ref.y[:, 0])
+    assert np.array_equal(bag.values(T.U), ref.u_command[:, 0])       # u_{k+1} answers y_k
+    assert np.array_equal(bag.values(T.Y_INTERSAMPLE), ref.y_fine[:, 0])
+    assert np.array_equal(bag.values(T.W), ref.w_fine[:, 0])
+    assert bag.count(T.CLOCK) == 1600
+    plant = bag.stats["plant_sim"]
+    assert plant["event"] == "end" and plant["steps"] == 1600
+    assert plant["nonfinite_u"] == plant["nonfinite_w"] == 0
+    assert result["steps_per_s"] > 0 and result["compute_ms"]["median"] > 0
+    print(f"{name}: run {wall:.1f} s wall, {result['steps_per_s']:.0f} steps/s")
+
+
+def test_graph_bags_read_by_both_readers(lockstep_runs):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    result, bag_path, _ = lockstep_runs["lqg_im_ts0.25"]
+    params = scenario.load_scenario_file(CONFIG / "lqg_im_ts0.25.yaml")
+    ref = in_process(params)
+
+    with open(bag_path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header, summary = reader.get_header(), reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        decoded: dict = {}
+        for _s, channel, _m, msg in reader.iter_decoded_messages(log_time_order=False):
+            decoded.setdefault(channel.topic, []).append(msg)
+    assert header.profile == "ros2"
+    assert {c.topic for c in summary.channels.values()} == set(T.DEFAULT_TOPICS)
+    for ch in summary.channels.values():
+        assert ch.message_encoding == "cdr"
+        schema = summary.schemas[ch.schema_id]
+        assert schema.encoding == "ros2msg" and schema.data.decode() == T.SCHEMAS[schema.name]
+        qos = yaml.safe_load(ch.metadata["offered_qos_profiles"])
+        assert qos and all(q["reliability"] == "reliable" for q in qos), ch.topic
+        # DDS discovery does not carry the writer's history kind: rosbag2 writes 'unknown' too
+        assert all(q["history"] in ("keep_all", "unknown") for q in qos), ch.topic
+        want = "transient_local" if ch.topic == T.STATS else "volatile"
+        assert all(q["durability"] == want for q in qos), ch.topic
+    # every scenario parameter, with its value (as the launcher resolved it)
+    meta = metadata[B.SCENARIO_METADATA]
+    for name, value in dict(params, wait_for_recorder=True, bag_path=str(bag_path)).items():
+        assert name in meta, name
+        assert scenario.parse_value(name, meta[name]) == value, name
+    assert set(json.loads(metadata[B.STATS_METADATA]["plant_sim"])) >= {"steps", "event"}
+    assert [m.data for m in decoded[T.Y]] == ref.y[:, 0].tolist()
+    assert [m.data for m in decoded[T.U]] == ref.u_command[:, 0].tolist()
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in decoded[T.CLOCK]]
+    assert clock == [k * 250_000_000 for k in range(1600)]
+
+    with AnyReader([Path(bag_path)]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert set(conns) == set(T.DEFAULT_TOPICS)
+        assert conns[T.CLOCK].msgtype == T.CLOCK_TYPE and conns[T.Y].msgtype == T.FLOAT64
+        for c in reader.connections:
+            assert c.ext.offered_qos_profiles, c.topic
+        got: dict = {}
+        for conn, _t, raw in reader.messages(connections=reader.connections):
+            got.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    assert [m.data for m in got[T.Y_INTERSAMPLE]] == ref.y_fine[:, 0].tolist()
+    assert [m.data for m in got[T.U]] == ref.u_command[:, 0].tolist()
+    nodes = {json.loads(m.data)["node"] for m in got[T.STATS]}
+    assert nodes >= {"plant_sim", "disturbance", "lqg_controller"}
+
+
+# --------------------------------------------------------------------------- 2. real time
+
+@pytest.mark.parametrize("name", ["lqg_im_ts0.05", "pcac_ts0.05"])
+def test_realtime_run_reports_statistics(tmp_path, env, name):
+    bag_path = tmp_path / "rt.mcap"
+    r = run_cli(["run", CONFIG / f"{name}.yaml", "--mode", "realtime", "--json", "--bag",
+                 bag_path, "--param", "duration=10", "--param", "score_window=5"], env)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["clock_mode"] == "realtime" and res["steps"] == 200
+    assert isinstance(res["deadline_misses"], int) and 0 <= res["deadline_misses"] <= 200
+    for key in ("jitter_ms", "compute_ms"):
+        assert set(res[key]) >= {"median", "p99", "max"}, key
+        assert 0 <= res[key]["median"] <= res[key]["p99"] <= res[key]["max"]
+    assert res["jitter_ms"]["median"] < 50.0         # nominal tick schedule kept
+    assert 15 < res["steps_per_s"] < 21               # paced by the wall clock at 20 Hz
+    bag = B.read_bag(bag_path)
+    assert bag.complete and bag.scenario["clock_mode"] == "realtime"
+    plant = bag.stats["plant_sim"]                    # metadata record pcac_ros.stats
+    assert plant["deadline_misses"] == res["deadline_misses"]
+    assert plant["jitter_ms"] == res["jitter_ms"]
+    controller = "lqg_controller" if name.startswith("lqg") else "pcac_controller"
+    assert bag.stats[controller]["compute_ms"] == res["compute_ms"]
+    on_topic = {json.loads(s)["node"]: json.loads(s) for s in bag.strings(T.STATS)}
+    assert on_topic["plant_sim"]["jitter_ms"] == res["jitter_ms"]   # and on the stats topic
+    assert on_topic[controller]["steps"] == 200
+    print(f"{name} realtime: misses {res['deadline_misses']}, jitter {res['jitter_ms']}, "
+          f"compute {res['compute_ms']}")
+
+
+def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
+    """plant_sim in real time with a stand-in controller that answers y_4 and y_11 late: each
+    late answer is one deadline miss, the previous input is held for that interval, and the
+    intersample output equals the exact simulation with exactly that input sequence."""
+    Ts, K = 0.2, 20
+    pfile, params = params_file(tmp_path, "open_loop_ts0.25", controller="lqg",
+                                sample_interval=Ts, duration=K * Ts, score_window=K * Ts,
+                                clock_mode="realtime", wait_for_recorder=True)
+    values = [0.05 * (k + 1) for k in range(K)]            # u_{k+1} answering y_k
+    bag = tmp_path / "rt_late.mcap"
+    rec, rec_log = start_recorder(procs, tmp_path, env, pfile, bag, mode="realtime")
+    fake, _out, fake_log = start_fake(procs, tmp_path, env, "controller", {
+        "values": values, "subscribers": 2, "delays": {"4": 1.5 * Ts, "11": 1.5 * Ts}})
+    start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
+    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
+    assert fake.wait(timeout=60) == 0, fake_log.read_text()
+    stop_recorder(rec, rec_log)
+    data = B.read_bag(bag)
+    stats = data.stats["plant_sim"]
+    assert stats["deadline_misses"] == 2, stats
+    assert stats["steps"] == K and stats["w_misses"] == 0
+    # interval k holds u_k = values[k-1]; at ticks 5 and 12 u_5 / u_12 were late: u_4 / u_11 held
+    applied = [0.0] + values[:K - 1]
+    applied[5], applied[12] = values[3], values[10]
+    from pcac_ros.core.engine import build_disturbance, build_plant
+    plant_model = build_plant(params)
+    N = plant_model.N
+    w = build_disturbance(params).fine_samples(0, K * N + 1, plant_model.h)
+    x = np.zeros(plant_model.plant.n)
+    y_fine = [float(plant_model.output(x)[0])]
+    for k in range(K):
+        x, yf = plant_model.step(x, np.array([applied[k]]), w[k * N:(k + 1) * N + 1])
+        y_fine += yf[:, 0].tolist()
+    assert data.values(T.Y_INTERSAMPLE).tolist() == y_fine
+    assert data.values(T.U).tolist() == values
+
+
+# --------------------------------------------------------------------------- 3. faults
+
+def _start_launcher(tmp_path, env, name, *extra) -> tuple[subprocess.Popen, Path, Path]:
+    bag = tmp_path / f"{name}.mcap"
+    err = tmp_path / "launcher.err"
+    p = subprocess.Popen(PCAC_ROS + ["run", str(CONFIG / f"{name}.yaml"), "--json", "--bag",
+                                     str(bag), *extra],
+                         env=env, cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=open(err, "wb"), stdin=subprocess.DEVNULL, text=True)
+    return p, bag, err
+
+
+def _wait_for_run_start(launcher, min_step_log: str = "graph connected"):
+    wait_until(lambda: len(children(launcher.pid)) >= 4, 60, "nodes started", launcher)
+    plant_log = log_of(node_pid(launcher, "plant_sim"))
+    wait_until(lambda: min_step_log in plant_log.read_text(errors="replace"), 60,
+               "plant progress", launcher)
+    return plant_log
+
+
+def test_controller_killed_mid_run(tmp_path, env, procs):
+    launcher, bag_path, err = _start_launcher(tmp_path, env, "lqg_im_ts0.25",
+                                              "--param", "input_timeout=2.0")
+    procs.append(launcher)
+    _wait_for_run_start(launcher, "progress 320/1600")
+    nodes = children(launcher.pid)
+    os.kill(node_pid(launcher, "lqg_controller"), signal.SIGKILL)
+    t_kill = time.monotonic()
+    out, _ = launcher.communicate(timeout=120)
+    waited = time.monotonic() - t_kill
+    stderr = err.read_text()
+    assert launcher.returncode == 1, stderr
+    assert "node lqg_controller died (killed by SIGKILL)" in stderr
+    # the plant waited input_timeout for the controller, then said what it waited for
+    assert "plant_sim exit 3" in stderr and "input_timeout" in stderr
+    assert "waited for u_" in stderr and "/pcac/u from the controller" in stderr
+    assert 2.0 <= waited < 30
+    assert not any(alive(pid) for pid in nodes), "a node survived the launcher"
+    bag = B.read_bag(bag_path)                       # recorder was stopped cleanly
+    assert bag.complete and not bag.truncated
+    steps = bag.count(T.Y)
+    assert 320 <= steps < 1600
+    plant = bag.stats["plant_sim"]
+    assert plant["event"] == "abort" and "waited for u_" in plant["error"]
+    # what was recorded is the in-process run up to there
+    ref = in_process(scenario.load_scenario_file(CONFIG / "lqg_im_ts0.25.yaml"))
+    assert np.array_equal(bag.values(T.Y), ref.y[:steps, 0])
+
+
+def test_sigint_on_launcher_stops_everything(tmp_path, env, procs):
+    launcher, bag_path, err = _start_launcher(tmp_path, env, "pcac_ts0.25")
+    procs.append(launcher)
+    _wait_for_run_start(launcher, "progress 160/1600")
+    nodes = children(launcher.pid)
+    assert len(nodes) == 4
+    launcher.send_signal(signal.SIGINT)
+    launcher.communicate(timeout=60)
+    stderr = err.read_text()
+    assert launcher.returncode == 130, stderr
+    assert "all nodes stopped, bag finalized" in stderr
+    assert not any(alive(pid) for pid in nodes), "a node survived the launcher"
+    bag = B.read_bag(bag_path)
+    assert bag.complete and not bag.truncated
+    plant = bag.stats["plant_sim"]
+    assert plant["event"] == "stopped" and plant["signal"] == "SIGINT"
+    assert 160 <= bag.count(T.Y) < 1600
+    assert bag.stats["pcac_controller"]["steps"] == bag.count(T.U)
+
+
+def test_node_rejects_bad_parameters(tmp_path, env, procs):
+    """A node started directly (as ros2 run does) with a bad parameter exits 2 with one line
+    naming the parameter, its value and its valid range; no traceback."""
+    bad_section = tmp_path / "bad_section.yaml"
+    bad_section.write_text("pcac_controller:\n  ros__parameters:\n    model_order: 20\n"
+                           "    warp_factor: 9\n")
+    cases = {
+        "range": (node_cmd("pcac_controller", "-p", "model_order:=0"),
+                  ["'model_order'", "= 0", ">= 1"]),
+        "type": (node_cmd("pcac_controller", "-p", "sample_interval:=abc"),
+                 ["'sample_interval'", "'abc'", "float", "> 0"]),
+        "unknown": (node_cmd("pcac_controller", "--params-file", bad_section),
+                    ["unknown parameter", "warp_factor", "model_order"]),
+        "cross": (node_cmd("plant_sim", "-p", "tau_n:=300"),
+                  ["unknown parameter", "tau_n"]),
+        "relation": (node_cmd("pcac_controller", "-p", "tau_n:=300"),
+                     ["'tau_n'", "300", "< tau_d"]),
+    }
+    running = {k: subprocess.Popen([str(c) for c in cmd], env=env, cwd=REPO,
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for k, (cmd, _) in cases.items()}
+    procs.extend(running.values())
+    for key, p in running.items():
+        out, errtext = p.communicate(timeout=60)
+        assert p.returncode == 2, (key, errtext)
+        lines = [ln for ln in errtext.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "Traceback" not in errtext, (key, errtext)
+        assert lines[0].startswith("[") and "error:" in lines[0]
+        for word in cases[key][1]:
+            assert word in lines[0], (key, word, lines[0])
+
+
+def test_launcher_bad_parameter_and_node_start_failure(tmp_path, env):
+    # caught by the launcher before anything starts
+    bag = tmp_path / "never.mcap"
+    r = run_cli(["run", CONFIG / "pcac_ts0.25.yaml", "--bag", bag, "--param",
+                 "model_order=0"], env, timeout=60)
+    assert r.returncode == 2
+    assert "model_order" in r.stderr and ">= 1" in r.stderr and "Traceback" not in r.stderr
+    assert not bag.exists()
+    # a node that fails to start: named with its own message, the others stopped, exit 1
+    driver = tmp_path / "driver.py"
+    driver.write_text(textwrap.dedent('''
+        import sys
+        from pcac_ros import launcher, cli
+        command = launcher.Graph.command
+        def bad(self, node, params_file):
+            cmd = command(self, node, params_file)
+            return cmd + ["-p", "warp_factor:=9"] if node == "pcac_controller" else cmd
+        launcher.Graph.command = bad
+        sys.exit(cli.main(sys.argv[1:]))
+    '''))
+    bag = tmp_path / "fail.mcap"
+    r = subprocess.run([PY, driver, "run", CONFIG / "pcac_ts0.25.yaml", "--bag", bag],
+                       env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "node pcac_controller failed to start (exit 2)" in r.stderr
+    assert "[pcac_controller] error: unknown parameter(s)" in r.stderr
+    assert "warp_factor" in r.stderr and "other nodes stopped" in r.stderr
+    assert B.read_bag(bag).complete        # the recorder was stopped cleanly: empty, valid
+
+
+def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
+    """plant_sim + disturbance + recorder, and a stand-in controller that answers NaN/inf for
+    some steps: the plant holds the last finite input, counts the events, and the intersample
+    output stays finite and equals the exact simulation with the held inputs."""
+    K = 40
+    pfile, params = params_file(tmp_path, "open_loop_ts0.25", controller="lqg",
+                                duration=K * 0.25, score_window=K * 0.25,
+                                wait_for_recorder=True)
+    values = [0.2 * math.sin(0.3 * k) for k in range(K)]
+    bad = {5: math.nan, 6: math.nan, 7: math.inf, 20: -math.inf, 30: math.nan}
+    sent = [bad.get(k, v) for k, v in enumerate(values)]
+    bag = tmp_path / "nan_u.mcap"
+    rec, rec_log = start_recorder(procs, tmp_path, env, pfile, bag)
+    fake, _out, fake_log = start_fake(procs, tmp_path, env, "controller",
+                                      {"values": sent, "subscribers": 2})
+    start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
+    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
+    assert fake.wait(timeout=60) == 0, fake_log.read_text()
+    stop_recorder(rec, rec_log)
+    data = B.read_bag(bag)
+    stats = data.stats["plant_sim"]
+    assert stats["nonfinite_u"] == len(bad) and stats["nonfinite_w"] == 0
+    y_fine = data.values(T.Y_INTERSAMPLE)
+    assert y_fine.size == K * 50 + 1 and np.all(np.isfinite(y_fine))
+    # expected inputs: u_{k+1} = sent[k], a non-finite one replaced by the last finite one
+    held, last = [], 0.0
+    for v in sent:
+        last = v if math.isfinite(v) else last
+        held.append(last)
+    from pcac_ros.core.engine import build_disturbance, build_plant
+    pm = build_plant(params)
+    N = pm.N
+    w = build_disturbance(params).fine_samples(0, K * N + 1, pm.h)
+    x = np.zeros(pm.plant.n)
+    expect = [float(pm.output(x)[0])]
+    for k in range(K):
+        u = 0.0 if k == 0 else held[k - 1]
+        x, yf = pm.step(x, np.array([u]), w[k * N:(k + 1) * N + 1])
+        expect += yf[:, 0].tolist()
+    assert y_fine.tolist() == expect
+
+
+def test_nonfinite_y_never_reaches_rls_or_qp(tmp_path, env, procs):
+    """pcac_controller with a stand-in plant that publishes NaN/inf samples: every answer is
+    finite, the node counts the events, and the answers equal the core controller's."""
+    K = 40
+    values = [0.1 * math.sin(0.7 * k) + 0.02 * k for k in range(K)]
+    for k, v in ((10, math.nan), (11, math.nan), (25, math.inf)):
+        values[k] = v
+    pfile, params = params_file(tmp_path, "pcac_ts0.25")
+    ctrl = start(procs, node_cmd("pcac_controller", "--params-file", pfile), env,
+                 tmp_path / "c.log")
+    fake, out, fake_log = start_fake(procs, tmp_path, env, "plant",
+                                     {"values": values, "controller": "pcac_controller"})
+    assert fake.wait(timeout=120) == 0, fake_log.read_text()
+    assert ctrl.wait(timeout=30) == 0, (tmp_path / "c.log").read_text()
+    res = json.loads(out.read_text())
+    answers = res["answers"]
+    assert len(answers) == K and all(math.isfinite(u) for u in answers)
+    stats = next(s for s in res["stats"] if s.get("node") == "pcac_controller")
+    assert stats["nonfinite_y"] == 3 and stats["steps"] == K
+    from pcac_ros.core.engine import build_controller
+    core = build_controller(params)
+    assert answers == [float(core.make_step(np.array([y]))[0]) for y in values]
+
+
+# --------------------------------------------------------------------------- 5. ros2 run layout
+
+def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    old = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ["AMENT_PREFIX_PATH"] = env["AMENT_PREFIX_PATH"]
+    try:
+        prefix = Path(get_package_prefix("pcac_ros"))
+        share = Path(get_package_share_directory("pcac_ros"))
+    finally:
+        if old is None:
+            os.environ.pop("AMENT_PREFIX_PATH")
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = old
+    assert prefix.resolve() == LIB.parents[1].resolve()
+    for node in ros_env.NODE_EXECUTABLES:
+        exe = prefix / "lib" / "pcac_ros" / node
+        assert exe.is_file() and os.access(exe, os.X_OK), exe
+    assert (share / "launch" / "pcac_ros.launch.py").is_file()
+    assert (share / "package.xml").is_file()
+
+    # ros2 run pcac_ros plant_sim --ros-args --params-file config/open_loop_ts5.yaml -p ...
+    cfg = CONFIG / "open_loop_ts5.yaml"
+    common = ["--params-file", cfg, "-p", "duration:=10.0", "-p", "score_window:=10.0"]
+    bag = tmp_path / "open_loop.mcap"
+    rec, rec_log = start_recorder(procs, tmp_path, env, cfg, bag, extra=common[2:])
+    start(procs, node_cmd("disturbance", *common), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", *common, "-p", "wait_for_recorder:=true"), env,
+                  tmp_path / "p.log")
+    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
+    stop_recorder(rec, rec_log)
+    data = B.read_bag(bag)
+    params = scenario.load_scenario_file(cfg, {"duration": 10.0, "score_window": 10.0})
+    ref = in_process(params)
+    assert np.array_equal(data.values(T.Y_INTERSAMPLE), ref.y_fine[:, 0])
+    assert np.array_equal(data.values(T.Y), ref.y[:, 0])
+    assert data.count(T.Y) == 2 and data.stats["plant_sim"]["steps"] == 2
+    assert data.scenario["duration"] == "10.0" and data.scenario["controller"] == "open_loop"
