@@ -1,24 +1,46 @@
-"""Offline scoring of recordings: everything comes from the bag itself.
+"""Offline scoring and replay of recordings: everything comes from the bag itself.
 
-The scenario parameters come from the bag's metadata record (``pcac_ros.scenario``), the
-intersample output from ``/pcac/y_intersample`` (fine point ``i h`` is the i-th message) and the
-samples from ``/pcac/y``. The score of a lock-step bag equals ``pcac-ros sim`` of the same scenario
-because both are computed by :func:`pcac_ros.core.metrics.rms_window` on identical numbers.
+``pcac-ros score BAG.mcap [BAG ...] [--window SECONDS] [--json | --csv]``
+    The scenario parameters come from the bag's metadata record (``pcac_ros.scenario``), the
+    intersample output from ``/pcac/y_intersample`` (fine point ``i h`` is the i-th message, from
+    ``y(0)``), the samples from ``/pcac/y`` and the inputs from ``/pcac/u``. The score of a
+    lock-step bag equals ``pcac-ros sim`` of the same scenario because both are computed by
+    :func:`pcac_ros.core.metrics.rms_window` on identical numbers and identical time grids.
+
+``pcac-ros replay BAG.mcap [--config CONFIG.yaml] [--param NAME=VALUE ...] [--atol A] [--json]``
+    Feeds the recorded ``y_k`` to a fresh controller built from the bag's own parameters (or from
+    CONFIG) and compares the inputs it computes with the recorded ``u_{k+1}``.
+
+Exit codes (both): 0 ok; 1 a bag cannot be used (one line on stderr naming the file and what is
+missing) or, for ``replay``, the replayed inputs differ from the recorded ones; 2 bad command
+line or CONFIG.
 """
 from __future__ import annotations
 
+import csv
+import io
+import json
 import math
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from . import topics
-from .bag import BagData, BagError, read_bag, require_topics
+from .bag import (STATS_METADATA, BagData, BagError, BagWriter, cdr_clock, cdr_float64,
+                  read_bag, require_topics)
 from .core import metrics
 from .core.plant import substeps_for
 from .core.scenario import PARAMETERS, ScenarioError, controller_label, parse_value, validate
 
+RUN_METADATA = "pcac_ros.run"        # written by write_run_bag: {scenario, source}
 
+#: relative tolerance for "at a bound" (the applied move is projected exactly onto the bounds)
+BOUND_RTOL = 1e-9
+
+
+# --- reading a recording ------------------------------------------------------------------
 def scenario_from_bag(bag: BagData) -> dict:
     """Validated flat parameters of the run recorded in ``bag``."""
     raw = bag.scenario
@@ -35,50 +57,119 @@ def scenario_from_bag(bag: BagData) -> dict:
         raise BagError(f"{bag.path}: scenario metadata is invalid: {exc}") from None
 
 
-def score_bag(path, window: float | None = None, *, bag: BagData | None = None) -> dict:
-    """Score one bag. Raises :class:`BagError` with a one-line message for unusable files."""
+def load_bag(path) -> BagData:
+    """:func:`read_bag` without the truncation warning (the caller reports it once)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        bag = bag or read_bag(path)
+        return read_bag(path)
+
+
+def _config_stem(path: str) -> str:
+    """``config/pcac_ts0.25.yaml`` -> ``pcac_ts0.25`` (Path.stem would cut at ``.25``)."""
+    name = Path(path.strip()).name
+    for ext in (".yaml", ".yml"):
+        if name.endswith(ext):
+            return name[:-len(ext)]
+    return name
+
+
+def raw_name(bag: BagData) -> str:
+    """Scenario name of a recording: ``pcac_ros.run`` metadata, else the config named in the
+    resolved scenario file ``pcac-ros run`` stores, else ''."""
+    meta = bag.metadata.get(RUN_METADATA, {})
+    if isinstance(meta, dict) and meta.get("scenario"):
+        return _config_stem(meta["scenario"])
+    sf = bag.metadata.get("pcac_ros.scenario_file", {})
+    text = sf.get("yaml", "") if isinstance(sf, dict) else ""
+    first = text.splitlines()[0] if text else ""
+    prefix = "# resolved scenario of "
+    if first.startswith(prefix):
+        return _config_stem(first[len(prefix):].split(" for ")[0])
+    return ""
+
+
+def _bound_shares(params: dict, commands: np.ndarray, steps: int):
+    """Share of the applied inputs ``u_0 .. u_{K-1}`` at ``|u| = u_max`` and of the moves
+    ``u_k - u_{k-1}`` at ``|du| = du_max`` (PCAC only; None for other controllers)."""
+    if params["controller"] != "pcac" or steps == 0:
+        return None, None
+    applied = np.concatenate([[0.0], commands[:steps - 1]])
+    moves = np.diff(np.concatenate([[0.0], applied]))
+    u_b, du_b = params["u_max"], params["du_max"]
+    at_u = float(np.mean(np.abs(applied) >= u_b * (1 - BOUND_RTOL)))
+    at_du = float(np.mean(np.abs(moves) >= du_b * (1 - BOUND_RTOL)))
+    return at_u, at_du
+
+
+def score_bag(path, window: float | None = None, *, bag: BagData | None = None) -> dict:
+    """Score one bag. Raises :class:`BagError` with a one-line message for unusable files.
+
+    ``rms``: intersample RMS of ``y(t)`` over the last ``window`` seconds (default the scenario's
+    ``score_window``) of the recorded part; ``rms_sampled``: RMS of the samples ``y_k`` in that
+    window. A bag without summary (crashed recorder) is scored up to its last complete sample
+    interval and gets a ``warning``. ``u_max_abs`` and the bound shares are over the applied
+    inputs ``u_0 = 0, u_1 .. u_{K-1}`` (the last command ``u_K`` is never applied), so they equal
+    ``pcac-ros sim`` for a lock-step bag.
+    """
+    bag = bag or load_bag(path)
     params = scenario_from_bag(bag)
-    require_topics(bag, [topics.Y_INTERSAMPLE, topics.Y])
+    need = [topics.Y_INTERSAMPLE, topics.Y]
+    if params["controller"] != "open_loop":
+        need.append(topics.U)
+    require_topics(bag, need)
     Ts = params["sample_interval"]
     N = substeps_for(Ts, params["substeps"])
     h = Ts / N
-    y_fine = bag.values(topics.Y_INTERSAMPLE)
-    y = bag.values(topics.Y)
-    t_fine = np.arange(y_fine.size) * h
+    y_fine_all = bag.values(topics.Y_INTERSAMPLE)
+    y_all = bag.values(topics.Y)
+    planned = int(math.floor(params["duration"] / Ts + 1e-9))
+    complete_steps = min((y_fine_all.size - 1) // N, y_all.size, planned)
+    if complete_steps < 1:
+        raise BagError(f"{bag.path}: not one complete sample interval recorded "
+                       f"({y_fine_all.size} of {N + 1} fine points of the first interval on "
+                       f"{topics.Y_INTERSAMPLE}, {y_all.size} samples on {topics.Y})")
+    y_fine = y_fine_all[:complete_steps * N + 1]
+    y = y_all[:complete_steps]
+    t_fine = np.arange(y_fine.size) * h              # the engine's grid, bit for bit
     t = np.arange(y.size) * Ts
-    complete_steps = (y_fine.size - 1) // N
-    t_end = complete_steps * Ts
+    t_end = float(t_fine[-1])
     win = params["score_window"] if window is None else float(window)
-    mask_end = t_fine <= t_end + 1e-9 * max(1.0, t_end)
-    rms = metrics.rms_window(t_fine[mask_end], y_fine[mask_end], win, t_end=t_end)
+    if not win > 0:
+        raise BagError(f"{bag.path}: --window must be > 0, got {win:g}")
+    rms = metrics.rms_window(t_fine, y_fine, win)
     rms_sampled = metrics.rms_window(t, y, win, t_end=t_end)
     u = bag.values(topics.U) if topics.U in bag.topics else np.zeros(0)
-    u_max = params["u_max"] if params["controller"] == "pcac" else None
-    at_bound = (float(np.mean(np.abs(u) >= u_max * (1 - 1e-9))) if (u_max and u.size) else 0.0)
-    planned = int(math.floor(params["duration"] / Ts + 1e-9))
+    steps = complete_steps
+    applied = np.concatenate([[0.0], u[:steps - 1]]) if u.size else np.zeros(0)
+    at_u, at_du = _bound_shares(params, u, steps) if u.size else (None, None)
     out = {
-        "bag": str(bag.path), "scenario": raw_name(bag), "controller": controller_label(params),
+        "bag": str(bag.path), "scenario": raw_name(bag) or
+        f"{controller_label(params)}_ts{Ts:g}", "controller": controller_label(params),
         "sample_interval": Ts, "clock_mode": params["clock_mode"],
-        "rms": rms, "rms_sampled": rms_sampled, "window": [t_end - win, t_end],
-        "steps": int(y.size), "steps_planned": planned, "complete": bool(bag.complete),
-        "u_max_abs": float(np.max(np.abs(u))) if u.size else 0.0,
-        "u_at_bound_share": at_bound,
+        "rms": rms, "rms_sampled": rms_sampled, "window": [max(0.0, t_end - win), t_end],
+        "steps": int(steps), "steps_planned": planned, "complete": bool(bag.complete),
+        "u_max_abs": float(np.max(np.abs(applied))) if applied.size else 0.0,
+        "u_at_bound_share": at_u if at_u is not None else 0.0,
+        "du_at_bound_share": at_du,
     }
-    if not bag.complete:
-        out["warning"] = (f"{bag.path}: bag has no summary (recording was cut off); scored up to "
-                          f"t = {t_end:g} s ({complete_steps} of {planned} steps)")
-    stats = bag.stats
-    plant = stats.get("plant_sim", {}) if isinstance(stats, dict) else {}
+    if win > t_end + 1e-9 * max(1.0, t_end):
+        out["window_note"] = f"window {win:g} s is longer than the recorded {t_end:g} s"
+    if not bag.complete or complete_steps < planned:
+        why = "bag has no summary (recording was cut off)" if not bag.complete else \
+            "run ended early"
+        out["warning"] = (f"{bag.path}: {why}; scored up to t = {t_end:g} s "
+                          f"({complete_steps} of {planned} steps)")
+    stats = bag.stats if isinstance(bag.stats, dict) else {}
+    plant = stats.get("plant_sim", {})
     if isinstance(plant, dict):
         for key in ("deadline_misses", "w_misses", "nonfinite_u", "nonfinite_w", "jitter_ms",
                     "steps_per_s"):
             if key in plant:
                 out[key] = plant[key]
+        if plant.get("event") == "abort":
+            out["abort"] = plant.get("error", "aborted")
     for name in ("pcac_controller", "lqg_controller"):
-        c = stats.get(name) if isinstance(stats, dict) else None
+        c = stats.get(name)
         if isinstance(c, dict):
             out["compute_ms"] = c.get("compute_ms")
             if "qp_status" in c:
@@ -87,6 +178,274 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
     return out
 
 
-def raw_name(bag: BagData) -> str:
-    meta = bag.metadata.get("pcac_ros.run", {})
-    return meta.get("scenario", "") if isinstance(meta, dict) else ""
+# --- writing a bag from an in-process run ---------------------------------------------------
+def write_run_bag(result, params: dict, path, *, scenario: str = "",
+                  complete: bool = True, stats: dict | None = None) -> Path:
+    """Write an in-process run (:class:`pcac_ros.core.engine.RunResult`) as a pcac_ros bag.
+
+    The layout is the recorder's: metadata ``pcac_ros.scenario`` = ``params``; ``/clock`` and
+    ``/pcac/y`` one message per sample (``y_k``, log time ``k T_s``), ``/pcac/u`` the controller's
+    answers ``u_{k+1}`` (not for open loop), ``/pcac/y_intersample`` and ``/pcac/w`` every fine
+    point ``i h`` from ``i = 0``. ``complete=False`` leaves the file without summary/footer, as
+    a killed recorder does (messages up to the last chunk are readable). ``stats``: per-node
+    statistics (node name -> dict) for the ``pcac_ros.stats`` record, as the nodes publish them
+    (default: one ``engine`` entry).
+    """
+    path = Path(path)
+    Ts, N = result.sample_interval, result.substeps
+    h = Ts / N
+    writer = BagWriter(path, params, fsync=False, flush_interval_s=1e9)
+    writer.add_metadata(RUN_METADATA, {"scenario": scenario or
+                                       f"{controller_label(params)}_ts{Ts:g}",
+                                       "source": "pcac_ros.scoring.write_run_bag (in-process)"})
+    for topic in (topics.CLOCK, topics.Y, topics.U, topics.Y_INTERSAMPLE, topics.W):
+        if topic == topics.U and params["controller"] == "open_loop":
+            continue
+        writer.add_topic(topic)
+    fine_ns = [int(round(i * h * 1e9)) for i in range(result.y_fine.shape[0])]
+    write = writer.write
+    # fine point 0 first, then per interval: y_k, u_{k+1}, then the interval's fine points
+    write(topics.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[0, 0])), 0)
+    write(topics.W, cdr_float64(float(result.w_fine[0, 0])), 0)
+    for k in range(result.steps):
+        t_ns = int(round(k * Ts * 1e9))
+        write(topics.CLOCK, cdr_clock(t_ns), t_ns)
+        write(topics.Y, cdr_float64(float(result.y[k, 0])), t_ns)
+        if params["controller"] != "open_loop":
+            write(topics.U, cdr_float64(float(result.u_command[k, 0])), t_ns)
+        for i in range(k * N + 1, (k + 1) * N + 1):
+            write(topics.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[i, 0])), fine_ns[i])
+            write(topics.W, cdr_float64(float(result.w_fine[i, 0])), fine_ns[i])
+    if complete:
+        stats = stats if stats is not None else {"engine": {
+            "node": "engine", "event": "end", "steps": result.steps,
+            "clock_mode": params["clock_mode"], "source": "in-process"}}
+        writer.close({STATS_METADATA: {k: json.dumps(v) for k, v in stats.items()}})
+    else:
+        writer.flush(force=True)
+        writer._file.close()                 # noqa: SLF001 - no summary: a crashed recording
+        writer._closed = True                # noqa: SLF001
+    return path
+
+
+# --- replay --------------------------------------------------------------------------------
+def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
+               bag: BagData | None = None) -> dict:
+    """Feed the recorded ``y_k`` to a fresh controller and compare with the recorded ``u``.
+
+    ``params``: the controller's scenario (default: the bag's own). Returns a dict with
+    ``identical`` (bitwise equal over all compared steps), ``match`` (max abs difference
+    ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the step whose
+    ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values.
+    """
+    from .core.engine import build_controller
+    from .core.lqg import LQGDesignError
+    bag = bag or load_bag(path)
+    bag_params = scenario_from_bag(bag)
+    params = bag_params if params is None else params
+    if bag_params["controller"] == "open_loop" and topics.U not in bag.topics:
+        raise BagError(f"{bag.path}: open-loop recording has no {topics.U}: nothing to replay")
+    require_topics(bag, [topics.Y, topics.U])
+    y = bag.values(topics.Y)
+    u = bag.values(topics.U)
+    n = min(y.size, u.size)
+    try:
+        controller = build_controller(params)
+    except LQGDesignError as exc:
+        raise BagError(f"{bag.path}: cannot build the controller to replay: LQG design "
+                       f"failed: {exc}") from None
+    replayed = np.empty(n)
+    for k in range(n):
+        replayed[k] = float(np.asarray(controller.make_step(np.array([y[k]]))).reshape(-1)[0])
+    recorded = u[:n]
+    same = (replayed == recorded) | (np.isnan(replayed) & np.isnan(recorded))
+    with np.errstate(invalid="ignore"):
+        diff = np.abs(replayed - recorded)
+    diff = np.where(same, 0.0, diff)
+    max_diff = float(np.nanmax(np.where(np.isnan(diff), np.inf, diff))) if n else 0.0
+    identical = bool(np.all(same))
+    out = {
+        "bag": str(bag.path), "scenario": raw_name(bag) or
+        f"{controller_label(bag_params)}_ts{bag_params['sample_interval']:g}",
+        "recorded_controller": controller_label(bag_params),
+        "replayed_controller": controller_label(params),
+        "steps_compared": int(n), "steps_recorded_y": int(y.size),
+        "steps_recorded_u": int(u.size), "identical": identical,
+        "max_abs_diff": max_diff, "atol": float(atol),
+        "match": bool(identical or max_diff <= atol),
+        "changed_parameters": {k: [bag_params[k], params[k]] for k in params
+                               if k in bag_params and bag_params[k] != params[k]
+                               and k not in ("bag_path", "wait_for_recorder")},
+    }
+    if not identical:
+        k = int(np.argmin(same))
+        out.update(first_diff_step=k, first_diff_time=k * bag_params["sample_interval"],
+                   first_diff_recorded=float(recorded[k]), first_diff_replayed=float(replayed[k]),
+                   first_diff=float(replayed[k] - recorded[k]),
+                   steps_differing=int(np.count_nonzero(~same)))
+    out["verdict"] = "identical" if identical else ("match" if out["match"] else "differ")
+    if not bag.complete:
+        out["warning"] = f"{bag.path}: bag has no summary (recording was cut off); compared " \
+                         f"the {n} recorded steps"
+    return out
+
+
+# --- command line --------------------------------------------------------------------------
+SCORE_COLUMNS = [
+    ("scenario", "scenario"), ("controller", "controller"), ("T_s", "sample_interval"),
+    ("mode", "clock_mode"), ("steps", "steps"), ("window", "window"),
+    ("RMS intersample", "rms"), ("RMS sampled", "rms_sampled"), ("max|u|", "u_max_abs"),
+    ("at |u| bound", "u_at_bound_share"), ("at |du| bound", "du_at_bound_share"),
+    ("deadline misses", "deadline_misses"), ("jitter p99 ms", "jitter_p99_ms"),
+    ("compute p99 ms", "compute_p99_ms"), ("bag", "bag"),
+]
+
+
+def _flat_row(r: dict) -> dict:
+    row = dict(r)
+    row["window"] = f"{r['window'][0]:g}-{r['window'][1]:g}"
+    row["steps"] = f"{r['steps']}/{r['steps_planned']}"
+    jit = r.get("jitter_ms")
+    row["jitter_p99_ms"] = jit.get("p99") if isinstance(jit, dict) else None
+    cm = r.get("compute_ms")
+    row["compute_p99_ms"] = cm.get("p99") if isinstance(cm, dict) else None
+    if r.get("clock_mode") != "realtime":
+        row["deadline_misses"] = None       # lock-step has no deadline
+        row["jitter_p99_ms"] = None
+    return row
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def format_table(rows: list[dict]) -> str:
+    flat = [_flat_row(r) for r in rows]
+    cells = [[h for h, _ in SCORE_COLUMNS]] + [[_cell(f.get(k)) for _, k in SCORE_COLUMNS]
+                                                for f in flat]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(SCORE_COLUMNS))]
+    lines = ["  ".join(c[i].ljust(widths[i]) if i in (0, 1, 3, len(widths) - 1)
+                       else c[i].rjust(widths[i]) for i in range(len(widths))) for c in cells]
+    return "\n".join(lines)
+
+
+def format_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    keys = ["scenario", "controller", "sample_interval", "clock_mode", "steps", "steps_planned",
+            "window_start", "window_end", "rms", "rms_sampled", "u_max_abs", "u_at_bound_share",
+            "du_at_bound_share", "deadline_misses", "jitter_p99_ms", "compute_p99_ms",
+            "complete", "bag"]
+    w.writerow(keys)
+    for r in rows:
+        f = _flat_row(r)
+        f["steps"] = r["steps"]
+        f["window_start"], f["window_end"] = r["window"]
+        w.writerow(["" if f.get(k) is None else (repr(f[k]) if isinstance(f[k], float)
+                                                  else f[k]) for k in keys])
+    return buf.getvalue()
+
+
+def _public(r: dict) -> dict:
+    return {k: v for k, v in r.items() if k != "params"}
+
+
+def cmd_score(args) -> int:
+    from .cli import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CliError
+    if args.window is not None and not args.window > 0:
+        raise CliError(f"--window must be > 0, got {args.window:g}", EXIT_USAGE)
+    rows, failed = [], 0
+    for path in args.bags:
+        try:
+            r = score_bag(path, args.window)
+        except BagError as exc:
+            print(f"pcac-ros score: error: {exc}", file=sys.stderr)
+            failed += 1
+            continue
+        if "warning" in r:
+            print(f"pcac-ros score: warning: {r['warning']}", file=sys.stderr)
+        rows.append(r)
+    if rows:
+        if args.json:
+            print(json.dumps([_public(r) for r in rows]))
+        elif args.csv:
+            sys.stdout.write(format_csv(rows))
+        else:
+            print(format_table(rows))
+    return EXIT_FAILURE if failed else EXIT_OK
+
+
+def cmd_replay(args) -> int:
+    from .cli import EXIT_FAILURE, EXIT_OK, load_params, parse_overrides
+    params = None
+    try:
+        if args.config:
+            params = load_params(args.config, args.param)
+        elif args.param:
+            bag = load_bag(args.bag)
+            params = validate({**scenario_from_bag(bag), **parse_overrides(args.param)})
+        r = replay_bag(args.bag, params, atol=args.atol)
+    except (BagError, ScenarioError) as exc:
+        print(f"pcac-ros replay: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    if "warning" in r:
+        print(f"pcac-ros replay: warning: {r['warning']}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print(f"bag              {r['bag']}")
+        print(f"controller       recorded {r['recorded_controller']}, replayed "
+              f"{r['replayed_controller']}"
+              + (f" (from {args.config})" if args.config else " (the bag's parameters"
+                 + (" with --param overrides)" if args.param else ")")))
+        for k, (a, b) in r["changed_parameters"].items():
+            print(f"changed          {k}: {a!r} -> {b!r}")
+        print(f"steps compared   {r['steps_compared']}")
+        print(f"max abs diff     {r['max_abs_diff']:.6g}")
+        if r["identical"]:
+            print("verdict          identical")
+        else:
+            print(f"first difference step k = {r['first_diff_step']} (t = "
+                  f"{r['first_diff_time']:g} s): recorded u_(k+1) = "
+                  f"{r['first_diff_recorded']!r}, replayed {r['first_diff_replayed']!r}, "
+                  f"difference {r['first_diff']:.6g}; {r['steps_differing']} steps differ")
+            print(f"verdict          {r['verdict']}"
+                  + (f" (max abs diff <= atol {r['atol']:g})" if r["verdict"] == "match" else ""))
+    return EXIT_OK if r["match"] else EXIT_FAILURE
+
+
+def add_score_parser(sub):
+    p = sub.add_parser("score", help="score recordings (MCAP bags) from the bag alone",
+                       description="Score pcac_ros recordings: RMS of the intersample output "
+                       "and of the samples over the score window, max |u|, share of inputs at "
+                       "a bound, deadline statistics of a real-time run. Exit 1 if a bag "
+                       "cannot be scored (the others are still scored).")
+    p.add_argument("bags", nargs="+", metavar="BAG.mcap", help="recording(s)")
+    p.add_argument("--window", type=float, metavar="SECONDS",
+                   help="RMS over the last SECONDS of the run (default: the scenario's "
+                        "score_window)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--json", action="store_true", help="print a JSON list, one object per bag")
+    g.add_argument("--csv", action="store_true", help="print CSV, one row per bag")
+    p.set_defaults(func=cmd_score)
+
+
+def add_replay_parser(sub):
+    p = sub.add_parser("replay", help="re-run a controller on a bag's recorded outputs",
+                       description="Feed the recorded y_k of BAG to a controller built from "
+                       "the bag's own parameters (or CONFIG, or the bag's with --param "
+                       "overrides) and compare its u_(k+1) with the recorded ones. Exit 0 if "
+                       "identical (or within --atol), 1 if they differ or the bag is unusable.")
+    p.add_argument("bag", metavar="BAG.mcap")
+    p.add_argument("--config", help="scenario file of the controller to replay (default: the "
+                                    "parameters stored in the bag)")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="override a parameter of the replayed controller (repeatable)")
+    p.add_argument("--atol", type=float, default=0.0,
+                   help="accept differences up to this (default 0: bitwise identical)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_replay)
