@@ -653,7 +653,7 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
             os.environ.pop("AMENT_PREFIX_PATH")
         else:
             os.environ["AMENT_PREFIX_PATH"] = old
-    assert prefix.resolve() == LIB.parents[1].resolve()
+    assert ros_env.is_package_prefix(prefix)            # ament marker + lib/pcac_ros
     for node in ros_env.NODE_EXECUTABLES:
         exe = prefix / "lib" / "pcac_ros" / node
         assert exe.is_file() and os.access(exe, os.X_OK), exe

@@ -24,7 +24,8 @@ import time
 
 from .. import ros_env
 
-ros_env.apply()  # LOCALHOST discovery + own ROS_DOMAIN_ID unless the user set them (before rclpy)
+if "rclpy" not in sys.modules:   # (the recorder applies it itself, then imports this module)
+    ros_env.apply()  # LOCALHOST discovery + own ROS_DOMAIN_ID unless the user set them
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
@@ -196,7 +197,7 @@ def publish_stats(node: Node, publisher, stats: dict) -> None:
     publisher.publish(String(data=json.dumps(stats)))
 
 
-def flush_publishers(*publishers, timeout_s: float = 3.0) -> bool:
+def flush_publishers(*publishers, timeout_s: float = 10.0) -> bool:
     """Wait, bounded by ``timeout_s`` in all, until every subscriber acknowledged what was
     published (reliable QoS). A reader that died keeps counting as matched until its
     participant's lease expires, so the bound matters. True if everything was acknowledged."""
@@ -279,6 +280,34 @@ class FastPublisher:
 
     def matched(self) -> int:
         return self._handle.get_subscription_count()
+
+
+#: real-time mode: SCHED_FIFO priority of the plant's and the controller's main thread
+#: (``PCAC_ROS_RT_PRIORITY``, 0 = leave the scheduling alone)
+RT_PRIORITY_ENV = "PCAC_ROS_RT_PRIORITY"
+RT_PRIORITY_DEFAULT = 10
+
+
+def use_realtime_priority(node: Node) -> str:
+    """Move the calling (main) thread to SCHED_FIFO so a busy machine delays the tick and the
+    controller's answer less; the middleware's threads keep their normal priority. Needs
+    root or CAP_SYS_NICE / an rtprio limit; otherwise a warning and normal scheduling.
+    Returns what was done (for the statistics)."""
+    import os
+    try:
+        prio = int(os.environ.get(RT_PRIORITY_ENV, RT_PRIORITY_DEFAULT))
+    except ValueError:
+        prio = RT_PRIORITY_DEFAULT
+    if prio <= 0 or not hasattr(os, "sched_setscheduler"):
+        return "normal"
+    try:
+        prio = min(prio, os.sched_get_priority_max(os.SCHED_FIFO))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError as exc:
+        node.get_logger().warning(f"real time: cannot use SCHED_FIFO ({exc.strerror}); "
+                                  "normal scheduling")
+        return "normal"
+    return f"SCHED_FIFO {prio}"
 
 
 # --- start handshake ----------------------------------------------------------------------------

@@ -14,7 +14,8 @@ import time
 
 from ._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
                       StopRequested, declare_scenario_parameters, flush_publishers,
-                      percentiles_ms, plant_end_event, publish_stats, topics)
+                      percentiles_ms, plant_end_event, publish_stats, topics,
+                      use_realtime_priority)
 
 import numpy as np  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
@@ -33,6 +34,7 @@ class ControllerNode(LoopNode):
         self.compute_seconds: list[float] = []
         self.nonfinite_y = 0
         self.pending: list[float] = []
+        self.scheduling = "normal"
         self.end_event = None
         self.pub_u = self.fast_publisher(Float64, topics.U)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
@@ -76,6 +78,9 @@ class ControllerNode(LoopNode):
     def run(self) -> int:
         inbox = self.inbox
         pending = self.pending
+        self.scheduling = "normal"
+        if self.params["clock_mode"] == "realtime":
+            self.scheduling = use_realtime_priority(self)
         try:
             while not pending and self.end_event is None:      # before the run: handshake
                 self.announcer.poll()
@@ -103,7 +108,7 @@ class ControllerNode(LoopNode):
     def stats(self) -> dict:
         out = {"event": "end", "steps": len(self.compute_seconds),
                "compute_ms": percentiles_ms(self.compute_seconds),
-               "nonfinite_y": self.nonfinite_y}
+               "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling}
         c = self.controller
         if hasattr(c, "status_counts"):
             out["qp_status"] = dict(c.status_counts)
@@ -114,4 +119,7 @@ class ControllerNode(LoopNode):
 
     def finish(self):
         publish_stats(self, self.pub_stats, self.stats())
-        flush_publishers(self.pub_u.publisher, self.pub_stats)
+        # after a normal end the recorder must get everything; after an abort or a stop
+        # signal a dead peer may never acknowledge: do not hold the shutdown long
+        flush_publishers(self.pub_stats, self.pub_u.publisher,
+                         timeout_s=10.0 if self.end_event == "end" else 2.0)

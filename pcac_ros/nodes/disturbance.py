@@ -1,9 +1,9 @@
 """``disturbance``: publishes the harmonic disturbance on the fine grid.
 
 On each ``/clock`` tick ``k T_s`` from the plant it publishes on ``/pcac/w`` the samples up to the
-end of interval k+1 (one interval ahead of the plant's need): ``w(i h)`` for ``i = 0..2N`` at
-k = 0 and ``i = (k+1)N+1..(k+2)N`` after, so every fine point is published exactly once, in
-order. The values come from
+end of interval k+a (``a`` intervals ahead of the plant's need; a = 1 in lock-step, ~0.5 s worth
+in real time): in lock-step ``w(i h)`` for ``i = 0..2N`` at k = 0 and ``i = (k+1)N+1..(k+2)N``
+after, so every fine point is published exactly once, in order. The values come from
 :meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`, bit-identical to the
 in-process engine (``w`` does not depend on the loop, so the look-ahead changes no value; it
 takes this node off the plant's critical path). Until the first ``/clock`` it announces its
@@ -12,6 +12,7 @@ the end of the run on ``/pcac/stats`` (or on SIGINT/SIGTERM), after publishing i
 """
 from __future__ import annotations
 
+import math
 import sys
 
 from ._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
@@ -35,6 +36,14 @@ class DisturbanceNode(LoopNode):
         self.N, self.h, self.Ts = plant.N, plant.h, plant.sample_interval
         self.next_index = 0                     # first fine index not yet published
         self.last_index = step_count(p["duration"], self.Ts) * self.N
+        # intervals published ahead of the plant's need: one in lock-step (the plant asks by
+        # /clock and never waits for w); in real time ~0.5 s, so that a busy machine delaying
+        # this node does not make the plant hold w (w_misses), capped well below the
+        # 5000-sample KEEP_ALL history
+        if p["clock_mode"] == "realtime":
+            self.ahead = max(1, min(int(math.ceil(0.5 / self.Ts)), 2000 // self.N - 1))
+        else:
+            self.ahead = 1
         self.clock_ns: list[int] = []
         self.end_event = None
         self.pub_w = self.fast_publisher(Float64, topics.W)
@@ -56,8 +65,8 @@ class DisturbanceNode(LoopNode):
             self.end_event = event
 
     def publish_up_to(self, k: int) -> None:
-        # interval k needs indices up to (k+1) N; one interval of look-ahead
-        last = min((k + 2) * self.N, self.last_index)
+        # interval k needs indices up to (k+1) N
+        last = min((k + 1 + self.ahead) * self.N, self.last_index)
         if last < self.next_index:
             return
         values = self.disturbance.fine_samples(self.next_index, last + 1 - self.next_index,
@@ -82,7 +91,8 @@ class DisturbanceNode(LoopNode):
         except StopRequested:
             pass
         publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index})
-        flush_publishers(self.pub_w.publisher, self.pub_stats)
+        flush_publishers(self.pub_stats, self.pub_w.publisher,
+                         timeout_s=10.0 if self.end_event == "end" else 2.0)
         return self.exit_code
 
 

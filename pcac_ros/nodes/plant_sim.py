@@ -43,7 +43,7 @@ import time
 
 from ._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
                       LoopNode,
-                      StopRequested, declare_scenario_parameters,
+                      StopRequested, declare_scenario_parameters, use_realtime_priority,
                       flush_publishers, percentiles_ms, publish_stats, run_node,
                       stop_requested, stop_signal_name, topics)
 
@@ -101,6 +101,7 @@ class PlantSim(LoopNode):
         self.tick_times: list[float] = []            # realtime: actual tick k time (monotonic)
         self.tick_nominal: list[float] = []
         self.start_wall = None
+        self.scheduling = "normal"
         self._last_finite_u = 0.0
         self._last_finite_w = 0.0
         self.get_logger().info(
@@ -286,6 +287,7 @@ class PlantSim(LoopNode):
     def run_realtime(self):
         Ts, N, K = self.Ts, self.N, self.K
         inbox = self.inbox
+        self.scheduling = use_realtime_priority(self)
         t0 = time.monotonic()
         self.tick_times.append(t0)
         self.tick_nominal.append(t0)
@@ -358,6 +360,7 @@ class PlantSim(LoopNode):
                "clock_mode": self.params["clock_mode"], "wall_s": wall,
                "steps_per_s": self.k / wall if wall > 0 else None, **self.counts}
         if not self.lockstep:
+            out["scheduling"] = self.scheduling
             out["jitter_ms"] = percentiles_ms(
                 np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal)))
         n = min(len(self.u_recv_ns), len(self.y_pub_ns))
@@ -371,9 +374,12 @@ class PlantSim(LoopNode):
     def _end(self, event: str, **extra):
         self.finished = True
         publish_stats(self, self.pub_stats, {**self.stats(), "event": event, **extra})
-        # the recorder must have everything before we go; a dead peer must not hold us long
-        flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_y.publisher,
-                         self.pub_clock.publisher, timeout_s=3.0 if event == "end" else 1.5)
+        # the recorder must have everything before we go (a sample the shared-memory transport
+        # dropped is repaired on the writer's next heartbeat, up to ~3 s later); a dead peer
+        # (it still counts as matched until its lease expires) must not hold us long: y last,
+        # its reader is the controller
+        flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,
+                         self.pub_y.publisher, timeout_s=10.0 if event == "end" else 4.0)
 
     def finish(self):
         self._end("end")

@@ -98,6 +98,7 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
 
 _INFINITE_NS = 9223372036854775807
 QUIET_S = 0.3  # drain ends after this long without a message
+BATCH_S = float(os.environ.get('PCAC_ROS_RECORDER_BATCH_S', '0.002'))  # see _Waiter.step
 
 
 def _duration_ns(d: Any) -> Optional[int]:
@@ -433,6 +434,11 @@ class _Waiter:
                 self.ws.add_subscription(h)
             self.ws.wait(int(timeout_s * 1e9))
             node.take_all()
+        elif BATCH_S > 0:
+            # data keeps coming (fine-grid bursts): let it queue in the DDS reader histories
+            # and take it in batches instead of waking for every message; costs the graph
+            # nothing (the recorder is on no one's critical path; the histories hold 5000)
+            time.sleep(BATCH_S)
         now = time.monotonic()
         if now - self._last_spin >= 0.05:
             # parameter services, time source, QoS events; matched-publisher announcements

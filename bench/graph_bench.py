@@ -1,0 +1,169 @@
+#!/usr/bin/env python3
+"""Speed and timing of the ROS 2 graph (prints numbers; not a test).
+
+In one run:
+
+1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s
+   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics),
+   next to the in-process engine on the same scenario (``pcac-ros sim``: the ceiling that the
+   PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
+   controller costs ~0.05 ms, so it shows what the messaging alone allows);
+2. the raw std_msgs/Float64 ping-pong round-trip rate between two rclpy processes
+   (bench/pingpong.py, modes ``waitset`` -- the nodes' waiting pattern -- and ``spin_once``)
+   and the ratio graph / ping-pong;
+3. real time at T_s = 0.01 s for 60 s with PCAC (and LQG + internal model): deadline misses,
+   sampling jitter median/p99, controller compute time median/p99.
+
+The machine's load (``os.getloadavg``) is printed before and after each measurement: on a
+shared machine the numbers move with it.
+
+Usage::
+
+    .venv/bin/python bench/graph_bench.py            # everything (~4 min)
+    .venv/bin/python bench/graph_bench.py --quick    # 100 s lock-step, 20 s real time
+    .venv/bin/python bench/graph_bench.py --json     # one JSON object at the end
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+PCAC_ROS = [PY, "-c", "import sys; from pcac_ros.cli import main; sys.exit(main())"]
+
+
+def load() -> str:
+    a, b, c = os.getloadavg()
+    return f"{a:.2f} {b:.2f} {c:.2f}"
+
+
+def log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def run_json(cmd, timeout=900) -> dict:
+    r = subprocess.run([str(c) for c in cmd], cwd=REPO, capture_output=True, text=True,
+                       timeout=timeout)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(map(str, cmd))} failed ({r.returncode}):\n{r.stderr}")
+    return json.loads(r.stdout)
+
+
+def graph_run(config: str, tmp: Path, *params, mode: str = "lockstep") -> dict:
+    bag = tmp / f"{Path(config).stem}_{mode}_{time.monotonic_ns()}.mcap"
+    args = ["run", REPO / "config" / config, "--json", "--bag", bag, "--mode", mode]
+    for p in params:
+        args += ["--param", p]
+    t0 = time.monotonic()
+    res = run_json(PCAC_ROS + args)
+    res["command_wall_s"] = time.monotonic() - t0
+    return res
+
+
+def pingpong(mode: str, n: int) -> dict:
+    r = subprocess.run([PY, REPO / "bench" / "pingpong.py", "--mode", mode, "--n", str(n),
+                        "--warmup", "500"], cwd=REPO, capture_output=True, text=True,
+                       timeout=300)
+    if r.returncode != 0:
+        raise RuntimeError(f"pingpong {mode} failed:\n{r.stderr}")
+    line = r.stdout.strip().splitlines()[-1]
+    return {"mode": mode, "round_trips_per_s": float(line.split()[-2]), "line": line}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs (100 s lock-step, "
+                    "20 s real time)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    ap.add_argument("--skip-realtime", action="store_true")
+    args = ap.parse_args(argv)
+    duration = "100" if args.quick else "400"
+    rt_duration = "20" if args.quick else "60"
+    out = {"machine": f"{os.cpu_count()} cores", "load_start": load()}
+    tmp = Path(tempfile.mkdtemp(prefix="pcac_graph_bench_"))
+
+    # 1. lock-step
+    log(f"[1/3] lock-step PCAC graph, T_s = 0.05 s, {duration} s (load {load()})")
+    window = f"score_window={min(100, int(duration))}"
+    pcac = graph_run("pcac_ts0.05.yaml", tmp, f"duration={duration}", window)
+    out["lockstep_pcac"] = {k: pcac.get(k) for k in (
+        "steps", "steps_per_s", "compute_ms", "loop_ms", "rms", "command_wall_s")}
+    out["lockstep_pcac"]["load_after"] = load()
+    sim = run_json(PCAC_ROS + ["sim", REPO / "config" / "pcac_ts0.05.yaml", "--json",
+                               "--param", f"duration={duration}", "--param", window])
+    out["in_process_pcac"] = {"steps": sim["steps"], "steps_per_s": sim["steps"] / sim["wall_s"],
+                              "step_ms_median": sim["step_ms_median"],
+                              "rms": sim["rms"], "rms_equal": sim["rms"] == pcac["rms"]}
+    log(f"      LQG + internal model graph, same T_s (load {load()})")
+    lqg = graph_run("lqg_im_ts0.05.yaml", tmp, f"duration={duration}", window)
+    out["lockstep_lqg_im"] = {k: lqg.get(k) for k in (
+        "steps", "steps_per_s", "compute_ms", "loop_ms", "command_wall_s")}
+    out["lockstep_lqg_im"]["load_after"] = load()
+
+    # 2. ping-pong
+    log(f"[2/3] Float64 ping-pong between two rclpy processes (load {load()})")
+    out["pingpong"] = {m: pingpong(m, 5000) for m in ("waitset", "spin_once")}
+    for m, pp in out["pingpong"].items():
+        rate = pp["round_trips_per_s"]
+        pp["ratio_pcac_graph"] = pcac["steps_per_s"] / rate
+        pp["ratio_lqg_im_graph"] = lqg["steps_per_s"] / rate
+    out["pingpong"]["load_after"] = load()
+
+    # 3. real time
+    if not args.skip_realtime:
+        out["realtime_ts0.01"] = {}
+        for name, config in (("pcac", "pcac_ts0.05.yaml"), ("lqg_im", "lqg_im_ts0.05.yaml")):
+            log(f"[3/3] real time {name}, T_s = 0.01 s, {rt_duration} s (load {load()})")
+            rt = graph_run(config, tmp, "sample_interval=0.01", f"duration={rt_duration}",
+                           "score_window=10", mode="realtime")
+            ctrl = rt["stats"].get("pcac_controller") or rt["stats"].get("lqg_controller") or {}
+            out["realtime_ts0.01"][name] = {
+                "steps": rt["steps"], "deadline_misses": rt.get("deadline_misses"),
+                "w_misses": rt.get("w_misses"), "late_ticks": rt.get("late_ticks"),
+                "jitter_ms": rt.get("jitter_ms"), "compute_ms": rt.get("compute_ms"),
+                "loop_ms": rt.get("loop_ms"), "rms": rt.get("rms"),
+                "scheduling": rt["stats"].get("plant_sim", {}).get("scheduling"),
+                "controller_scheduling": ctrl.get("scheduling"), "load_after": load()}
+    out["load_end"] = load()
+
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    f = lambda v: "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))  # noqa
+    ms = lambda d: "-" if not d else f"median {d['median']:.3f} / p99 {d['p99']:.3f} / max {d['max']:.1f}"  # noqa
+    print(f"machine: {out['machine']}; load average (1/5/15 min) at start {out['load_start']}, "
+          f"at end {out['load_end']}")
+    print("\nlock-step, T_s = 0.05 s, %s s (%d samples)" % (duration, pcac["steps"]))
+    print(f"  PCAC graph               {pcac['steps_per_s']:8.0f} steps/s  (compute "
+          f"{ms(pcac.get('compute_ms'))} ms; y->u loop {ms(pcac.get('loop_ms'))} ms; "
+          f"load after {out['lockstep_pcac']['load_after']})")
+    print(f"  PCAC in-process engine   {out['in_process_pcac']['steps_per_s']:8.0f} steps/s  "
+          f"(same rms: {out['in_process_pcac']['rms_equal']})")
+    print(f"  LQG+IM graph             {lqg['steps_per_s']:8.0f} steps/s  (compute "
+          f"{ms(lqg.get('compute_ms'))} ms; load after {out['lockstep_lqg_im']['load_after']})")
+    print("\nFloat64 ping-pong (bench/pingpong.py, 5000 round trips)")
+    for m in ("waitset", "spin_once"):
+        pp = out["pingpong"][m]
+        print(f"  {m:10s} {pp['round_trips_per_s']:8.0f} round trips/s   PCAC graph / ping-pong "
+              f"= {pp['ratio_pcac_graph']:.3f}   LQG+IM graph / ping-pong = "
+              f"{pp['ratio_lqg_im_graph']:.3f}")
+    if "realtime_ts0.01" in out:
+        print(f"\nreal time, T_s = 0.01 s, {rt_duration} s")
+        for name, r in out["realtime_ts0.01"].items():
+            print(f"  {name:7s} deadline misses {r['deadline_misses']} of {r['steps']}, "
+                  f"w misses {r['w_misses']}, jitter {ms(r['jitter_ms'])} ms, compute "
+                  f"{ms(r['compute_ms'])} ms, rms {f(r['rms'])}, {r['scheduling']} "
+                  f"(load after {r['load_after']})")
+    print(f"\nbags and logs: {tmp}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
