@@ -116,7 +116,8 @@ class Graph:
     def error_message(self, node: str, lines: int = 3) -> str:
         """The node's own error message: its last error lines (else its last lines)."""
         text = [ln.strip() for ln in self.log_text(node).strip().splitlines() if ln.strip()]
-        errors = [ln for ln in text if "error" in ln.lower() and not ln.startswith("File ")]
+        errors = [ln for ln in text if "error" in ln.lower() and not ln.startswith("File ")
+                  and "statistics: {" not in ln]
         picked = (errors or text)[-lines:]
         return " | ".join(picked) if picked else "(no output)"
 
