@@ -288,11 +288,12 @@ RT_PRIORITY_ENV = "PCAC_ROS_RT_PRIORITY"
 RT_PRIORITY_DEFAULT = 10
 
 
-def use_realtime_priority(node: Node) -> str:
-    """Move the calling (main) thread to SCHED_FIFO so a busy machine delays the tick and the
-    controller's answer less; the middleware's threads keep their normal priority. Needs
-    root or CAP_SYS_NICE / an rtprio limit; otherwise a warning and normal scheduling.
-    Returns what was done (for the statistics)."""
+def use_realtime_priority(node: Node, boost: int = 0) -> str:
+    """Move the process's threads (main and middleware) to SCHED_FIFO so a busy machine
+    delays the tick, the samples and the controller's answer less. The plant
+    asks for ``boost=1``: its tick must preempt a long controller step. Needs root or
+    CAP_SYS_NICE / an rtprio limit; otherwise a warning and normal scheduling. Returns what
+    was done (for the statistics)."""
     import os
     try:
         prio = int(os.environ.get(RT_PRIORITY_ENV, RT_PRIORITY_DEFAULT))
@@ -301,8 +302,14 @@ def use_realtime_priority(node: Node) -> str:
     if prio <= 0 or not hasattr(os, "sched_setscheduler"):
         return "normal"
     try:
-        prio = min(prio, os.sched_get_priority_max(os.SCHED_FIFO))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+        prio = min(prio + boost, os.sched_get_priority_max(os.SCHED_FIFO))
+        # every thread of the process: the middleware's receive threads hand the samples to
+        # the main thread; at normal priority a busy machine delays them by milliseconds
+        for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+            except ProcessLookupError:
+                pass
     except OSError as exc:
         node.get_logger().warning(f"real time: cannot use SCHED_FIFO ({exc.strerror}); "
                                   "normal scheduling")

@@ -106,8 +106,10 @@ class ControllerNode(LoopNode):
         return self.exit_code
 
     def stats(self) -> dict:
+        slow = np.argsort(self.compute_seconds)[::-1][:5] if self.compute_seconds else []
         out = {"event": "end", "steps": len(self.compute_seconds),
                "compute_ms": percentiles_ms(self.compute_seconds),
+               "slowest_steps": {int(k): round(self.compute_seconds[k] * 1e3, 3) for k in slow},
                "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling}
         c = self.controller
         if hasattr(c, "status_counts"):

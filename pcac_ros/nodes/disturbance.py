@@ -17,7 +17,7 @@ import sys
 
 from ._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
                       declare_scenario_parameters, flush_publishers, plant_end_event,
-                      publish_stats, run_node, topics)
+                      publish_stats, run_node, topics, use_realtime_priority)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
@@ -46,6 +46,7 @@ class DisturbanceNode(LoopNode):
             self.ahead = 1
         self.clock_ns: list[int] = []
         self.end_event = None
+        self.scheduling = "normal"
         self.pub_w = self.fast_publisher(Float64, topics.W)
         self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
         sub_clock = self.subscribe(Clock, topics.CLOCK, self.on_clock)
@@ -81,6 +82,8 @@ class DisturbanceNode(LoopNode):
                 self.announcer.poll()
                 if self.inbox.wait(0.02) == 0:
                     self.service()
+            if self.params["clock_mode"] == "realtime":
+                self.scheduling = use_realtime_priority(self)
             while self.end_event is None:
                 if self.clock_ns:
                     k = int(round(self.clock_ns[-1] / Ts_ns))
@@ -90,7 +93,8 @@ class DisturbanceNode(LoopNode):
                     self.service()
         except StopRequested:
             pass
-        publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index})
+        publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index,
+                                             "scheduling": self.scheduling})
         flush_publishers(self.pub_stats, self.pub_w.publisher,
                          timeout_s=10.0 if self.end_event == "end" else 2.0)
         return self.exit_code

@@ -102,6 +102,7 @@ class PlantSim(LoopNode):
         self.tick_nominal: list[float] = []
         self.start_wall = None
         self.scheduling = "normal"
+        self.miss_ticks: list[int] = []              # real time: ticks with a deadline miss
         self._last_finite_u = 0.0
         self._last_finite_w = 0.0
         self.get_logger().info(
@@ -287,7 +288,7 @@ class PlantSim(LoopNode):
     def run_realtime(self):
         Ts, N, K = self.Ts, self.N, self.K
         inbox = self.inbox
-        self.scheduling = use_realtime_priority(self)
+        self.scheduling = use_realtime_priority(self, boost=1)
         t0 = time.monotonic()
         self.tick_times.append(t0)
         self.tick_nominal.append(t0)
@@ -328,6 +329,8 @@ class PlantSim(LoopNode):
                     self.u_applied[0] = self.u_received[k - 1]
                 else:
                     self.counts["deadline_misses"] += 1
+                    if len(self.miss_ticks) < 100:
+                        self.miss_ticks.append(k)
                     if n:
                         self.u_applied[0] = self.u_received[n - 1]
             self.service()
@@ -361,6 +364,7 @@ class PlantSim(LoopNode):
                "steps_per_s": self.k / wall if wall > 0 else None, **self.counts}
         if not self.lockstep:
             out["scheduling"] = self.scheduling
+            out["deadline_miss_ticks"] = self.miss_ticks
             out["jitter_ms"] = percentiles_ms(
                 np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal)))
         n = min(len(self.u_recv_ns), len(self.y_pub_ns))
