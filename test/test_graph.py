@@ -216,7 +216,7 @@ FAKE = textwrap.dedent('''
         sub = node.create_subscription(Float64, "/pcac/y", on_y, DATA)
         last = None
         while rclpy.ok() and not state["done"]:
-            if state["k"] == 0:
+            if state["k"] == 0 and cfg.get("announce", True):
                 counts = {"pub:/pcac/u": pub.get_subscription_count(),
                           "sub:/pcac/y": sub.get_publisher_count()}
                 if counts != last:
@@ -575,7 +575,9 @@ def test_launcher_bad_parameter_and_node_start_failure(tmp_path, env):
 def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
     """plant_sim + disturbance + recorder, and a stand-in controller that answers NaN/inf for
     some steps: the plant holds the last finite input, counts the events, and the intersample
-    output stays finite and equals the exact simulation with the held inputs."""
+    output stays finite and equals the exact simulation with the held inputs. The stand-in
+    does not take part in the /pcac/ready handshake: the plant starts without it after a
+    grace period (as for any foreign controller)."""
     K = 40
     pfile, params = params_file(tmp_path, "open_loop_ts0.25", controller="lqg",
                                 duration=K * 0.25, score_window=K * 0.25,
@@ -586,10 +588,12 @@ def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
     bag = tmp_path / "nan_u.mcap"
     rec, rec_log = start_recorder(procs, tmp_path, env, pfile, bag)
     fake, _out, fake_log = start_fake(procs, tmp_path, env, "controller",
-                                      {"values": sent, "subscribers": 2})
+                                      {"values": sent, "subscribers": 2, "announce": False})
     start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
     plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
     assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
+    assert "starting without the readiness announcement of: a controller" in \
+        (tmp_path / "p.log").read_text()
     assert fake.wait(timeout=60) == 0, fake_log.read_text()
     stop_recorder(rec, rec_log)
     data = B.read_bag(bag)

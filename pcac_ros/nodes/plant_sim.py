@@ -56,6 +56,10 @@ from ..core.engine import build_plant, step_count  # noqa: E402
 
 #: how long the plant waits for the graph to connect at start at least [s]
 GRAPH_TIMEOUT_S = 30.0
+#: a peer that never announces itself on /pcac/ready (not a pcac_ros node): start this long
+#: after everything else is connected [s]
+SILENT_GRACE_S = 3.0
+SILENT = "(silent) "
 
 
 def _stamp(t_seconds: float) -> Time:
@@ -186,7 +190,7 @@ class PlantSim(LoopNode):
         for role, want in self.peer_requirements().items():
             peers = [r for r in self.ready.values() if r.get("role") == role]
             if not peers:
-                missing.append(f"a {role} announcing itself on {READY_TOPIC}")
+                missing.append(f"{SILENT}a {role} announcing itself on {READY_TOPIC}")
             for r in peers:
                 got = r.get("matched", {})
                 for key, n in want.items():
@@ -211,10 +215,23 @@ class PlantSim(LoopNode):
     def wait_for_graph(self):
         t0 = time.monotonic()
         limit = max(self.timeout, GRAPH_TIMEOUT_S)
+        silent_since = None
         while True:
             missing = self.missing_peers()
             if not missing:
                 break
+            if all(m.startswith(SILENT) for m in missing):
+                # a node that does not take part in the handshake (not a pcac_ros node):
+                # everything else is connected; start on the ROS graph's word after a grace
+                silent_since = silent_since or time.monotonic()
+                if time.monotonic() - silent_since > SILENT_GRACE_S:
+                    self.get_logger().warning(
+                        "starting without the readiness announcement of: "
+                        + ", ".join(m[len(SILENT):] for m in missing)
+                        + " (its first messages may be lost)")
+                    break
+            else:
+                silent_since = None
             if time.monotonic() - t0 > limit:
                 self.abort(f"graph not connected after {limit:g} s: waited for "
                            + "; ".join(missing))
