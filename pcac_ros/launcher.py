@@ -38,7 +38,7 @@ from . import ros_env
 from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, _fmt, load_params
 from .core.scenario import controller_label, dump_scenario_yaml
 
-NODE_STOP_TIMEOUT_S = 10.0
+NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
 #: exit code of `pcac-ros run` when it was stopped by SIGTERM (SIGINT/Ctrl-C: 130)
 EXIT_TERMINATED = 143
 

@@ -18,11 +18,20 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 import time
 
-from .. import ros_env
+# One BLAS thread per node (before numpy is imported): the controllers' matrices are small
+# (tens of rows), and OpenBLAS's worker threads busy-wait between calls -- under SCHED_FIFO
+# (real time) a spinning worker ate a core and triggered the kernel's RT throttling, which
+# stalled the controller for tens of ms once a second. Results are unchanged (each output
+# element is computed by one thread either way; the lock-step equality tests check it).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from .. import ros_env  # noqa: E402
 
 if "rclpy" not in sys.modules:   # (the recorder applies it itself, then imports this module)
     ros_env.apply()  # LOCALHOST discovery + own ROS_DOMAIN_ID unless the user set them
@@ -197,17 +206,22 @@ def publish_stats(node: Node, publisher, stats: dict) -> None:
     publisher.publish(String(data=json.dumps(stats)))
 
 
-def flush_publishers(*publishers, timeout_s: float = 10.0) -> bool:
+def flush_publishers(*publishers, timeout_s: float = 10.0, node: Node | None = None) -> bool:
     """Wait, bounded by ``timeout_s`` in all, until every subscriber acknowledged what was
     published (reliable QoS). A reader that died keeps counting as matched until its
-    participant's lease expires, so the bound matters. True if everything was acknowledged."""
+    participant's lease expires, so the bound matters. True if everything was acknowledged;
+    otherwise ``node`` (if given) logs a warning naming the topics."""
     from rclpy.duration import Duration
     end = time.monotonic() + timeout_s
-    ok = True
+    pending = []
     for pub in publishers:
         left = max(0.0, end - time.monotonic())
-        ok = bool(pub.wait_for_all_acked(Duration(seconds=left))) and ok
-    return ok
+        if not pub.wait_for_all_acked(Duration(seconds=left)):
+            pending.append(pub.topic_name)
+    if pending and node is not None:
+        node.get_logger().warning(f"not acknowledged by every subscriber within {timeout_s:g} s: "
+                                  + ", ".join(pending))
+    return not pending
 
 
 def plant_end_event(msg: String):
@@ -294,7 +308,6 @@ def use_realtime_priority(node: Node, boost: int = 0) -> str:
     asks for ``boost=1``: its tick must preempt a long controller step. Needs root or
     CAP_SYS_NICE / an rtprio limit; otherwise a warning and normal scheduling. Returns what
     was done (for the statistics)."""
-    import os
     try:
         prio = int(os.environ.get(RT_PRIORITY_ENV, RT_PRIORITY_DEFAULT))
     except ValueError:

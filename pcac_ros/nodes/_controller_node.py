@@ -1,7 +1,8 @@
 """Base of the controller nodes: ``y_k`` in on ``/pcac/y``, ``u_{k+1}`` out on ``/pcac/u``.
 
 One answer per sample, computed by the core controller's ``make_step`` (the same object the
-in-process engine uses), in the order the samples arrive. A non-finite ``y_k`` is passed on to
+in-process engine uses), in the order the samples arrive. Before the run, one step of a
+throwaway controller with the same parameters warms the process up (first-call costs). A non-finite ``y_k`` is passed on to
 the core, which never lets it reach RLS or the QP (it substitutes its own prediction); the node
 counts it (``nonfinite_y``). Compute time per step is measured (``compute_ms``). At the end of the
 run (announced by the plant on ``/pcac/stats``) the node publishes its statistics and exits 0;
@@ -31,6 +32,7 @@ class ControllerNode(LoopNode):
         p["controller"] = self.controller_kind
         self.params = p
         self.controller = self.build(p)
+        self.warm_up_s = self.warm_up(p)
         self.compute_seconds: list[float] = []
         self.nonfinite_y = 0
         self.pending: list[float] = []
@@ -51,6 +53,18 @@ class ControllerNode(LoopNode):
             return build_controller(params)
         except LQGDesignError as exc:
             raise ParameterError(f"LQG design failed: {exc}") from None
+
+    def warm_up(self, params) -> float:
+        """One step of a throwaway controller built from the same parameters: the first
+        ``make_step`` of a process pays for lazy imports and first-call paths (~70-120 ms for
+        PCAC), which would be a deadline miss in real time. The run's controller is untouched,
+        so lock-step stays bit-identical to the in-process engine."""
+        t0 = time.perf_counter()
+        try:
+            self.build(params).make_step(np.array([0.0]))
+        except Exception as exc:  # noqa: BLE001 - a warm-up must never stop the node
+            self.get_logger().warning(f"warm-up step failed: {exc}")
+        return time.perf_counter() - t0
 
     def on_y(self, msg: Float64, _info):
         self.pending.append(msg.data)
@@ -110,7 +124,8 @@ class ControllerNode(LoopNode):
         out = {"event": "end", "steps": len(self.compute_seconds),
                "compute_ms": percentiles_ms(self.compute_seconds),
                "slowest_steps": {int(k): round(self.compute_seconds[k] * 1e3, 3) for k in slow},
-               "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling}
+               "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling,
+               "warm_up_ms": round(self.warm_up_s * 1e3, 3)}
         c = self.controller
         if hasattr(c, "status_counts"):
             out["qp_status"] = dict(c.status_counts)
@@ -121,7 +136,7 @@ class ControllerNode(LoopNode):
 
     def finish(self):
         publish_stats(self, self.pub_stats, self.stats())
-        # after a normal end the recorder must get everything; after an abort or a stop
-        # signal a dead peer may never acknowledge: do not hold the shutdown long
+        # the recorder must get everything (it may be seconds behind: back-pressure); after
+        # the plant's abort a dead peer may never acknowledge: do not hold the shutdown long
         flush_publishers(self.pub_stats, self.pub_u.publisher,
-                         timeout_s=10.0 if self.end_event == "end" else 2.0)
+                         timeout_s=2.0 if self.end_event == "abort" else 10.0, node=self)

@@ -96,7 +96,7 @@ class DisturbanceNode(LoopNode):
         publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index,
                                              "scheduling": self.scheduling})
         flush_publishers(self.pub_stats, self.pub_w.publisher,
-                         timeout_s=10.0 if self.end_event == "end" else 2.0)
+                         timeout_s=2.0 if self.end_event == "abort" else 10.0, node=self)
         return self.exit_code
 
 

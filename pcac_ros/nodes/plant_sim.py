@@ -104,6 +104,7 @@ class PlantSim(LoopNode):
                            late_ticks=0)
         self.tick_times: list[float] = []            # realtime: actual tick k time (monotonic)
         self.tick_nominal: list[float] = []
+        self.tick_work: list[float] = []             # realtime: time spent in each tick
         self.start_wall = None
         self.scheduling = "normal"
         self.miss_ticks: list[int] = []              # real time: ticks with a deadline miss
@@ -351,6 +352,7 @@ class PlantSim(LoopNode):
                     if n:
                         self.u_applied[0] = self.u_received[n - 1]
             self.service()
+            self.tick_work.append(time.monotonic() - now)
 
     # --- shared --------------------------------------------------------------------------
     def integrate_interval(self):
@@ -382,8 +384,11 @@ class PlantSim(LoopNode):
         if not self.lockstep:
             out["scheduling"] = self.scheduling
             out["deadline_miss_ticks"] = self.miss_ticks
-            out["jitter_ms"] = percentiles_ms(
-                np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal)))
+            jitter = np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal))
+            out["jitter_ms"] = percentiles_ms(jitter)
+            worst = np.argsort(jitter)[::-1][:5]
+            out["worst_ticks_ms"] = {int(k): round(float(jitter[k]) * 1e3, 3) for k in worst}
+            out["tick_work_ms"] = percentiles_ms(self.tick_work)
         n = min(len(self.u_recv_ns), len(self.y_pub_ns))
         if n:
             recv = np.asarray(self.u_recv_ns[:n], dtype=float)
@@ -400,7 +405,7 @@ class PlantSim(LoopNode):
         # (it still counts as matched until its lease expires) must not hold us long: y last,
         # its reader is the controller
         flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,
-                         self.pub_y.publisher, timeout_s=10.0 if event == "end" else 4.0)
+                         self.pub_y.publisher, timeout_s=4.0 if event == "abort" else 10.0, node=self)
 
     def finish(self):
         self._end("end")
