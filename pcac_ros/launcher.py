@@ -10,8 +10,9 @@ scenario file given to the nodes is the user's file resolved with the ``--param`
 alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a free
 ``ROS_DOMAIN_ID`` unless the user set them.
 
-Order: the recorder starts first and the plant waits (``wait_for_recorder``) until the recorder,
-the disturbance and the controller have subscribed, so nothing published is lost. The plant
+Order: the recorder starts first; the plant (``wait_for_recorder``) starts the run only when the
+recorder, the disturbance and the controller report on ``/pcac/ready`` that both sides of every
+connection are matched, so nothing published is lost (docs/graph.md, "Start and stop"). The plant
 announces the end of the run on ``/pcac/stats``; the other nodes publish their statistics and
 exit; the recorder is then stopped with SIGINT, which finalizes the MCAP file.
 
