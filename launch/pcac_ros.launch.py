@@ -49,13 +49,20 @@ def _nodes(context, *_args, **_kwargs):
     executables = list(ALWAYS)
     if CONTROLLER_EXECUTABLE[controller]:
         executables.insert(2, CONTROLLER_EXECUTABLE[controller])
+    bag_path = LaunchConfiguration("bag_path").perform(context)
+    # per-node additions to the scenario file: the plant waits until the recorder has subscribed
+    # (nothing of the run is lost), the recorder gets its output file and stores the scenario
+    extra = {
+        "plant_sim": {"wait_for_recorder": True},
+        "recorder": {"bag_path": bag_path, "scenario_file": params_file},
+    }
     return [
         Node(
             package="pcac_ros",
             executable=exe,
             name=exe,
             namespace=namespace,
-            parameters=[params_file],
+            parameters=[params_file] + ([extra[exe]] if exe in extra else []),
             output="screen",
             emulate_tty=True,
         )
@@ -69,6 +76,11 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "params_file",
                 description="Scenario ROS 2 params YAML (config/<controller>_ts<T_s>.yaml); required",
+            ),
+            DeclareLaunchArgument(
+                "bag_path",
+                default_value="pcac_ros_run.mcap",
+                description="MCAP file the recorder writes",
             ),
             DeclareLaunchArgument(
                 "controller",

@@ -19,7 +19,7 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     from .core.pcac import PCAC
     from .core.scenario import validate
     params = validate({"controller": "pcac", "sample_interval": sample_interval,
-                       "duration": duration})
+                       "duration": duration, "score_window": min(100.0, duration)})
     steps_ms, stages, walls, steps = [], {"rls": [], "realization": [], "qp": []}, [], 0
     for _ in range(repeats):
         plant = build_plant(params)
