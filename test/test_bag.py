@@ -47,17 +47,6 @@ def ros_env() -> dict:
     return env
 
 
-@pytest.fixture
-def procs():
-    """Track started processes; kill (by pid) whatever is still running at teardown."""
-    started: list[subprocess.Popen] = []
-    yield started
-    for p in started:
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def read_with_mcap(path) -> dict:
     """Independent reader 1: mcap SeekingReader + mcap_ros2 decoder."""
     out = {'topics': {}, 'metadata': {}}

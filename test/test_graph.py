@@ -77,17 +77,6 @@ def env():
         yield e
 
 
-@pytest.fixture
-def procs():
-    """Track started processes; kill (by pid) whatever is still running at teardown."""
-    started: list[subprocess.Popen] = []
-    yield started
-    for p in started:
-        if p.poll() is None:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def start(procs, cmd, env, log: Path, **kw) -> subprocess.Popen:
     fh = open(log, "wb")
     p = subprocess.Popen([str(c) for c in cmd], env=env, cwd=REPO, stdout=fh,
