@@ -344,18 +344,22 @@ class BagWriter:
             return True
         return False
 
+    def _sync_file(self) -> None:
+        """Push what was written to the OS and, unless disabled, to the disk."""
+        self._file.flush()
+        if self._fsync:
+            try:
+                os.fsync(self._file.fileno())
+            except OSError:
+                pass
+
     def flush(self, force: bool = False) -> None:
         """End the chunk in progress, write it with its indexes, flush and fsync the file."""
         if self._closed:
             return
         if self._pending or force:
             _end_chunk(self._writer)
-            self._file.flush()
-            if self._fsync:
-                try:
-                    os.fsync(self._file.fileno())
-                except OSError:
-                    pass
+            self._sync_file()
             self._pending = 0
             self.flush_count += 1
         self._last_flush = time.monotonic()
@@ -368,12 +372,7 @@ class BagWriter:
             for name, md in (metadata or {}).items():
                 self.add_metadata(name, md)
             self._writer.finish()
-            self._file.flush()
-            if self._fsync:
-                try:
-                    os.fsync(self._file.fileno())
-                except OSError:
-                    pass
+            self._sync_file()
         finally:
             self._closed = True
             self._file.close()

@@ -8,7 +8,6 @@ regressor (28) is ``phi_k = [-y_{k-1}^T .. -y_{k-n}^T u_{k-1}^T .. u_{k-n}^T] kr
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 from scipy.stats import f as f_distribution

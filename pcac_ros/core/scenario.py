@@ -118,10 +118,6 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
 ]}
 
 
-def section_of(name: str) -> str:
-    return PARAMETERS[name].section
-
-
 def parameters_for_node(node: str) -> list[Param]:
     """Parameters a node declares: the shared ones plus its own section."""
     return [p for p in PARAMETERS.values() if p.section in (SHARED, node)]
