@@ -436,3 +436,109 @@ def test_siso_fast_path_equals_general_prediction():
     ref = Gamma @ x1
     assert np.max(np.abs(free - ref)) <= 1e-12 * np.max(np.abs(ref))
     assert np.max(np.abs(toeplitz_from_markov(h) - T)) <= 1e-12 * np.max(np.abs(T))
+
+
+def test_siso_one_step_state_equals_realization_and_state_estimate():
+    """(37)-(40) without forming A_hat == A_hat x_hat + B_hat u_k of the general path."""
+    from pcac_ros.core.realization import siso_one_step_state
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 7, 20):
+        F, G = random_arx(rng, n, 1, 1)
+        A, B, C = block_observable_realization(F, G)
+        y_past = rng.standard_normal((n, 1))
+        u_past = rng.standard_normal((n, 1))
+        y, u_now = rng.standard_normal(1), rng.standard_normal(1)
+        ref = A @ state_estimate(F, G, y, y_past, u_past) + B @ u_now
+        got = siso_one_step_state(F[:, 0, 0], G[:, 0, 0], y[0], y_past[:, 0], u_past[:, 0],
+                                  u_now[0])
+        assert np.max(np.abs(got - ref)) <= 1e-13 * (1 + np.max(np.abs(ref)))
+
+
+def brute_force_qp(H, g, A, lo, hi):
+    """Global minimizer of 1/2 U^T H U + g^T U s.t. lo <= A U <= hi by enumerating every
+    working set (each constraint inactive, at its lower or at its upper bound): for a convex QP
+    the best feasible minimizer over all faces is the optimum. Independent of any QP solver."""
+    import itertools
+    n, ncon = H.shape[0], A.shape[0]
+    best, best_f = None, np.inf
+    for sides in itertools.product((0, -1, 1), repeat=ncon):
+        W = [i for i in range(ncon) if sides[i]]
+        b = np.array([lo[i] if sides[i] < 0 else hi[i] for i in W])
+        K = np.block([[H, A[W].T], [A[W], np.zeros((len(W), len(W)))]]) if W else H
+        rhs = np.concatenate([-g, b]) if W else -g
+        sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        U = sol[:n]
+        if W and np.abs(A[W] @ U - b).max() > 1e-9:
+            continue                               # inconsistent working set
+        AU = A @ U
+        if np.any(AU < lo - 1e-9) or np.any(AU > hi + 1e-9):
+            continue
+        f = 0.5 * U @ H @ U + g @ U
+        if f < best_f - 1e-12:
+            best, best_f = U, f
+    return best
+
+
+def test_qp_matches_brute_force_enumeration():
+    """Small random QPs with (49)-(50) active: the pipeline's plan equals the enumerated optimum."""
+    rng = np.random.default_rng(309)
+    ell = 3
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -1.0, 1.0, -0.6, 0.6)
+    active = 0
+    for _ in range(12):
+        M = rng.standard_normal((ell, ell))
+        H = M.T @ M + 0.1 * np.eye(ell)
+        g = 2.0 * rng.standard_normal(ell)
+        u_k = rng.uniform(-1, 1, 1)
+        res = qp.solve_qp(H, g, u_k)
+        A, lo, hi = bounds_rows(ell, 1, u_k, 1.0, 0.6)
+        U_ref = brute_force_qp(H, g, A, lo, hi)
+        assert res.status == "exact"
+        np.testing.assert_allclose(res.U, U_ref, atol=1e-8)
+        AU = A @ U_ref
+        active += int(np.sum(np.isclose(AU, lo) | np.isclose(AU, hi)))
+    assert active > 0
+
+
+def test_kkt_satisfied_accepts_closed_form_and_rejects_wrong_points():
+    """H = I, wide move bounds: U* = clip(c, -1, 1), multipliers lam = c - U* (closed form)."""
+    ell = 6
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -1.0, 1.0, -1e3, 1e3)
+    c = np.array([2.0, -3.0, 0.5, 0.0, 1.5, -0.2])
+    H, g = np.eye(ell), -c
+    lo, hi = qp._bounds(np.zeros(1))
+    U = np.clip(c, -1.0, 1.0)
+    lam = np.concatenate([c - U, np.zeros(ell)])
+    assert qp.kkt_satisfied(H, g, lo, hi, U, lam)
+    assert not qp.kkt_satisfied(H, g, lo, hi, U, -lam)                 # wrong signs
+    assert not qp.kkt_satisfied(H, g, lo, hi, U + 1e-6, lam)           # not stationary
+    bad = lam.copy()
+    bad[2] = 0.1                                                       # multiplier off-bound
+    assert not qp.kkt_satisfied(H, g - np.eye(ell)[2] * 0.1, lo, hi, U, bad)
+    assert not qp.kkt_satisfied(H, g, lo, hi, np.full(ell, np.nan), lam)
+    res = qp.solve_qp(H, g, np.zeros(1))
+    assert res.status == "exact"
+    np.testing.assert_allclose(res.U, U, atol=1e-12)
+
+
+def test_osqp_iteration_cap_does_not_change_the_applied_move():
+    """The active-set finish makes the answer independent of where OSQP stopped: the default
+    cap (max_iter = 50) and an uncapped OSQP give the same first moves on a PCAC-like sequence."""
+    from pcac_ros.core.mpc import DEFAULT_OSQP_SETTINGS
+    assert DEFAULT_OSQP_SETTINGS["max_iter"] <= 100
+    Gamma, T = paper_T(0.05)
+    rng = np.random.default_rng(310)
+    capped = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+    full = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0,
+                 osqp_settings=dict(max_iter=20000, eps_abs=1e-6, eps_rel=1e-6))
+    u_k = np.zeros(1)
+    x1 = 5 * rng.standard_normal(4)
+    hit_cap = 0
+    for _ in range(20):
+        a, b = capped.solve(Gamma @ x1, T, u_k), full.solve(Gamma @ x1, T, u_k)
+        hit_cap += a.osqp_iterations >= DEFAULT_OSQP_SETTINGS["max_iter"]
+        assert a.status == b.status == "exact"
+        assert abs(a.U[0] - b.U[0]) <= 1e-9 * (1 + abs(b.U[0]))
+        u_k = a.U[:1].copy()
+        x1 = 0.9 * x1 + rng.standard_normal(4)
+    assert hit_cap > 0                        # the cap was really reached in this sequence

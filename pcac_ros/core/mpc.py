@@ -1,4 +1,4 @@
-"""Receding-horizon QP (47)-(50) of PCAC, solved with OSQP and verified by an active-set KKT solve.
+"""Receding-horizon QP (47)-(50) of PCAC, solved with OSQP and finished by an active-set method.
 
 With the prediction (43) ``Y = Gamma x_{1|k} + T U`` and ``Delta U = D U - E u_k`` (47), the cost
 (48) with tracking weight ``Q = q I`` and move weight ``R = r I`` is, up to a constant,
@@ -10,16 +10,21 @@ subject to (49) ``U_min <= U <= U_max`` and (50) ``dU_min <= D U - E u_k <= dU_m
 
 Why not OSQP alone: these QPs are ill-conditioned (cond(H) from 1e5 up to ~1e11, NOTES.md), and at
 the tolerances at which OSQP still converges in its iteration limit, the first move it returns can
-be off by more than we accept. So every step OSQP (set up once, matrix values updated, warm-started with the shifted
-previous plan) supplies a primal-dual point; its active set is then *verified and corrected* by a
-dense primal active-set method on the KKT system, which gives the QP's solution to round-off.
+be off by more than we accept (docs/qp_accuracy.md). So every step OSQP (set up once, matrix values
+updated, warm-started with the shifted previous plan and multipliers) runs a bounded number of
+ADMM iterations, and its primal-dual point is *finished* by an active-set method, which gives the
+QP's solution to round-off; the result is then checked against the KKT conditions
+(:meth:`MPCQP.kkt_satisfied`), independently of the solver that produced it.
 Status of every step (one of :data:`STATUSES`):
 
-``exact``      the KKT conditions hold for the refined solution (the normal case);
-``active_set`` refinement from OSQP's point did not converge (OSQP's active set was too far off,
-               which happens in ~0.5 % of steps); the QP was re-solved by DAQP, a dense dual
-               active-set solver, and its solution passed the same KKT check;
-``osqp``       neither converged; OSQP's point is used, projected onto the bounds;
+``exact``      the point satisfies the KKT conditions to round-off. It comes from DAQP, a dense
+               dual active-set solver in C warm-started with OSQP's active set (the normal case),
+               or, if DAQP's point does not pass the check, from a primal active-set iteration on
+               the KKT system started from OSQP's point (:meth:`MPCQP.active_set_refine`);
+``active_set`` neither passed the check (the Hessian is numerically singular, T_s >= 1: DAQP
+               then regularizes and meets stationarity only to ~1e-7); DAQP's feasible point is
+               used;
+``osqp``       no feasible active-set point: OSQP's point is used, projected onto the bounds;
 ``fallback``   OSQP failed or returned non-finite values; the previous plan is shifted one step
                and projected onto the bounds (hold ``u_k`` if there is none).
 
@@ -36,15 +41,19 @@ import scipy.sparse as sp
 
 STATUSES = ("exact", "active_set", "osqp", "fallback")
 
-#: OSQP settings. OSQP only has to find the active set: the refinement below makes the solution
-#: exact. Tolerances 1e-4 find the right active set in ~99.5 % of steps of the paper's runs at
-#: less than half the time of 1e-7 (which also hits max_iter at T_s >= 1); see docs/qp_accuracy.md.
-#: Polishing is left to the refinement, which also runs when no constraint is active (OSQP skips
-#: polish then).
+#: OSQP settings. OSQP only has to bring the active set close: the active-set finish makes the
+#: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
+#: bound the step time. An iteration count, not a time limit, so that a run stays deterministic.
+#: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
+#: QP's p99 time drops from ~0.85 to ~0.55 ms (docs/qp_accuracy.md). Polishing is left to the
+#: finish, which also runs when no constraint is active (OSQP skips polish then).
 DEFAULT_OSQP_SETTINGS = dict(
     verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
-    max_iter=4000, adaptive_rho=True, check_termination=10, scaling=10,
+    max_iter=50, adaptive_rho=True, check_termination=10, scaling=10,
 )
+
+#: DAQP settings for the finish: primal feasibility to 1e-9 (the KKT check allows ~1e-9 relative).
+DAQP_SETTINGS = dict(primal_tol=1e-9)
 
 
 @dataclass
@@ -87,7 +96,6 @@ class MPCQP:
         self.rDtE = self.r * D.T[:, :m]                       # r D^T E
         self.A_con = np.vstack([np.eye(nU), D])
         self.max_refine_iterations = int(max_refine_iterations)
-        self._daqp_sense = np.zeros(2 * nU, dtype=np.int32)
         # full upper triangle as the sparsity pattern, so every entry of H can be updated
         rows, cols = np.triu_indices(nU)
         order = np.lexsort((rows, cols))                      # CSC order: by column, then row
@@ -147,7 +155,7 @@ class MPCQP:
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50) for the current ``u_k``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
-        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+        if not (np.isfinite(H).all() and np.isfinite(g).all()):
             return self._fallback(u_k, "non-finite problem data")
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
         # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
@@ -169,12 +177,14 @@ class MPCQP:
                                               osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                               osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
         if usable:
+            U_daqp, verified = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
+            if verified:
+                return self._accept(U_daqp, y, u_k, "exact", osqp_status, iters, 0)
             U, n_ref = self.active_set_refine(H, g, lo, hi, x, y)
             if U is not None:
                 return self._accept(U, y, u_k, "exact", osqp_status, iters, n_ref)
-            U = self.dense_active_set_solve(H, g, lo, hi)
-            if U is not None:
-                return self._accept(U, y, u_k, "active_set", osqp_status, iters, n_ref)
+            if U_daqp is not None:
+                return self._accept(U_daqp, y, u_k, "active_set", osqp_status, iters, n_ref)
             return self._accept(self.project_plan(np.asarray(x, float), u_k), y, u_k, "osqp",
                                 osqp_status, iters, n_ref)
         return self._fallback(u_k, osqp_status, iters)
@@ -198,19 +208,71 @@ class MPCQP:
         self.last_U, self.last_y = U, zeros
         return QPResult(U, "fallback", str(osqp_status), iters, 0)
 
-    def dense_active_set_solve(self, H, g, lo, hi):
-        """Solve the QP with DAQP and accept it only if it passes the KKT check."""
-        try:
-            U, _, flag, info = daqp.solve(H, g, self.A_con, hi, lo, self._daqp_sense)
-        except Exception:      # noqa: BLE001 - any solver failure falls through to the fallback
-            return None
-        if flag != 1 or not np.all(np.isfinite(U)):
-            return None
-        Ax = self.A_con @ U
+    def dense_active_set_solve(self, H, g, lo, hi, dual_start=None):
+        """Solve the QP with DAQP; returns ``(U, verified)``.
+
+        ``U`` is None unless DAQP reports success and ``U`` is primal feasible (1e-8 relative);
+        ``verified`` says whether it also passes :meth:`kkt_satisfied`. ``dual_start`` (OSQP's
+        multipliers, same sign convention) sets DAQP's initial active set.
+        """
+        starts = [None]
+        if dual_start is not None and np.isfinite(dual_start).all():
+            starts.insert(0, np.asarray(dual_start, float))
+        for start in starts:       # a failed warm start is retried cold
+            kw = dict(DAQP_SETTINGS) if start is None else dict(DAQP_SETTINGS, dual_start=start)
+            try:
+                # DAQP writes its final working set into ``sense``: pass a fresh one
+                U, _, flag, info = daqp.solve(H, g, self.A_con, hi, lo,
+                                              np.zeros(2 * self.nU, dtype=np.int32), **kw)
+            except Exception:  # noqa: BLE001 - any solver failure falls through to the next stage
+                continue
+            U = np.asarray(U, float)
+            if flag == 1 and np.isfinite(U).all():
+                break
+        else:
+            return None, False
+        if self.kkt_satisfied(H, g, lo, hi, U, np.asarray(info["lam"], float)):
+            return U, True
+        AU = self._apply_A(U)
         feas_tol = 1e-8 * (1.0 + np.abs(lo) + np.abs(hi))
-        if np.any(Ax < lo - feas_tol) or np.any(Ax > hi + feas_tol):
-            return None
-        return np.asarray(U, float)
+        if (AU < lo - feas_tol).any() or (AU > hi + feas_tol).any():
+            return None, False
+        return U, False
+
+    def _apply_A(self, U):
+        """``[I; D] U`` without the dense product: ``D U`` is the move sequence."""
+        dU = U.copy()
+        dU[self.m:] -= U[:-self.m]
+        return np.concatenate([U, dU])
+
+    def _apply_AT(self, lam):
+        """``[I; D]^T lam`` with the structure of ``D``."""
+        n, m = self.nU, self.m
+        out = lam[:n] + lam[n:]
+        out[:-m] -= lam[n + m:]
+        return out
+
+    def kkt_satisfied(self, H, g, lo, hi, U, lam) -> bool:
+        """KKT conditions of ``min 1/2 U^T H U + g^T U`` s.t. ``lo <= A U <= hi``, to round-off.
+
+        Stationarity ``H U + g + A^T lam = 0`` to 1e-10 relative to the size of its terms, primal
+        feasibility to 1e-9 relative, and ``lam > 0`` only on upper, ``lam < 0`` only on lower
+        bounds that hold with equality to the same tolerance (sign and complementarity). Non-finite
+        ``U`` or ``lam`` fail (every comparison with NaN is false).
+        """
+        AU, ATlam = self._apply_A(U), self._apply_AT(lam)
+        residual = H @ U
+        residual += g
+        residual += ATlam
+        size = (np.abs(H).max() * np.abs(U).max() + np.abs(g).max() + np.abs(ATlam).max())
+        if not np.abs(residual).max() <= 1e-10 * size:
+            return False
+        feas_tol = 1e-9 * (1.0 + np.abs(lo) + np.abs(hi))
+        above_lo, below_hi = AU - lo, hi - AU
+        if (np.minimum(above_lo, below_hi) < -feas_tol).any():
+            return False
+        off_bound = ((lam > 0) & (below_hi > feas_tol)) | ((lam < 0) & (above_lo > feas_tol))
+        return not off_bound.any()
 
     def active_set_refine(self, H, g, lo, hi, x0, y0):
         """Primal active-set iterations on the KKT system, started from OSQP's point.

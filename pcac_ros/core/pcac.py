@@ -23,7 +23,8 @@ import numpy as np
 
 from .mpc import MPCQP
 from .realization import (block_observable_realization, prediction_matrices,
-                          siso_free_response_and_markov, state_estimate, toeplitz_from_markov)
+                          siso_free_response_and_markov, siso_one_step_state, state_estimate,
+                          toeplitz_from_markov)
 from .rls import RecursiveLeastSquares, VariableRateForgetting
 
 
@@ -85,13 +86,16 @@ class PCAC:
             y = self.rls.coefficient_matrix() @ self.rls.regressor_vector(self.y_past, self.u_past)
         t1 = time.perf_counter() if self.timing else 0.0
         F, G = self.rls.coefficients()
-        A, B, C = block_observable_realization(F, G)
-        x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
-        x1 = A @ x_hat + B @ self.u_now                                     # (37)
         if self.p == 1 and self.m == 1:
-            free, h = siso_free_response_and_markov(F[:, 0, 0], G[:, 0, 0], x1, self.horizon)
+            f, g = F[:, 0, 0], G[:, 0, 0]
+            x1 = siso_one_step_state(f, g, y[0], self.y_past[:, 0], self.u_past[:, 0],
+                                     self.u_now[0])                         # (37)-(40)
+            free, h = siso_free_response_and_markov(f, g, x1, self.horizon)
             T = toeplitz_from_markov(h)                                     # (46)
         else:
+            A, B, C = block_observable_realization(F, G)
+            x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
+            x1 = A @ x_hat + B @ self.u_now                                 # (37)
             Gamma, T = prediction_matrices(A, B, C, self.horizon)           # (45)-(46)
             free = Gamma @ x1
         t2 = time.perf_counter() if self.timing else 0.0
@@ -101,9 +105,9 @@ class PCAC:
         self.osqp_status_counts[result.osqp_status] += 1
         u_next = result.U[:self.m].copy()
         # shift histories: y_k and u_k become the newest past samples
-        self.y_past = np.roll(self.y_past, 1, axis=0)
+        self.y_past[1:] = self.y_past[:-1]
         self.y_past[0] = y
-        self.u_past = np.roll(self.u_past, 1, axis=0)
+        self.u_past[1:] = self.u_past[:-1]
         self.u_past[0] = self.u_now
         self.u_now = u_next
         if self.timing:

@@ -58,6 +58,36 @@ def state_estimate(F: np.ndarray, G: np.ndarray, y: np.ndarray, y_past: np.ndarr
 
 
 @lru_cache(maxsize=16)
+def _siso_hankel_index(n: int):
+    """Index into ``[c_1 .. c_n, 0]`` for the (n-1) x (n-1) Hankel matrix of (40), p = m = 1."""
+    i = np.arange(2, n + 1)[:, None]
+    j = np.arange(1, n)[None, :]
+    return np.where(i + j - 1 <= n, i + j - 2, n)
+
+
+def siso_one_step_state(f: np.ndarray, g: np.ndarray, y: float, y_past: np.ndarray,
+                        u_past: np.ndarray, u_now: float) -> np.ndarray:
+    """p = m = 1 fast path of (37)-(40): ``x_{1|k} = A_hat x_hat_k + B_hat u_k``.
+
+    Same numbers as :func:`state_estimate` with :func:`block_observable_realization` (tested),
+    without forming ``A_hat``: with the companion structure (41),
+    ``(A_hat x)_i = -f_i x_1 + x_{i+1}`` (``x_{n+1} = 0``) and ``B_hat = g``.
+    ``f = (f_1 .. f_n)``, ``g = (g_1 .. g_n)``; ``y_past``/``u_past`` newest first, length >= n-1.
+    """
+    n = f.size
+    x_hat = np.empty(n)
+    x_hat[0] = y
+    if n > 1:
+        idx = _siso_hankel_index(n)
+        f0 = np.append(f, 0.0)
+        g0 = np.append(g, 0.0)
+        x_hat[1:] = g0[idx] @ u_past[:n - 1] - f0[idx] @ y_past[:n - 1]
+    x1 = g * u_now - f * x_hat[0]
+    x1[:-1] += x_hat[1:]
+    return x1
+
+
+@lru_cache(maxsize=16)
 def _toeplitz_index(ell: int):
     i = np.arange(ell)[:, None]
     j = np.arange(ell)[None, :]
@@ -106,12 +136,14 @@ def siso_free_response_and_markov(f: np.ndarray, g: np.ndarray, x1: np.ndarray, 
     from scipy.signal import lfilter
     a = np.concatenate([[1.0], f])
     b = np.concatenate([[0.0], g])
-    zeros = np.zeros(horizon)
-    free = lfilter(b, a, zeros, zi=x1)[0]                  # Gamma x_{1|k}
-    impulse = np.zeros(horizon)
-    impulse[0] = 1.0
-    h = lfilter(b, a, impulse)                              # [0, H_1, .., H_{ell-1}]
-    return free, h
+    # one filter call for both rows: the free response (zero input from state x_{1|k}) and the
+    # impulse response (unit impulse from the zero state)
+    inputs = np.zeros((2, horizon))
+    inputs[1, 0] = 1.0
+    states = np.zeros((2, f.size))
+    states[0] = x1
+    out = lfilter(b, a, inputs, axis=1, zi=states)[0]
+    return out[0], out[1]                                   # Gamma x_{1|k}, [0, H_1, .., H_{ell-1}]
 
 
 def toeplitz_from_markov(h: np.ndarray) -> np.ndarray:

@@ -29,6 +29,12 @@ def vrf_constants(p: int, tau_n: int, tau_d: int, significance: float):
     return a, b, c, f
 
 
+def _sample_variance(x: np.ndarray) -> float:
+    """Unbiased sample variance (two-pass, as ``np.var(x, ddof=1)``, without its overhead)."""
+    d = x - x.sum() / x.size
+    return float(d @ d) / (x.size - 1)
+
+
 class VariableRateForgetting:
     """Forgetting factor ``lambda_k`` of (34)-(35).
 
@@ -65,8 +71,8 @@ class VariableRateForgetting:
         idx = (end - 1 - np.arange(self.tau_n + 1)) % (self.tau_d + 1)
         short_window = self._buf[idx]
         if self.p == 1:
-            var_d = float(np.var(long_window, ddof=1))
-            var_n = float(np.var(short_window, ddof=1))
+            var_d = _sample_variance(long_window[:, 0])
+            var_n = _sample_variance(short_window[:, 0])
             if not var_d > 0.0:
                 self.last_g = 0.0
                 return 1.0
@@ -151,8 +157,12 @@ class RecursiveLeastSquares:
             Lk = self.P / lam                            # (30)
             Lr = Lk @ r
             denom = 1.0 + r @ Lr
+            # bitwise symmetric: L_k is an elementwise multiple of the symmetric P_k and
+            # outer(a, a) / d is symmetric entry by entry, so no symmetrization is needed
             P_next = Lk - np.outer(Lr, Lr) / denom       # (31)
-            self.theta = self.theta + (P_next @ r) * z   # (32)
+            # (32) with P_{k+1} r = L_k r - L_k r (r^T L_k r) / denom = L_k r / denom
+            self.theta = self.theta + Lr * (z[0] / denom)
+            self.P = P_next
         else:
             phi = np.kron(r[None, :], np.eye(self.p))    # (28)
             z = y - phi @ self.theta
@@ -162,7 +172,7 @@ class RecursiveLeastSquares:
             S = np.eye(self.p) + phi @ LphiT
             P_next = Lk - LphiT @ np.linalg.solve(S, LphiT.T)
             self.theta = self.theta + P_next @ phi.T @ z
-        # symmetrize: (31) is symmetric in exact arithmetic, round-off is not
-        self.P = 0.5 * (P_next + P_next.T)
+            # symmetrize: (31) is symmetric in exact arithmetic, the solve's round-off is not
+            self.P = 0.5 * (P_next + P_next.T)
         self.lam, self.z = lam, z
         return self.theta
