@@ -12,7 +12,9 @@ In one run:
    (bench/pingpong.py, modes ``waitset`` -- the nodes' waiting pattern -- and ``spin_once``)
    and the ratio graph / ping-pong;
 3. real time at T_s = 0.01 s for 60 s with PCAC (and LQG + internal model): deadline misses,
-   sampling jitter median/p99, controller compute time median/p99.
+   sampling jitter median/p99, controller compute time median/p99, the VM's steal time during
+   the run, and beside it the machine's own floor: the wake-up latency of an idle SCHED_FIFO
+   thread (bench/wakeup_latency.py, 20 s).
 
 The machine's load (``os.getloadavg``) is printed before and after each measurement: on a
 shared machine the numbers move with it.
@@ -118,6 +120,10 @@ def main(argv=None) -> int:
 
     # 3. real time
     if not args.skip_realtime:
+        log(f"[3/3] wake-up latency of an idle SCHED_FIFO thread, 20 s (load {load()})")
+        r = subprocess.run([PY, REPO / "bench" / "wakeup_latency.py", "--seconds", "20"],
+                           cwd=REPO, capture_output=True, text=True, timeout=120)
+        out["wakeup_latency"] = r.stdout.strip()
         out["realtime_ts0.01"] = {}
         for name, config in (("pcac", "pcac_ts0.05.yaml"), ("lqg_im", "lqg_im_ts0.05.yaml")):
             log(f"[3/3] real time {name}, T_s = 0.01 s, {rt_duration} s (load {load()})")
@@ -130,6 +136,8 @@ def main(argv=None) -> int:
                 "jitter_ms": rt.get("jitter_ms"), "compute_ms": rt.get("compute_ms"),
                 "loop_ms": rt.get("loop_ms"), "rms": rt.get("rms"),
                 "scheduling": rt["stats"].get("plant_sim", {}).get("scheduling"),
+                "steal_ms": rt["stats"].get("plant_sim", {}).get("steal_ms"),
+                "worst_ticks_ms": rt["stats"].get("plant_sim", {}).get("worst_ticks_ms"),
                 "controller_scheduling": ctrl.get("scheduling"), "load_after": load()}
     out["load_end"] = load()
 
@@ -156,10 +164,12 @@ def main(argv=None) -> int:
               f"{pp['ratio_lqg_im_graph']:.3f}")
     if "realtime_ts0.01" in out:
         print(f"\nreal time, T_s = 0.01 s, {rt_duration} s")
+        print(f"  machine floor (idle SCHED_FIFO thread, 1 ms sleeps): {out['wakeup_latency']}")
         for name, r in out["realtime_ts0.01"].items():
             print(f"  {name:7s} deadline misses {r['deadline_misses']} of {r['steps']}, "
                   f"w misses {r['w_misses']}, jitter {ms(r['jitter_ms'])} ms, compute "
-                  f"{ms(r['compute_ms'])} ms, rms {f(r['rms'])}, {r['scheduling']} "
+                  f"{ms(r['compute_ms'])} ms, rms {f(r['rms'])}, {r['scheduling']}, VM steal "
+                  f"{f(r['steal_ms'])} ms, latest ticks {r['worst_ticks_ms']} "
                   f"(load after {r['load_after']})")
     print(f"\nbags and logs: {tmp}")
     return 0

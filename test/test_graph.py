@@ -383,6 +383,12 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     plant = bag.stats["plant_sim"]                    # metadata record pcac_ros.stats
     assert plant["deadline_misses"] == res["deadline_misses"]
     assert plant["jitter_ms"] == res["jitter_ms"]
+    # diagnostics of late ticks: the VM's steal time (Linux) and where slow ticks went
+    assert isinstance(plant["slow_tick_phases_ms"], dict)
+    for phases in plant["slow_tick_phases_ms"].values():
+        assert set(phases) == {"take", "integrate", "publish", "service"}
+    if os.path.exists("/proc/stat"):
+        assert plant["steal_ms"] >= 0.0
     controller = "lqg_controller" if name.startswith("lqg") else "pcac_controller"
     assert bag.stats[controller]["compute_ms"] == res["compute_ms"]
     on_topic = {json.loads(s)["node"]: json.loads(s) for s in bag.strings(T.STATS)}

@@ -16,6 +16,7 @@ services keep answering.
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import os
 import signal
@@ -329,6 +330,18 @@ def use_realtime_priority(node: Node, boost: int = 0) -> str:
     return f"SCHED_FIFO {prio}"
 
 
+def steal_ms() -> float | None:
+    """CPU time the hypervisor took from this (virtual) machine since boot, all CPUs, in ms
+    (``steal`` of ``/proc/stat``); None where there is no such file. A real-time tick that is
+    late while this grew was delayed by the VM, not by the graph."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            fields = f.readline().split()
+        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 # --- start handshake ----------------------------------------------------------------------------
 #: Readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded).
 READY_TOPIC = "/pcac/ready"
@@ -477,6 +490,19 @@ class LoopNode(Node):
             self._exec.shutdown(timeout_sec=0)
 
 
+def freeze_heap() -> None:
+    """Put every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    Why: after the imports (numpy, scipy, rclpy, the solvers) a process holds ~80k tracked
+    objects, and an automatic full collection walks all of them: 20-40 ms with the interpreter
+    stopped, which in real time at T_s = 0.01 s is several missed ticks (seen: one 41 ms plant
+    stall per minute). Frozen objects are never collected (nor freed: none of them is garbage
+    at this point); collections during the run only see what the run creates.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(factory, args=None) -> int:
     """``rclpy.init``, build the node, run its loop, shut down; exit codes say what happened.
 
@@ -493,6 +519,7 @@ def run_node(factory, args=None) -> int:
     name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
     try:
         node = factory()
+        freeze_heap()          # after the imports and the controller's warm-up step
         code = node.run()
     except ParameterError as exc:
         print(f"[{name}] error: {exc}", file=sys.stderr, flush=True)

@@ -45,7 +45,7 @@ from ._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, F
                       LoopNode,
                       StopRequested, declare_scenario_parameters, use_realtime_priority,
                       flush_publishers, percentiles_ms, publish_stats, run_node,
-                      stop_requested, stop_signal_name, topics)
+                      steal_ms, stop_requested, stop_signal_name, topics)
 
 import numpy as np  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -108,6 +108,9 @@ class PlantSim(LoopNode):
         self.start_wall = None
         self.scheduling = "normal"
         self.miss_ticks: list[int] = []              # real time: ticks with a deadline miss
+        self.steal_at_late: dict[int, float] = {}    # real time: VM steal (ms) before late ticks
+        self.slow_ticks: dict[int, dict] = {}         # real time: phases of slow ticks (ms)
+        self._steal_start = self._steal_last = None
         self._last_finite_u = 0.0
         self._last_finite_w = 0.0
         self.get_logger().info(
@@ -308,6 +311,7 @@ class PlantSim(LoopNode):
         inbox = self.inbox
         self.scheduling = use_realtime_priority(self, boost=1)
         t0 = time.monotonic()
+        self._steal_start = self._steal_last = steal_ms()
         self.tick_times.append(t0)
         self.tick_nominal.append(t0)
         self.publish_sample()
@@ -326,7 +330,14 @@ class PlantSim(LoopNode):
             self.tick_nominal.append(nominal)
             if now - nominal > Ts:
                 self.counts["late_ticks"] += 1
+            if now - nominal > 0.5 * Ts and len(self.steal_at_late) < 100:
+                # was this machine's (virtual) CPU taken away meanwhile? (cheap enough here)
+                steal = steal_ms()
+                if steal is not None and self._steal_last is not None:
+                    self.steal_at_late[k] = round(steal - self._steal_last, 1)
+                self._steal_last = steal
             inbox.take_all()
+            t_take = time.monotonic()
             # interval k-1 needs w up to index k N
             need_w = k * N + 1
             if self.w_count < need_w:
@@ -335,11 +346,13 @@ class PlantSim(LoopNode):
                 self.w[self.w_count:need_w] = fill
                 self.w_count = need_w
             y_fine = self.integrate_interval()            # with u_{k-1} (or what was held)
+            t_int = time.monotonic()
             if k >= K:
                 self.publish_fine(y_fine)
                 self.finish()
             self.publish_sample()
             self.publish_fine(y_fine)
+            t_pub = time.monotonic()
             if not self.open_loop:
                 # u_k answers y_{k-1}: u_received[k-1]; late -> keep the newest that arrived
                 n = len(self.u_received)
@@ -352,7 +365,13 @@ class PlantSim(LoopNode):
                     if n:
                         self.u_applied[0] = self.u_received[n - 1]
             self.service()
-            self.tick_work.append(time.monotonic() - now)
+            end = time.monotonic()
+            self.tick_work.append(end - now)
+            if end - now > 0.2 * Ts and len(self.slow_ticks) < 20:
+                # where a slow tick spent its time (statistics: slow_tick_phases_ms)
+                self.slow_ticks[k] = {name: round(dt * 1e3, 3) for name, dt in (
+                    ("take", t_take - now), ("integrate", t_int - t_take),
+                    ("publish", t_pub - t_int), ("service", end - t_pub))}
 
     # --- shared --------------------------------------------------------------------------
     def integrate_interval(self):
@@ -389,6 +408,12 @@ class PlantSim(LoopNode):
             worst = np.argsort(jitter)[::-1][:5]
             out["worst_ticks_ms"] = {int(k): round(float(jitter[k]) * 1e3, 3) for k in worst}
             out["tick_work_ms"] = percentiles_ms(self.tick_work)
+            steal = steal_ms()
+            if steal is not None and self._steal_start is not None:
+                out["steal_ms"] = round(steal - self._steal_start, 1)
+                out["steal_ms_before_late_ticks"] = {int(k): v for k, v in
+                                                      self.steal_at_late.items()}
+            out["slow_tick_phases_ms"] = {int(k): v for k, v in self.slow_ticks.items()}
         n = min(len(self.u_recv_ns), len(self.y_pub_ns))
         if n:
             recv = np.asarray(self.u_recv_ns[:n], dtype=float)
