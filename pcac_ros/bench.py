@@ -45,6 +45,7 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
         "sample_interval": sample_interval, "steps": steps, "repeats": repeats,
         "pcac_step_ms_median": float(np.median(ms)),
         "pcac_step_ms_p99": float(np.percentile(ms, 99)),
+        "pcac_step_ms_p99_each_run": [round(float(np.percentile(m, 99)), 4) for m in steps_ms],
         "pcac_step_ms_max": float(np.max(ms)),
         "engine_steps_per_s": steps / float(np.median(walls)),
         "engine_wall_s": float(np.median(walls)),

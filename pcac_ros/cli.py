@@ -217,7 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="PCAC per-step compute time and engine speed")
     p.add_argument("--sample-interval", type=float, default=0.05)
     p.add_argument("--duration", type=float, default=400.0)
-    p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="independent runs; median/p99 over all their steps, and p99 of each run "
+                        "(the spread shows the machine's noise) (default: 3)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -11,7 +11,7 @@ subject to (49) ``U_min <= U <= U_max`` and (50) ``dU_min <= D U - E u_k <= dU_m
 Why not OSQP alone: these QPs are ill-conditioned (cond(H) from 1e5 up to ~1e11, NOTES.md), and at
 the tolerances at which OSQP still converges in its iteration limit, the first move it returns can
 be off by more than we accept (docs/qp_accuracy.md). So every step OSQP (set up once, matrix values
-updated, warm-started with the shifted previous plan and multipliers) runs a bounded number of
+updated, warm-started with the shifted previous plan) runs a bounded number of
 ADMM iterations, and its primal-dual point is *finished* by an active-set method, which gives the
 QP's solution to round-off; the result is then checked against the KKT conditions
 (:meth:`MPCQP.kkt_satisfied`), independently of the solver that produced it.
@@ -95,11 +95,13 @@ class MPCQP:
         self.rDtD = self.r * (D.T @ D)
         self.rDtE = self.r * D.T[:, :m]                       # r D^T E
         self.A_con = np.vstack([np.eye(nU), D])
+        self._D_rows = np.ascontiguousarray(D)
         self.max_refine_iterations = int(max_refine_iterations)
         # full upper triangle as the sparsity pattern, so every entry of H can be updated
         rows, cols = np.triu_indices(nU)
         order = np.lexsort((rows, cols))                      # CSC order: by column, then row
         self._triu_rows, self._triu_cols = rows[order], cols[order]
+        self._triu_flat = self._triu_rows * nU + self._triu_cols    # for H.take: P's values
         H0 = self.rDtD
         indptr = np.concatenate([[0], np.cumsum(np.arange(1, nU + 1))])
         P = sp.csc_matrix((H0[self._triu_rows, self._triu_cols], self._triu_rows, indptr),
@@ -113,12 +115,17 @@ class MPCQP:
         self.solver.setup(P, np.zeros(nU), A, lo, hi, **self.settings)
         self.last_U: np.ndarray | None = None
         self.last_y: np.ndarray | None = None
+        self._usable_status = {int(v) for v in (osqp.SolverStatus.OSQP_SOLVED,
+                                                osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+                                                osqp.SolverStatus.OSQP_MAX_ITER_REACHED)}
 
     def _bounds(self, u_k):
-        shift = np.zeros(self.nU)
-        shift[:self.m] = u_k
-        return (np.concatenate([self.U_min, self.dU_min + shift]),
-                np.concatenate([self.U_max, self.dU_max + shift]))
+        lo = np.concatenate([self.U_min, self.dU_min])
+        hi = np.concatenate([self.U_max, self.dU_max])
+        # (50): the first move is relative to u_k
+        lo[self.nU:self.nU + self.m] += u_k
+        hi[self.nU:self.nU + self.m] += u_k
+        return lo, hi
 
     def hessian_gradient(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
                          reference: np.ndarray | None = None):
@@ -159,11 +166,11 @@ class MPCQP:
             return self._fallback(u_k, "non-finite problem data")
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
         # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
-        cost_scale = float(np.max(np.diag(H)))
+        cost_scale = float(H.diagonal().max())
         if cost_scale > 0 and np.isfinite(cost_scale):
             H, g = H / cost_scale, g / cost_scale
         lo, hi = self._bounds(u_k)
-        self.solver.update(Px=H[self._triu_rows, self._triu_cols], q=g, l=lo, u=hi)
+        self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
         if self.last_U is not None:
             # warm start with the previous plan shifted by one step (receding horizon)
             xs = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
@@ -172,10 +179,8 @@ class MPCQP:
         osqp_status = str(res.info.status)
         iters = int(res.info.iter)
         x, y = res.x, res.y
-        usable = (x is not None and np.all(np.isfinite(x))
-                  and res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED,
-                                              osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
-                                              osqp.SolverStatus.OSQP_MAX_ITER_REACHED))
+        usable = (x is not None and int(res.info.status_val) in self._usable_status
+                  and np.isfinite(x).all())
         if usable:
             U_daqp, verified = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
             if verified:
@@ -215,6 +220,7 @@ class MPCQP:
         ``verified`` says whether it also passes :meth:`kkt_satisfied`. ``dual_start`` (OSQP's
         multipliers, same sign convention) sets DAQP's initial active set.
         """
+        nU = self.nU
         starts = [None]
         if dual_start is not None and np.isfinite(dual_start).all():
             starts.insert(0, np.asarray(dual_start, float))
@@ -222,8 +228,11 @@ class MPCQP:
             kw = dict(DAQP_SETTINGS) if start is None else dict(DAQP_SETTINGS, dual_start=start)
             try:
                 # DAQP writes its final working set into ``sense``: pass a fresh one
-                U, _, flag, info = daqp.solve(H, g, self.A_con, hi, lo,
-                                              np.zeros(2 * self.nU, dtype=np.int32), **kw)
+                # bounds on U as DAQP's simple bounds (the first nU entries of lo/hi), only
+                # D U as general rows: a quarter less work than the dense [I; D]; the
+                # multipliers come in the same order as the rows of [I; D]
+                U, _, flag, info = daqp.solve(H, g, self._D_rows, hi, lo,
+                                              np.zeros(2 * nU, dtype=np.int32), **kw)
             except Exception:  # noqa: BLE001 - any solver failure falls through to the next stage
                 continue
             U = np.asarray(U, float)
@@ -264,15 +273,17 @@ class MPCQP:
         residual = H @ U
         residual += g
         residual += ATlam
-        size = (np.abs(H).max() * np.abs(U).max() + np.abs(g).max() + np.abs(ATlam).max())
-        if not np.abs(residual).max() <= 1e-10 * size:
+        # H's entries are O(1) after the cost scaling in solve_qp, but the check does not rely on it
+        size = (abs(H).max() * abs(U).max() + abs(g).max() + abs(ATlam).max())
+        if not abs(residual).max() <= 1e-10 * size:
             return False
-        feas_tol = 1e-9 * (1.0 + np.abs(lo) + np.abs(hi))
+        feas_tol = 1e-9 * (1.0 + abs(lo) + abs(hi))
         above_lo, below_hi = AU - lo, hi - AU
-        if (np.minimum(above_lo, below_hi) < -feas_tol).any():
-            return False
-        off_bound = ((lam > 0) & (below_hi > feas_tol)) | ((lam < 0) & (above_lo > feas_tol))
-        return not off_bound.any()
+        # feasible: both gaps >= -tol; complementary: a positive multiplier sits on its upper
+        # bound, a negative one on its lower bound (gap <= tol)
+        gap = np.where(lam > 0, below_hi, np.where(lam < 0, above_lo, 0.0))
+        bad = (np.minimum(above_lo, below_hi) < -feas_tol) | (gap > feas_tol)
+        return not bad.any()
 
     def active_set_refine(self, H, g, lo, hi, x0, y0):
         """Primal active-set iterations on the KKT system, started from OSQP's point.

@@ -75,15 +75,14 @@ def siso_one_step_state(f: np.ndarray, g: np.ndarray, y: float, y_past: np.ndarr
     ``f = (f_1 .. f_n)``, ``g = (g_1 .. g_n)``; ``y_past``/``u_past`` newest first, length >= n-1.
     """
     n = f.size
-    x_hat = np.empty(n)
-    x_hat[0] = y
+    x1 = g * u_now - f * y                           # (A_hat x_hat)_i with x_hat_1 = y_k
     if n > 1:
         idx = _siso_hankel_index(n)
-        f0 = np.append(f, 0.0)
-        g0 = np.append(g, 0.0)
-        x_hat[1:] = g0[idx] @ u_past[:n - 1] - f0[idx] @ y_past[:n - 1]
-    x1 = g * u_now - f * x_hat[0]
-    x1[:-1] += x_hat[1:]
+        coef = np.zeros((2, n + 1))                  # [f_1 .. f_n, 0], [g_1 .. g_n, 0]
+        coef[0, :n] = f
+        coef[1, :n] = g
+        # x_hat_2 .. x_hat_n of (40), added to rows 1 .. n-1 of A_hat x_hat
+        x1[:-1] += coef[1][idx] @ u_past[:n - 1] - coef[0][idx] @ y_past[:n - 1]
     return x1
 
 
