@@ -13,6 +13,20 @@ import time
 import numpy as np
 
 
+def _count_cpu_time(ctrl) -> list:
+    """Wrap ``ctrl.make_step`` so that the thread CPU time of every step lands in a list (ms)."""
+    out: list[float] = []
+    step = ctrl.make_step
+
+    def timed(y):
+        t0 = time.thread_time_ns()
+        u = step(y)
+        out.append((time.thread_time_ns() - t0) * 1e-6)
+        return u
+    ctrl.make_step = timed
+    return out
+
+
 def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: int = 1,
               progress: bool = True) -> dict:
     from .core.engine import build_disturbance, build_plant, simulate, step_count
@@ -21,9 +35,11 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     params = validate({"controller": "pcac", "sample_interval": sample_interval,
                        "duration": duration, "score_window": min(100.0, duration)})
     steps_ms, stages, walls, steps = [], {"rls": [], "realization": [], "qp": []}, [], 0
+    cpu_ms: list[list[float]] = []
     for _ in range(repeats):
         plant = build_plant(params)
         ctrl = PCAC(timing=True)
+        cpu_ms.append(_count_cpu_time(ctrl))
         cb = None
         if progress:
             from tqdm import tqdm
@@ -47,6 +63,10 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
         "pcac_step_ms_p99": float(np.percentile(ms, 99)),
         "pcac_step_ms_p99_each_run": [round(float(np.percentile(m, 99)), 4) for m in steps_ms],
         "pcac_step_ms_max": float(np.max(ms)),
+        # CPU time of the thread in each step: what the step itself costs, without the time the
+        # (virtual) machine took the CPU away or ran something else; wall time is the target
+        "pcac_step_cpu_ms_median": float(np.median(np.concatenate(cpu_ms))),
+        "pcac_step_cpu_ms_p99": float(np.percentile(np.concatenate(cpu_ms), 99)),
         "engine_steps_per_s": steps / float(np.median(walls)),
         "engine_wall_s": float(np.median(walls)),
         "rms_last_run": float(res.rms),
