@@ -542,3 +542,13 @@ def test_osqp_iteration_cap_does_not_change_the_applied_move():
         u_k = a.U[:1].copy()
         x1 = 0.9 * x1 + rng.standard_normal(4)
     assert hit_cap > 0                        # the cap was really reached in this sequence
+
+
+def test_non_finite_plan_from_any_finisher_becomes_the_fallback():
+    """Last line of defence: whatever stage produced a plan, a non-finite one is never applied."""
+    qp = MPCQP(4, 1, 1, 1.0, 1.0, -1.0, 1.0, -0.5, 0.5)
+    u_k = np.array([0.2])
+    res = qp._accept(np.array([np.nan, 0.0, 0.0, 0.0]), np.zeros(8), u_k, "exact", "solved", 3, 0)
+    assert res.status == "fallback"
+    assert np.isfinite(res.U).all()
+    assert -1.0 <= res.U[0] <= 1.0 and abs(res.U[0] - u_k[0]) <= 0.5

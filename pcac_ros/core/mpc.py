@@ -198,6 +198,8 @@ class MPCQP:
         # the KKT/feasibility checks allow ~1e-9 relative slack; the move actually applied must
         # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
         U = np.array(U, dtype=float)
+        if not np.isfinite(U).all():       # never reached in tests; the last line of defence
+            return self._fallback(u_k, f"non-finite {status} solution", iters)
         U[:self.m] = self.project_first_move(U[:self.m], u_k)
         self.last_U, self.last_y = U, y
         return QPResult(U, status, osqp_status, iters, n_ref)
@@ -332,9 +334,10 @@ class MPCQP:
         k = A_w.shape[0]
         if k == 0:
             try:
-                return np.linalg.solve(H, -g), np.zeros(0)
+                sol = np.linalg.solve(H, -g)
             except np.linalg.LinAlgError:
                 return None, None
+            return (sol, np.zeros(0)) if np.isfinite(sol).all() else (None, None)
         # constraint rows scaled by ||H|| to balance the KKT matrix
         K = np.zeros((n + k, n + k))
         K[:n, :n] = H
