@@ -158,6 +158,11 @@ def cmd_bench(args) -> int:
     else:
         for k, v in report.items():
             print(f"{k:28s} {_fmt(v)}")
+        p99 = report["pcac_step_ms_p99"]
+        if args.sample_interval == 0.05 and args.duration == 400.0:
+            print(f"target: PCAC step p99 < 1 ms (T_s = 0.05, 400 s, 2 cores) -> "
+                  f"{'met' if p99 < 1.0 else 'NOT met'} ({p99:.3f} ms; machine noise moves it, "
+                  f"see pcac_step_ms_p99_each_run)")
     return EXIT_OK
 
 
