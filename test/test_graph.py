@@ -110,6 +110,21 @@ def in_process(params: dict):
     return run_scenario(params)
 
 
+def intersample_with_held_inputs(params: dict, applied) -> list:
+    """y(i h), i = 0 .. K N, by the core plant with u_k = applied[k] held over interval k: the
+    output the plant node must publish when it holds those inputs."""
+    from pcac_ros.core.engine import build_disturbance, build_plant
+    plant = build_plant(params)
+    N, K = plant.N, len(applied)
+    w = build_disturbance(params).fine_samples(0, K * N + 1, plant.h)
+    x = np.zeros(plant.plant.n)
+    y_fine = [float(plant.output(x)[0])]
+    for k in range(K):
+        x, yf = plant.step(x, np.array([applied[k]]), w[k * N:(k + 1) * N + 1])
+        y_fine += yf[:, 0].tolist()
+    return y_fine
+
+
 def wait_until(predicate, timeout: float, what: str, proc=None):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -423,16 +438,7 @@ def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
     # interval k holds u_k = values[k-1]; at ticks 5 and 12 u_5 / u_12 were late: u_4 / u_11 held
     applied = [0.0] + values[:K - 1]
     applied[5], applied[12] = values[3], values[10]
-    from pcac_ros.core.engine import build_disturbance, build_plant
-    plant_model = build_plant(params)
-    N = plant_model.N
-    w = build_disturbance(params).fine_samples(0, K * N + 1, plant_model.h)
-    x = np.zeros(plant_model.plant.n)
-    y_fine = [float(plant_model.output(x)[0])]
-    for k in range(K):
-        x, yf = plant_model.step(x, np.array([applied[k]]), w[k * N:(k + 1) * N + 1])
-        y_fine += yf[:, 0].tolist()
-    assert data.values(T.Y_INTERSAMPLE).tolist() == y_fine
+    assert data.values(T.Y_INTERSAMPLE).tolist() == intersample_with_held_inputs(params, applied)
     assert data.values(T.U).tolist() == values
 
 
@@ -601,16 +607,7 @@ def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
     for v in sent:
         last = v if math.isfinite(v) else last
         held.append(last)
-    from pcac_ros.core.engine import build_disturbance, build_plant
-    pm = build_plant(params)
-    N = pm.N
-    w = build_disturbance(params).fine_samples(0, K * N + 1, pm.h)
-    x = np.zeros(pm.plant.n)
-    expect = [float(pm.output(x)[0])]
-    for k in range(K):
-        u = 0.0 if k == 0 else held[k - 1]
-        x, yf = pm.step(x, np.array([u]), w[k * N:(k + 1) * N + 1])
-        expect += yf[:, 0].tolist()
+    expect = intersample_with_held_inputs(params, [0.0] + held[:K - 1])
     assert y_fine.tolist() == expect
 
 
