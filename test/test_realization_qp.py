@@ -4,6 +4,7 @@ References are independent: the ARX recursion (24) run by hand, closed-form unco
 minimizers (``np.linalg.solve``), DAQP (a dense active-set solver) and a KKT check written here.
 """
 import math
+from pathlib import Path
 
 import daqp
 import numpy as np
@@ -552,3 +553,24 @@ def test_non_finite_plan_from_any_finisher_becomes_the_fallback():
     assert res.status == "fallback"
     assert np.isfinite(res.U).all()
     assert -1.0 <= res.U[0] <= 1.0 and abs(res.U[0] - u_k[0]) <= 0.5
+
+
+def test_singular_hessian_where_plain_daqp_fails_still_gives_a_feasible_plan():
+    """A QP recorded from a PCAC run at T_s = 5 (step 14, cond(H) ~ 1e23): DAQP without
+    regularization stops with a failure flag; the finish retries with DAQP's proximal
+    regularization and returns a plan that satisfies (49)-(50), no projected OSQP point."""
+    data = np.load(Path(__file__).parent / "data" / "singular_qp_ts5.npz")
+    qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+    scale = data["H"].diagonal().max()
+    H, g, u_k = data["H"] / scale, data["g"] / scale, data["u_k"]
+    lo, hi = qp._bounds(u_k)
+    _, _, flag, _ = daqp.solve(H, g, qp._D_rows, hi, lo, np.zeros(100, dtype=np.int32),
+                               primal_tol=1e-9)
+    assert flag != 1                                  # the case this test is about
+    U, _ = qp.dense_active_set_solve(H, g, lo, hi)
+    assert U is not None
+    AU = np.concatenate([U, qp.D @ U])
+    tol = 1e-8 * (1 + np.abs(lo) + np.abs(hi))
+    assert (AU >= lo - tol).all() and (AU <= hi + tol).all()
+    res = qp.solve_qp(data["H"], data["g"], u_k)
+    assert res.status in ("exact", "active_set")

@@ -22,8 +22,8 @@ Status of every step (one of :data:`STATUSES`):
                or, if DAQP's point does not pass the check, from a primal active-set iteration on
                the KKT system started from OSQP's point (:meth:`MPCQP.active_set_refine`);
 ``active_set`` neither passed the check (the Hessian is numerically singular, T_s >= 1: DAQP
-               then regularizes and meets stationarity only to ~1e-7); DAQP's feasible point is
-               used;
+               then meets stationarity only to ~1e-7, or needs its proximal regularization);
+               DAQP's feasible point is used;
 ``osqp``       no feasible active-set point: OSQP's point is used, projected onto the bounds;
 ``fallback``   OSQP failed or returned non-finite values; the previous plan is shifted one step
                and projected onto the bounds (hold ``u_k`` if there is none).
@@ -47,13 +47,22 @@ STATUSES = ("exact", "active_set", "osqp", "fallback")
 #: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
 #: QP's p99 time drops from ~0.85 to ~0.55 ms (docs/qp_accuracy.md). Polishing is left to the
 #: finish, which also runs when no constraint is active (OSQP skips polish then).
+#: No Ruiz scaling (``scaling=0``): :meth:`MPCQP.solve_qp` already scales the cost to an O(1)
+#: Hessian and the constraint rows ``[I; D]`` have entries +-1, while OSQP would recompute its
+#: equilibration (10 passes over P and A) on every update of P: at T_s = 0.05 that was 50 us of a
+#: 75 us ``update``, and without it OSQP needs fewer iterations (median 30 instead of 40) and
+#: reports ``solved`` more often (87 % instead of 73 %; docs/qp_accuracy.md).
 DEFAULT_OSQP_SETTINGS = dict(
     verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
-    max_iter=50, adaptive_rho=True, check_termination=10, scaling=10,
+    max_iter=50, adaptive_rho=True, check_termination=10, scaling=0,
 )
 
 #: DAQP settings for the finish: primal feasibility to 1e-9 (the KKT check allows ~1e-9 relative).
 DAQP_SETTINGS = dict(primal_tol=1e-9)
+#: the last DAQP attempt when the others fail: automatic proximal regularization, for Hessians
+#: that are numerically singular (cond ~1e23 early in a run at T_s = 5, where DAQP without it
+#: stops with exit flag -2); its point rarely passes the KKT check but is a feasible plan
+DAQP_SINGULAR_SETTINGS = dict(primal_tol=1e-9, eps_prox=-1)
 
 
 @dataclass
@@ -223,11 +232,11 @@ class MPCQP:
         multipliers, same sign convention) sets DAQP's initial active set.
         """
         nU = self.nU
-        starts = [None]
+        # a failed warm start is retried cold, and then with regularization
+        attempts = [DAQP_SETTINGS, DAQP_SINGULAR_SETTINGS]
         if dual_start is not None and np.isfinite(dual_start).all():
-            starts.insert(0, np.asarray(dual_start, float))
-        for start in starts:       # a failed warm start is retried cold
-            kw = dict(DAQP_SETTINGS) if start is None else dict(DAQP_SETTINGS, dual_start=start)
+            attempts.insert(0, dict(DAQP_SETTINGS, dual_start=np.asarray(dual_start, float)))
+        for kw in attempts:
             try:
                 # DAQP writes its final working set into ``sense``: pass a fresh one
                 # bounds on U as DAQP's simple bounds (the first nU entries of lo/hi), only
@@ -275,8 +284,10 @@ class MPCQP:
         residual = H @ U
         residual += g
         residual += ATlam
-        # H's entries are O(1) after the cost scaling in solve_qp, but the check does not rely on it
-        size = (abs(H).max() * abs(U).max() + abs(g).max() + abs(ATlam).max())
+        # the largest |H_ij| of a positive semidefinite H is on its diagonal (|H_ij| <= sqrt(H_ii
+        # H_jj)): no pass over all of H. Were H indefinite the size would only come out smaller,
+        # i.e. the test stricter
+        size = (abs(H.diagonal()).max() * abs(U).max() + abs(g).max() + abs(ATlam).max())
         if not abs(residual).max() <= 1e-10 * size:
             return False
         feas_tol = 1e-9 * (1.0 + abs(lo) + abs(hi))
