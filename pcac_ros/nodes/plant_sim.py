@@ -10,13 +10,18 @@ publish to it and subscribe to what it publishes; with ``wait_for_recorder`` als
 subscribes to every topic -- and until its own publishers are matched (DDS) with all of them.
 
 ``clock_mode: lockstep`` (default)
-    Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_{k+1}`` and the
-    disturbance samples of interval k; integrate the interval (``u_k`` held); publish
-    ``/clock`` = (k+1) T_s and ``y_{k+1}`` first (the controller computes while the fine grid
-    goes out), then the intersample output of interval k. No wall-clock timer decides anything,
-    so the run is deterministic and equals ``pcac-ros sim`` bit for bit. If an input does not
-    arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and says what it
-    waited for.
+    Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_k`` (the controller's
+    answer to ``y_{k-1}``; ``u_0 = 0``) and the disturbance samples of interval k; integrate the
+    interval with ``u_k`` held; publish ``/clock`` = (k+1) T_s and ``y_{k+1}`` first, then the
+    intersample output of interval k. The controller's answer to ``y_k`` is due only at the
+    start of interval k+1 (NOTES.md timing; in real time it is due at tick k+1), so it computes
+    while the plant integrates and publishes interval k: plant and controller work in parallel.
+    At the end the plant waits for the answer to the last sample ``y_{K-1}`` too, so the
+    recorded ``u`` sequence is complete. No wall-clock timer decides anything, so the run is
+    deterministic and equals ``pcac-ros sim`` bit for bit (the recorder's log time of a ``u``
+    is the ``/clock`` it last received, ``k T_s`` or ``(k+1) T_s`` for ``u_{k+1}``). If an
+    input does not arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and
+    says what it waited for.
 ``clock_mode: realtime``
     Tick k at wall time ``t_0 + k T_s`` (monotonic clock; a late tick is processed at once,
     ticks are never skipped, so sim time stays ``k T_s``): take the inputs that have arrived;
@@ -266,10 +271,13 @@ class PlantSim(LoopNode):
         last_progress = time.monotonic()
         while True:
             k = self.k
-            need_w = (k + 1) * N + 1
-            need_u = k + 1
-            # wait for u_{k+1}: the disturbance runs one interval ahead, so its samples are
-            # normally there already and never wake this process; they are taken with u
+            # interval k holds u_k, the answer to y_{k-1}: the controller's answer to y_k is
+            # not needed before interval k+1, so it computes while this interval is integrated
+            # and published (NOTES.md timing) -- as in real time, where u_{k+1} is due at tick
+            # k+1. After the last interval the plant still waits for the answer to y_{K-1}, so
+            # the recorded u sequence is complete.
+            need_u = k if k < K else K
+            need_w = (k + 1) * N + 1 if k < K else 0
             while True:
                 have_u = self.open_loop or len(self.u_received) >= need_u
                 have_w = self.w_count >= need_w
@@ -279,27 +287,27 @@ class PlantSim(LoopNode):
                 if got == 0:
                     self.service()
                     if time.monotonic() - last_progress > self.timeout:
-                        self.input_timeout_abort()
-            y_fine = self.integrate_interval()
-            if not self.open_loop:
-                self.u_applied[0] = self.u_received[k]
-            if self.k >= K:
-                self.publish_fine(y_fine)
+                        self.input_timeout_abort(need_u, need_w)
+            if k >= K:
                 self.finish()
-            # y_{k+1} first, so the controller computes while the fine grid goes out
-            self.publish_sample()
+            if k and not self.open_loop:
+                self.u_applied[0] = self.u_received[k - 1]
+            y_fine = self.integrate_interval()
+            if self.k < K:
+                # y_{k+1} first, so the controller can start on it while the fine grid goes out
+                self.publish_sample()
             self.publish_fine(y_fine)
             last_progress = time.monotonic()
             if self.k & 63 == 0:
                 self.service()
 
-    def input_timeout_abort(self):
+    def input_timeout_abort(self, need_u: int, need_w: int):
         k = self.k
         missing = []
-        if not self.open_loop and len(self.u_received) < k + 1:
-            missing.append(f"u_{k + 1} on {topics.U} from the controller (the answer to y_{k}; "
-                           f"received {len(self.u_received)} inputs)")
-        need_w = (k + 1) * self.N + 1
+        if not self.open_loop and len(self.u_received) < need_u:
+            j = len(self.u_received)
+            missing.append(f"u_{j + 1} on {topics.U} from the controller (the answer to y_{j}; "
+                           f"received {j} inputs)")
         if self.w_count < need_w:
             missing.append(f"disturbance samples on {topics.W} up to fine index {need_w - 1} "
                            f"(received {self.w_count})")
