@@ -138,6 +138,8 @@ def main(argv=None) -> int:
                 "scheduling": rt["stats"].get("plant_sim", {}).get("scheduling"),
                 "steal_ms": rt["stats"].get("plant_sim", {}).get("steal_ms"),
                 "worst_ticks_ms": rt["stats"].get("plant_sim", {}).get("worst_ticks_ms"),
+                "slowest_steps_ms": ctrl.get("slowest_steps"),
+                "slowest_steps_cpu_ms": ctrl.get("slowest_steps_cpu_ms"),
                 "controller_scheduling": ctrl.get("scheduling"), "load_after": load()}
     out["load_end"] = load()
 
@@ -153,7 +155,8 @@ def main(argv=None) -> int:
           f"{ms(pcac.get('compute_ms'))} ms; y->u loop {ms(pcac.get('loop_ms'))} ms; "
           f"load after {out['lockstep_pcac']['load_after']})")
     print(f"  PCAC in-process engine   {out['in_process_pcac']['steps_per_s']:8.0f} steps/s  "
-          f"(same rms: {out['in_process_pcac']['rms_equal']})")
+          f"(same rms: {out['in_process_pcac']['rms_equal']}; PCAC graph / engine = "
+          f"{pcac['steps_per_s'] / out['in_process_pcac']['steps_per_s']:.2f})")
     print(f"  LQG+IM graph             {lqg['steps_per_s']:8.0f} steps/s  (compute "
           f"{ms(lqg.get('compute_ms'))} ms; load after {out['lockstep_lqg_im']['load_after']})")
     print("\nFloat64 ping-pong (bench/pingpong.py, 5000 round trips)")
@@ -171,6 +174,11 @@ def main(argv=None) -> int:
                   f"{ms(r['compute_ms'])} ms, rms {f(r['rms'])}, {r['scheduling']}, VM steal "
                   f"{f(r['steal_ms'])} ms, latest ticks {r['worst_ticks_ms']} "
                   f"(load after {r['load_after']})")
+            wall, cpu = r.get("slowest_steps_ms") or {}, r.get("slowest_steps_cpu_ms") or {}
+            if wall:
+                # a slow step with little CPU time was not running: preempted or VM stall
+                print("          slowest controller steps, wall / CPU ms: " + ", ".join(
+                    f"{k}: {v:.1f} / {cpu.get(k, float('nan')):.1f}" for k, v in wall.items()))
     print(f"\nbags and logs: {tmp}")
     return 0
 

@@ -4,7 +4,8 @@ One answer per sample, computed by the core controller's ``make_step`` (the same
 in-process engine uses), in the order the samples arrive. Before the run, one step of a
 throwaway controller with the same parameters warms the process up (first-call costs). A non-finite ``y_k`` is passed on to
 the core, which never lets it reach RLS or the QP (it substitutes its own prediction); the node
-counts it (``nonfinite_y``). Compute time per step is measured (``compute_ms``). At the end of the
+counts it (``nonfinite_y``). Compute time per step is measured (``compute_ms``; for the five
+slowest steps also the thread's CPU time, ``slowest_steps_cpu_ms``). At the end of the
 run (announced by the plant on ``/pcac/stats``) the node publishes its statistics and exits 0;
 SIGINT/SIGTERM do the same.
 """
@@ -34,6 +35,7 @@ class ControllerNode(LoopNode):
         self.controller = self.build(p)
         self.warm_up_s = self.warm_up(p)
         self.compute_seconds: list[float] = []
+        self.compute_cpu_seconds: list[float] = []
         self.nonfinite_y = 0
         self.pending: list[float] = []
         self.scheduling = "normal"
@@ -82,9 +84,13 @@ class ControllerNode(LoopNode):
                     f"non-finite y ({y}) at step {len(self.compute_seconds)}: the controller "
                     "substitutes its own prediction")
         y_k = np.array([y])          # a fresh array per step, as the engine passes
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         u = self.controller.make_step(y_k)
         self.compute_seconds.append(time.perf_counter() - t0)
+        # CPU time of the step: a slow step with little CPU time was not running (preempted,
+        # or the VM took the CPU away), one with as much CPU time computed that long
+        self.compute_cpu_seconds.append(time.thread_time() - c0)
         msg = self.pub_u.msg
         msg.data = float(u[0])
         self.pub_u.publish(msg)
@@ -124,6 +130,8 @@ class ControllerNode(LoopNode):
         out = {"event": "end", "steps": len(self.compute_seconds),
                "compute_ms": percentiles_ms(self.compute_seconds),
                "slowest_steps": {int(k): round(self.compute_seconds[k] * 1e3, 3) for k in slow},
+               "slowest_steps_cpu_ms": {int(k): round(self.compute_cpu_seconds[k] * 1e3, 3)
+                                        for k in slow},
                "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling,
                "warm_up_ms": round(self.warm_up_s * 1e3, 3)}
         c = self.controller
