@@ -11,6 +11,11 @@ Each variable is set only where the user has not set it (an empty value counts a
     different domains; child processes inherit the *value* through their environment.
 ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``
     The RMW shipped by the ros-kilted wheels (and the ROS 2 default).
+``FASTDDS_DEFAULT_PROFILES_FILE=<package>/fastdds_profiles.xml``
+    Unless ``FASTDDS_DEFAULT_PROFILES_FILE`` or the older ``FASTRTPS_DEFAULT_PROFILES_FILE`` is
+    set: writers send heartbeats every 50 ms instead of 3 s, so a reliable KEEP_ALL writer learns
+    of its readers' acknowledgements in time and does not block in ``publish`` for seconds once
+    its 5000-sample history is full (the file says why). Other RMWs ignore it.
 ``AMENT_PREFIX_PATH``
     Extended with pcac_ros's ament prefix (the one with ``lib/pcac_ros/<node>``, e.g. the repo's
     ``install/pcac_ros`` built by ``scripts/bootstrap.sh``) when pcac_ros is not already resolvable
@@ -48,6 +53,8 @@ DOMAIN_ID_MIN = 1
 DOMAIN_ID_MAX = 101
 DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
 DEFAULT_RMW = "rmw_fastrtps_cpp"
+#: the Fast DDS XML profile of the package (heartbeat period of the writers)
+FASTDDS_PROFILES_FILE = Path(__file__).resolve().with_name("fastdds_profiles.xml")
 
 _MARKER = Path("share", "ament_index", "resource_index", "packages", PACKAGE)
 _LOCK_NAME = "pcac_ros.ros_domain_id.{}.lock"
@@ -223,8 +230,9 @@ def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
     """Return a copy of ``environ`` (default ``os.environ``) with the pcac_ros ROS policy applied.
 
     Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``ROS_DOMAIN_ID`` (a free, locked id, see
-    :func:`acquire_domain_id`) and ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp`` unless already set, and
-    extends ``AMENT_PREFIX_PATH`` (see :func:`extended_ament_prefix_path`).
+    :func:`acquire_domain_id`), ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp`` and
+    ``FASTDDS_DEFAULT_PROFILES_FILE`` (the package's profile) unless already set, and extends
+    ``AMENT_PREFIX_PATH`` (see :func:`extended_ament_prefix_path`).
     """
     env = dict(os.environ if environ is None else environ)
     if not _is_set(env, "ROS_AUTOMATIC_DISCOVERY_RANGE"):
@@ -233,6 +241,9 @@ def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
         env["ROS_DOMAIN_ID"] = str(acquire_domain_id())
     if not _is_set(env, "RMW_IMPLEMENTATION"):
         env["RMW_IMPLEMENTATION"] = DEFAULT_RMW
+    if not (_is_set(env, "FASTDDS_DEFAULT_PROFILES_FILE")
+            or _is_set(env, "FASTRTPS_DEFAULT_PROFILES_FILE")) and FASTDDS_PROFILES_FILE.is_file():
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILES_FILE)
     ament = extended_ament_prefix_path(env)
     if ament:
         env["AMENT_PREFIX_PATH"] = ament
@@ -312,7 +323,8 @@ def find_executable(node_name: str) -> str:
 
 # --------------------------------------------------------------------------- command line
 
-_POLICY_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_IMPLEMENTATION", "AMENT_PREFIX_PATH")
+_POLICY_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_IMPLEMENTATION",
+                "FASTDDS_DEFAULT_PROFILES_FILE", "AMENT_PREFIX_PATH")
 
 
 def _shell_quote(value: str) -> str:

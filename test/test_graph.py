@@ -678,3 +678,40 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
     assert np.array_equal(data.values(T.Y), ref.y[:, 0])
     assert data.count(T.Y) == 2 and data.stats["plant_sim"]["steps"] == 2
     assert data.scenario["duration"] == "10.0" and data.scenario["controller"] == "open_loop"
+
+
+# --------------------------------------------------------------------------- 6. middleware profile
+
+def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_path):
+    """ros_env points Fast DDS at the package's XML profile (writer heartbeat 50 ms instead of
+    3 s, see pcac_ros/fastdds_profiles.xml) unless the user set a profile file; Fast DDS itself
+    loads it without a parser error."""
+    import xml.etree.ElementTree as ET
+    profile = ros_env.FASTDDS_PROFILES_FILE
+    base = {k: v for k, v in os.environ.items()
+            if k not in ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")}
+    assert ros_env.ros_environ(base)["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
+    assert ros_env.ros_environ({**base, "FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"})[
+        "FASTDDS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
+    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in ros_env.ros_environ(
+        {**base, "FASTRTPS_DEFAULT_PROFILES_FILE": "/old.xml"})
+    ns = {"d": "http://www.eprosima.com"}
+    period = ET.parse(profile).getroot().find(
+        "d:profiles/d:data_writer[@is_default_profile='true']/d:times/d:heartbeat_period", ns)
+    assert float(period.find("d:sec", ns).text) + 1e-9 * float(period.find("d:nanosec", ns).text) \
+        == pytest.approx(0.05)
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
+    # the real parser: an unknown element would print "XMLPARSER Error" when a node starts
+    code = ("import rclpy; from std_msgs.msg import Float64; rclpy.init(); "
+            "n = rclpy.create_node('profile_probe'); n.create_publisher(Float64, 'probe', 10); "
+            "n.destroy_node(); rclpy.shutdown(); print('ok')")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+    assert "XMLPARSER" not in r.stdout + r.stderr
+    bad = tmp_path / "bad.xml"
+    bad.write_text(profile.read_text().replace("heartbeat_period", "heartbeatPeriod"))
+    r = subprocess.run([sys.executable, "-c", code], env={**env, "FASTDDS_DEFAULT_PROFILES_FILE":
+                                                           str(bad)},
+                       capture_output=True, text=True, timeout=60)
+    assert "XMLPARSER" in r.stdout + r.stderr     # the check above can fail
