@@ -407,10 +407,11 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     controller = "lqg_controller" if name.startswith("lqg") else "pcac_controller"
     assert bag.stats[controller]["compute_ms"] == res["compute_ms"]
     # the slowest steps with their CPU time: a step cannot use more CPU time than wall time
+    # (the two clocks are read a few us apart, and on a VM they tick from different sources)
     ctrl_stats = bag.stats[controller]
     slow, cpu = ctrl_stats["slowest_steps"], ctrl_stats["slowest_steps_cpu_ms"]
     assert len(slow) == 5 and set(cpu) == set(slow)
-    assert all(0.0 <= cpu[k] <= slow[k] + 0.01 for k in slow)
+    assert all(0.0 <= cpu[k] <= 1.02 * slow[k] + 0.1 for k in slow), (slow, cpu)
     on_topic = {json.loads(s)["node"]: json.loads(s) for s in bag.strings(T.STATS)}
     assert on_topic["plant_sim"]["jitter_ms"] == res["jitter_ms"]   # and on the stats topic
     assert on_topic[controller]["steps"] == 200
