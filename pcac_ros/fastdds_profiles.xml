@@ -8,9 +8,13 @@
   to the writer's heartbeats. At Fast DDS's default heartbeat period of 3 s a writer of the fine
   grid (N samples per interval, hundreds of intervals per second in lock-step) fills the 5000
   before the next heartbeat and blocks in publish for up to 3 s (measured: 1.0-2.9 s stalls,
-  lock-step LQG + internal model at T_s = 0.25 at 75-280 samples/s). With 50 ms: 343-401
-  samples/s and no stall (docs/graph.md). Everything else stays at the middleware's defaults;
-  the ROS QoS of each endpoint (reliability, history, durability) is applied on top by the RMW.
+  lock-step LQG + internal model at T_s = 0.25 at 75-280 samples/s). With 50 ms: 286-401
+  samples/s and no stall. The period also bounds how long a sample that has to be repaired
+  (resent after the reader's negative acknowledgement) is late: in real time at T_s = 0.01 s a
+  y->u loop of 106 ms (11 deadline misses) was seen at 50 ms, at most 28 ms at 10 ms, so 10 ms
+  (below the shortest sample interval we run); lock-step throughput is the same (docs/graph.md).
+  Everything else stays at the middleware's defaults; the ROS QoS of each endpoint
+  (reliability, history, durability) is applied on top by the RMW.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -18,7 +22,7 @@
       <times>
         <heartbeat_period>
           <sec>0</sec>
-          <nanosec>50000000</nanosec>
+          <nanosec>10000000</nanosec>
         </heartbeat_period>
       </times>
     </data_writer>

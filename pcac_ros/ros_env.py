@@ -13,7 +13,7 @@ Each variable is set only where the user has not set it (an empty value counts a
     The RMW shipped by the ros-kilted wheels (and the ROS 2 default).
 ``FASTDDS_DEFAULT_PROFILES_FILE=<package>/fastdds_profiles.xml``
     Unless ``FASTDDS_DEFAULT_PROFILES_FILE`` or the older ``FASTRTPS_DEFAULT_PROFILES_FILE`` is
-    set: writers send heartbeats every 50 ms instead of 3 s, so a reliable KEEP_ALL writer learns
+    set: writers send heartbeats every 10 ms instead of 3 s, so a reliable KEEP_ALL writer learns
     of its readers' acknowledgements in time and does not block in ``publish`` for seconds once
     its 5000-sample history is full (the file says why). Other RMWs ignore it.
 ``AMENT_PREFIX_PATH``

@@ -684,7 +684,7 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
 # --------------------------------------------------------------------------- 6. middleware profile
 
 def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_path):
-    """ros_env points Fast DDS at the package's XML profile (writer heartbeat 50 ms instead of
+    """ros_env points Fast DDS at the package's XML profile (writer heartbeat 10 ms instead of
     3 s, see pcac_ros/fastdds_profiles.xml) unless the user set a profile file; Fast DDS itself
     loads it without a parser error."""
     import xml.etree.ElementTree as ET
@@ -700,7 +700,7 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
     period = ET.parse(profile).getroot().find(
         "d:profiles/d:data_writer[@is_default_profile='true']/d:times/d:heartbeat_period", ns)
     assert float(period.find("d:sec", ns).text) + 1e-9 * float(period.find("d:nanosec", ns).text) \
-        == pytest.approx(0.05)
+        == pytest.approx(0.01)
     assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
     # the real parser: an unknown element would print "XMLPARSER Error" when a node starts
     code = ("import rclpy; from std_msgs.msg import Float64; rclpy.init(); "
