@@ -534,6 +534,11 @@ def test_node_rejects_bad_parameters(tmp_path, env, procs):
                   ["unknown parameter", "tau_n"]),
         "relation": (node_cmd("pcac_controller", "-p", "tau_n:=300"),
                      ["'tau_n'", "300", "< tau_d"]),
+        # rcl itself refuses a malformed override: our one line, not a traceback
+        "malformed": (node_cmd("plant_sim", "-p", "sample_interval"),
+                      ["bad ROS arguments", "sample_interval"]),
+        "malformed recorder": (node_cmd("recorder", "-p", "bag_path"),
+                               ["bad ROS arguments", "bag_path"]),
     }
     running = {k: subprocess.Popen([str(c) for c in cmd], env=env, cwd=REPO,
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -542,7 +547,8 @@ def test_node_rejects_bad_parameters(tmp_path, env, procs):
     for key, p in running.items():
         out, errtext = p.communicate(timeout=60)
         assert p.returncode == 2, (key, errtext)
-        lines = [ln for ln in errtext.splitlines() if ln.strip()]
+        # (rcl logs its own "[ERROR] ... [rcl]: Failed to parse global arguments" first)
+        lines = [ln for ln in errtext.splitlines() if ln.strip() and "[rcl]" not in ln]
         assert len(lines) == 1 and "Traceback" not in errtext, (key, errtext)
         assert lines[0].startswith("[") and "error:" in lines[0]
         for word in cases[key][1]:

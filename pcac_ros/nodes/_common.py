@@ -427,6 +427,10 @@ class Inbox:
         return self.take_all()
 
 
+#: the LoopNode under construction (see run_node)
+_PARTIAL_NODE: list = [None]
+
+
 class LoopNode(Node):
     """Base of the pcac_ros nodes: a ``run()`` loop instead of executor callbacks.
 
@@ -439,6 +443,9 @@ class LoopNode(Node):
 
     def __init__(self):
         super().__init__(self.node_name)
+        # if the subclass's __init__ fails (bad parameter), run_node still gets hold of this
+        # node to destroy it before the context shuts down
+        _PARTIAL_NODE[0] = self
         self.exit_code = EXIT_OK
         self._stack = contextlib.ExitStack()
         self._subs = []
@@ -503,6 +510,19 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+def init_or_report(name: str, args=None) -> bool:
+    """``rclpy.init``; False after one line on stderr if rcl refuses the arguments (e.g. a
+    malformed ``-p name:=value``), instead of a traceback."""
+    from rclpy._rclpy_pybind11 import RCLError
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:
+        detail = str(exc).split(", at ")[0]          # drop rcl's source location
+        print(f"[{name}] error: bad ROS arguments: {detail}", file=sys.stderr, flush=True)
+        return False
+    return True
+
+
 def run_node(factory, args=None) -> int:
     """``rclpy.init``, build the node, run its loop, shut down; exit codes say what happened.
 
@@ -513,12 +533,15 @@ def run_node(factory, args=None) -> int:
     # rclpy's own handlers would shut the context down at once (no final statistics could be
     # published); a flag that the loops look at instead
     install_stop_handlers()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
+    if not init_or_report(name, args):
+        return EXIT_BAD_PARAMETER
     node = None
     code = EXIT_OK
-    name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
+    _PARTIAL_NODE[0] = None
     try:
         node = factory()
+        _PARTIAL_NODE[0] = None
         freeze_heap()          # after the imports and the controller's warm-up step
         code = node.run()
     except ParameterError as exc:
@@ -534,6 +557,12 @@ def run_node(factory, args=None) -> int:
         print(f"[{name}] error: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         code = EXIT_FAILURE
     finally:
+        # a node whose __init__ failed (bad parameter) is destroyed like any other before the
+        # context shuts down: left to the interpreter's exit, its DDS entities were torn down
+        # while the middleware's threads still ran (one segfault in Fast DDS's "dds.tls.request"
+        # thread seen after a bad-parameter exit)
+        if node is None:
+            node, _PARTIAL_NODE[0] = _PARTIAL_NODE[0], None
         if node is not None:
             try:
                 node.close()

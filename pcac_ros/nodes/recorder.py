@@ -81,7 +81,6 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
 from rclpy.serialization import deserialize_message  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from pcac_ros import topics as T  # noqa: E402
@@ -159,12 +158,17 @@ def _flatten_params(doc: Any) -> Dict[str, Any]:
     return out
 
 
+#: the Recorder under construction (see main)
+_PARTIAL_RECORDER: list = [None]
+
+
 class Recorder(Node):
     """Records raw messages of the configured topics into one MCAP file."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
+        _PARTIAL_RECORDER[0] = self      # main() destroys it should the rest of __init__ fail
         self.bag_path = str(self._param(
             'bag_path', '', 'Output MCAP file (required, non-empty).'))
         topics = self._param('topics', list(T.DEFAULT_TOPICS),
@@ -474,7 +478,9 @@ def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None
 def main(args: Optional[List[str]] = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    from pcac_ros.nodes._common import init_or_report
+    if not init_or_report(NODE_NAME, args):
+        return 2
     node: Optional[Recorder] = None
     rc = 0
     try:
@@ -488,6 +494,10 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'recorder: error: {e}', file=sys.stderr)
         rc = 1
     finally:
+        partial, _PARTIAL_RECORDER[0] = _PARTIAL_RECORDER[0], None
+        if node is None and partial is not None:
+            # __init__ failed: destroy what it built before the context shuts down (run_node)
+            partial.destroy_node()
         if node is not None:
             try:
                 node.close()
