@@ -242,8 +242,13 @@ def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
     if not _is_set(env, "RMW_IMPLEMENTATION"):
         env["RMW_IMPLEMENTATION"] = DEFAULT_RMW
     if not (_is_set(env, "FASTDDS_DEFAULT_PROFILES_FILE")
-            or _is_set(env, "FASTRTPS_DEFAULT_PROFILES_FILE")) and FASTDDS_PROFILES_FILE.is_file():
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILES_FILE)
+            or _is_set(env, "FASTRTPS_DEFAULT_PROFILES_FILE")):
+        if FASTDDS_PROFILES_FILE.is_file():
+            env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILES_FILE)
+        else:   # an install without the package data: say so, the graph still runs
+            warnings.warn(f"pcac_ros: {FASTDDS_PROFILES_FILE} is missing; Fast DDS keeps its 3 s "
+                          "writer heartbeat (lock-step stalls of seconds, docs/graph.md)",
+                          RuntimeWarning, stacklevel=2)
     ament = extended_ament_prefix_path(env)
     if ament:
         env["AMENT_PREFIX_PATH"] = ament

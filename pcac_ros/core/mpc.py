@@ -45,13 +45,13 @@ STATUSES = ("exact", "active_set", "osqp", "fallback")
 #: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
 #: bound the step time. An iteration count, not a time limit, so that a run stays deterministic.
 #: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
-#: QP's p99 time drops from ~0.85 to ~0.55 ms (docs/qp_accuracy.md). Polishing is left to the
+#: QP's p99 time drops from ~0.85 to ~0.55 ms (measured with Ruiz scaling, docs/qp_accuracy.md). Polishing is left to the
 #: finish, which also runs when no constraint is active (OSQP skips polish then).
 #: No Ruiz scaling (``scaling=0``): :meth:`MPCQP.solve_qp` already scales the cost to an O(1)
 #: Hessian and the constraint rows ``[I; D]`` have entries +-1, while OSQP would recompute its
 #: equilibration (10 passes over P and A) on every update of P: at T_s = 0.05 that was 50 us of a
 #: 75 us ``update``, and without it OSQP needs fewer iterations (median 30 instead of 40) and
-#: reports ``solved`` more often (87 % instead of 73 %; docs/qp_accuracy.md).
+#: reports ``solved`` more often (87 % instead of 73-74 %; docs/qp_accuracy.md).
 DEFAULT_OSQP_SETTINGS = dict(
     verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
     max_iter=50, adaptive_rho=True, check_termination=10, scaling=0,
@@ -61,7 +61,8 @@ DEFAULT_OSQP_SETTINGS = dict(
 DAQP_SETTINGS = dict(primal_tol=1e-9)
 #: the last DAQP attempt when the others fail: automatic proximal regularization, for Hessians
 #: that are numerically singular (cond ~1e23 early in a run at T_s = 5, where DAQP without it
-#: stops with exit flag -2); its point rarely passes the KKT check but is a feasible plan
+#: stops with exit flag -2); its point is then checked like any other (in that recorded case it
+#: passes: ``exact``), and if it does not pass it is still a feasible plan (``active_set``)
 DAQP_SINGULAR_SETTINGS = dict(primal_tol=1e-9, eps_prox=-1)
 
 

@@ -518,7 +518,9 @@ def init_or_report(name: str, args=None) -> bool:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
         detail = str(exc).split(", at ")[0]          # drop rcl's source location
-        print(f"[{name}] error: bad ROS arguments: {detail}", file=sys.stderr, flush=True)
+        # almost always a malformed --ros-args; rcl also refuses e.g. ROS_DOMAIN_ID=abc
+        print(f"[{name}] error: bad ROS arguments or environment: {detail}", file=sys.stderr,
+              flush=True)
         return False
     return True
 
@@ -564,10 +566,10 @@ def run_node(factory, args=None) -> int:
         if node is None:
             node, _PARTIAL_NODE[0] = _PARTIAL_NODE[0], None
         if node is not None:
-            try:
-                node.close()
-            except Exception as exc:  # noqa: BLE001 - report, never hide the exit code
-                print(f"[{name}] shutdown error: {exc}", file=sys.stderr)
-            node.destroy_node()
+            for step in (node.close, node.destroy_node):
+                try:
+                    step()
+                except Exception as exc:  # noqa: BLE001 - report, never hide the exit code
+                    print(f"[{name}] shutdown error: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
     return code

@@ -19,7 +19,8 @@ subscribes to every topic -- and until its own publishers are matched (DDS) with
     At the end the plant waits for the answer to the last sample ``y_{K-1}`` too, so the
     recorded ``u`` sequence is complete. No wall-clock timer decides anything, so the run is
     deterministic and equals ``pcac-ros sim`` bit for bit (the recorder's log time of a ``u``
-    is the ``/clock`` it last received, ``k T_s`` or ``(k+1) T_s`` for ``u_{k+1}``). If an
+    is the ``/clock`` it last received, normally ``k T_s`` or ``(k+1) T_s`` for ``u_{k+1}``,
+    possibly later for a repaired sample; bags are read in file order, not by log time). If an
     input does not arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and
     says what it waited for.
 ``clock_mode: realtime``
@@ -276,7 +277,7 @@ class PlantSim(LoopNode):
             # and published (NOTES.md timing) -- as in real time, where u_{k+1} is due at tick
             # k+1. After the last interval the plant still waits for the answer to y_{K-1}, so
             # the recorded u sequence is complete.
-            need_u = k if k < K else K
+            need_u = k                         # k = K: the answer to y_{K-1}
             need_w = (k + 1) * N + 1 if k < K else 0
             while True:
                 have_u = self.open_loop or len(self.u_received) >= need_u
@@ -434,7 +435,8 @@ class PlantSim(LoopNode):
         self.finished = True
         publish_stats(self, self.pub_stats, {**self.stats(), "event": event, **extra})
         # the recorder must have everything before we go (a sample the shared-memory transport
-        # dropped is repaired on the writer's next heartbeat, up to ~3 s later); a dead peer
+        # dropped is repaired on the writer's next heartbeat: ~10 ms with the package's Fast DDS
+        # profile, up to 3 s with Fast DDS's defaults); a dead peer
         # (it still counts as matched until its lease expires) must not hold us long: y last,
         # its reader is the controller
         flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,

@@ -495,14 +495,19 @@ def main(args: Optional[List[str]] = None) -> int:
         rc = 1
     finally:
         partial, _PARTIAL_RECORDER[0] = _PARTIAL_RECORDER[0], None
-        if node is None and partial is not None:
-            # __init__ failed: destroy what it built before the context shuts down (run_node)
-            partial.destroy_node()
         if node is not None:
+            steps = (node.close, node.destroy_node)     # close() finalizes the bag
+        elif partial is not None:
+            # __init__ failed: destroy what it built before the context shuts down (run_node)
+            steps = (partial.destroy_node,)
+        else:
+            steps = ()
+        for step in steps:
             try:
-                node.close()
-            finally:
-                node.destroy_node()
+                step()
+            except Exception as e:  # noqa: BLE001 - say so and exit non-zero, still shut down
+                print(f'recorder: shutdown error: {e}', file=sys.stderr)
+                rc = rc or 1
         rclpy.try_shutdown()
     return rc
 
