@@ -722,3 +722,27 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
                                                            str(bad)},
                        capture_output=True, text=True, timeout=60)
     assert "XMLPARSER" in r.stdout + r.stderr     # the check above can fail
+
+
+# --------------------------------------------------------------------------- 7. bounded teardown
+
+@pytest.mark.parametrize("hang, expected_code, needle", [
+    ("time.sleep(30)", 7, "teardown did not finish within 0.5 s; exiting with code 7"),
+    # a C call that never releases the GIL: only faulthandler's C thread can act (exit 1)
+    ("re.match(r'(a+)+$', 'a' * 60 + 'b')", 1, "most recent call first"),
+    ("pass", 0, None),
+])
+def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, needle):
+    code = ("import re, time\n"
+            "import pcac_ros.nodes._common as c\n"
+            "c.TEARDOWN_TIMEOUT_S = 0.5\n"
+            "with c.teardown_guard('probe', lambda: 7 if %r != 'pass' else 0):\n"
+            "    %s\n" % (hang, hang))
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=60)
+    took = time.monotonic() - t0
+    assert r.returncode == expected_code, r.stderr
+    if needle:
+        assert needle in r.stderr
+        assert took < 20

@@ -510,6 +510,39 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+#: how long destroying the node and shutting the context down may take at the end [s]
+TEARDOWN_TIMEOUT_S = 15.0
+
+
+@contextlib.contextmanager
+def teardown_guard(name: str, code_of):
+    """Bound the middleware teardown at the end of a process (after its results are out).
+
+    Once, in CI, a plant that had published and flushed its final statistics never exited (the
+    test gave up after 120 s), somewhere in destroying its DDS entities. So: after
+    ``TEARDOWN_TIMEOUT_S`` a timer thread says so and ends the process with its exit code
+    (``code_of()``); should the hang hold the GIL, faulthandler (a C thread) dumps every thread's
+    stack to stderr after twice that and exits 1, so a hang can neither last nor go unexplained.
+    """
+    import faulthandler
+    import threading
+
+    def give_up():
+        code = code_of()
+        print(f"[{name}] warning: middleware teardown did not finish within "
+              f"{TEARDOWN_TIMEOUT_S:g} s; exiting with code {code}", file=sys.stderr, flush=True)
+        os._exit(code)
+    timer = threading.Timer(TEARDOWN_TIMEOUT_S, give_up)
+    timer.daemon = True
+    timer.start()
+    faulthandler.dump_traceback_later(2 * TEARDOWN_TIMEOUT_S, exit=True)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        timer.cancel()
+
+
 def init_or_report(name: str, args=None) -> bool:
     """``rclpy.init``; False after one line on stderr if rcl refuses the arguments (e.g. a
     malformed ``-p name:=value``), instead of a traceback."""
@@ -565,11 +598,12 @@ def run_node(factory, args=None) -> int:
         # thread seen after a bad-parameter exit)
         if node is None:
             node, _PARTIAL_NODE[0] = _PARTIAL_NODE[0], None
-        if node is not None:
-            for step in (node.close, node.destroy_node):
-                try:
-                    step()
-                except Exception as exc:  # noqa: BLE001 - report, never hide the exit code
-                    print(f"[{name}] shutdown error: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
+        with teardown_guard(name, lambda: code):
+            if node is not None:
+                for step in (node.close, node.destroy_node):
+                    try:
+                        step()
+                    except Exception as exc:  # noqa: BLE001 - report, never hide the exit code
+                        print(f"[{name}] shutdown error: {exc}", file=sys.stderr)
+            rclpy.try_shutdown()
     return code

@@ -502,13 +502,19 @@ def main(args: Optional[List[str]] = None) -> int:
             steps = (partial.destroy_node,)
         else:
             steps = ()
+        from pcac_ros.nodes._common import teardown_guard
         for step in steps:
             try:
-                step()
+                if step.__name__ == 'close':
+                    step()                  # the bag: never cut short
+                    continue
+                with teardown_guard(NODE_NAME, lambda: rc):
+                    step()
             except Exception as e:  # noqa: BLE001 - say so and exit non-zero, still shut down
                 print(f'recorder: shutdown error: {e}', file=sys.stderr)
                 rc = rc or 1
-        rclpy.try_shutdown()
+        with teardown_guard(NODE_NAME, lambda: rc):
+            rclpy.try_shutdown()
     return rc
 
 
