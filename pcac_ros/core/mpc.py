@@ -45,8 +45,9 @@ STATUSES = ("exact", "active_set", "osqp", "fallback")
 #: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
 #: bound the step time. An iteration count, not a time limit, so that a run stays deterministic.
 #: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
-#: QP's p99 time drops from ~0.85 to ~0.55 ms (measured with Ruiz scaling, docs/qp_accuracy.md). Polishing is left to the
-#: finish, which also runs when no constraint is active (OSQP skips polish then).
+#: QP's p99 time drops from ~0.85 to ~0.55 ms (measured with Ruiz scaling, docs/qp_accuracy.md).
+#: Polishing is left to the finish, which also runs when no constraint is active (OSQP skips
+#: polish then).
 #: No Ruiz scaling (``scaling=0``): :meth:`MPCQP.solve_qp` already scales the cost to an O(1)
 #: Hessian and the constraint rows ``[I; D]`` have entries +-1, while OSQP would recompute its
 #: equilibration (10 passes over P and A) on every update of P: at T_s = 0.05 that was 50 us of a

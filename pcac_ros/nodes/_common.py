@@ -427,8 +427,21 @@ class Inbox:
         return self.take_all()
 
 
-#: the LoopNode under construction (see run_node)
+#: the node under construction in this process (see :func:`under_construction`)
 _PARTIAL_NODE: list = [None]
+
+
+def under_construction(node) -> None:
+    """Note ``node`` (called right after ``Node.__init__``) so that, should the rest of its
+    ``__init__`` fail (bad parameter), the process can still destroy it before the context shuts
+    down (:func:`take_partial_node`)."""
+    _PARTIAL_NODE[0] = node
+
+
+def take_partial_node():
+    """The node whose construction was noted last, or None; forgets it."""
+    node, _PARTIAL_NODE[0] = _PARTIAL_NODE[0], None
+    return node
 
 
 class LoopNode(Node):
@@ -443,9 +456,7 @@ class LoopNode(Node):
 
     def __init__(self):
         super().__init__(self.node_name)
-        # if the subclass's __init__ fails (bad parameter), run_node still gets hold of this
-        # node to destroy it before the context shuts down
-        _PARTIAL_NODE[0] = self
+        under_construction(self)
         self.exit_code = EXIT_OK
         self._stack = contextlib.ExitStack()
         self._subs = []
@@ -573,10 +584,10 @@ def run_node(factory, args=None) -> int:
         return EXIT_BAD_PARAMETER
     node = None
     code = EXIT_OK
-    _PARTIAL_NODE[0] = None
+    take_partial_node()
     try:
         node = factory()
-        _PARTIAL_NODE[0] = None
+        take_partial_node()
         freeze_heap()          # after the imports and the controller's warm-up step
         code = node.run()
     except ParameterError as exc:
@@ -597,7 +608,7 @@ def run_node(factory, args=None) -> int:
         # while the middleware's threads still ran (one segfault in Fast DDS's "dds.tls.request"
         # thread seen after a bad-parameter exit)
         if node is None:
-            node, _PARTIAL_NODE[0] = _PARTIAL_NODE[0], None
+            node = take_partial_node()
         with teardown_guard(name, lambda: code):
             if node is not None:
                 for step in (node.close, node.destroy_node):

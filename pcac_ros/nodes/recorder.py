@@ -158,17 +158,14 @@ def _flatten_params(doc: Any) -> Dict[str, Any]:
     return out
 
 
-#: the Recorder under construction (see main)
-_PARTIAL_RECORDER: list = [None]
-
-
 class Recorder(Node):
     """Records raw messages of the configured topics into one MCAP file."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
-        _PARTIAL_RECORDER[0] = self      # main() destroys it should the rest of __init__ fail
+        from pcac_ros.nodes._common import under_construction
+        under_construction(self)         # main() destroys it should the rest of __init__ fail
         self.bag_path = str(self._param(
             'bag_path', '', 'Output MCAP file (required, non-empty).'))
         topics = self._param('topics', list(T.DEFAULT_TOPICS),
@@ -478,7 +475,7 @@ def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None
 def main(args: Optional[List[str]] = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
-    from pcac_ros.nodes._common import init_or_report
+    from pcac_ros.nodes._common import init_or_report, take_partial_node, teardown_guard
     if not init_or_report(NODE_NAME, args):
         return 2
     node: Optional[Recorder] = None
@@ -494,26 +491,22 @@ def main(args: Optional[List[str]] = None) -> int:
         print(f'recorder: error: {e}', file=sys.stderr)
         rc = 1
     finally:
-        partial, _PARTIAL_RECORDER[0] = _PARTIAL_RECORDER[0], None
+        partial = take_partial_node()
         if node is not None:
-            steps = (node.close, node.destroy_node)     # close() finalizes the bag
-        elif partial is not None:
-            # __init__ failed: destroy what it built before the context shuts down (run_node)
-            steps = (partial.destroy_node,)
-        else:
-            steps = ()
-        from pcac_ros.nodes._common import teardown_guard
-        for step in steps:
             try:
-                if step.__name__ == 'close':
-                    step()                  # the bag: never cut short
-                    continue
-                with teardown_guard(NODE_NAME, lambda: rc):
-                    step()
+                node.close()                # finalizes the bag: never cut short
             except Exception as e:  # noqa: BLE001 - say so and exit non-zero, still shut down
                 print(f'recorder: shutdown error: {e}', file=sys.stderr)
                 rc = rc or 1
+        # a Recorder whose __init__ failed is destroyed too, before the context (run_node)
+        built = node if node is not None else partial
         with teardown_guard(NODE_NAME, lambda: rc):
+            if built is not None:
+                try:
+                    built.destroy_node()
+                except Exception as e:  # noqa: BLE001
+                    print(f'recorder: shutdown error: {e}', file=sys.stderr)
+                    rc = rc or 1
             rclpy.try_shutdown()
     return rc
 
