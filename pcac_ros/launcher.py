@@ -40,6 +40,9 @@ from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, 
 from .core.scenario import controller_label, dump_scenario_yaml
 
 NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
+#: the plant's bound on its final flush after an abort (plant_sim's ``_end``): a dead reader
+#: keeps counting as matched until its lease expires, so the flush after a death often takes it
+PLANT_ABORT_FLUSH_S = 4.0
 #: exit code of `pcac-ros run` when it was stopped by SIGTERM (SIGINT/Ctrl-C: 130)
 EXIT_TERMINATED = 143
 
@@ -261,8 +264,9 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
             if name != "recorder" and started and params["clock_mode"] == "lockstep" \
                     and plant.poll() is None:
                 # the plant waits for this node's messages: let it say what it waited for
+                # (input_timeout), publish that and flush it (up to PLANT_ABORT_FLUSH_S), exit
                 try:
-                    plant.wait(params["input_timeout"] + 5.0)
+                    plant.wait(params["input_timeout"] + PLANT_ABORT_FLUSH_S + 5.0)
                 except subprocess.TimeoutExpired:
                     pass
             if plant.poll() not in (None, 0):

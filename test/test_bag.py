@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import exit_code, logs
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -91,9 +92,11 @@ def wait_for_text(path: Path, text: str, timeout: float, proc=None) -> str:
 # A stand-in for plant_sim/controller: per sample k it publishes /clock = k*T, y = k, u = -k
 # and `fine` fine-grid values on w and y_intersample; at the end one stats String.
 PUBLISHER = textwrap.dedent('''
-    import json, sys, time
+    import faulthandler, json, signal, sys, time
     import rclpy
     from rclpy.duration import Duration
+    from pcac_ros.nodes._common import teardown_guard
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # the test's report on a timeout
     from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
     from std_msgs.msg import Float64, String
     from rosgraph_msgs.msg import Clock
@@ -149,8 +152,9 @@ PUBLISHER = textwrap.dedent('''
     for p in allpubs:
         p.wait_for_all_acked(Duration(seconds=20))
     print('done', time.time(), flush=True)
-    node.destroy_node()
-    rclpy.shutdown()
+    with teardown_guard('testpub', lambda: 0):   # bounded, like the nodes' (one CI hang)
+        node.destroy_node()
+        rclpy.shutdown()
 ''')
 
 
@@ -175,6 +179,7 @@ def start_recorder(tmp_path: Path, env: dict, procs: list, extra: list | None = 
         cmd += ['--params-file', str(params_file)]
     with open(log, 'wb') as logf:
         proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=logf, stderr=subprocess.STDOUT)
+    proc.log_path = log
     procs.append(proc)
     wait_for_text(log, B_READY, 60, proc)
     return proc, bag, log
@@ -191,6 +196,7 @@ def start_publisher(tmp_path: Path, env: dict, procs: list, samples: int, fine: 
     with open(out, 'wb') as f:
         proc = subprocess.Popen([PY, str(script), str(samples), str(fine), str(rate), *extra],
                                 cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT)
+    proc.log_path = out
     procs.append(proc)
     return proc, out
 
@@ -524,9 +530,9 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
                                         extra=[f'scenario_file:={params}'])
     samples, fine = 300, 10
     pub, pub_log = start_publisher(tmp_path, env, procs, samples, fine, rate=0)
-    assert pub.wait(timeout=120) == 0, pub_log.read_text()
+    assert exit_code(procs, pub, 120) == 0, logs(procs)
     rec.send_signal(signal.SIGTERM)
-    assert rec.wait(timeout=30) == 0, log.read_text()
+    assert exit_code(procs, rec, 30) == 0, logs(procs)
     assert 'bag closed' in log.read_text()
 
     exp = expected_series(samples, fine)
@@ -582,9 +588,9 @@ def test_recorder_sigint_finalizes(tmp_path, procs):
     env = ros_env()
     rec, bag_path, log = start_recorder(tmp_path, env, procs, extra=['controller:=lqg'])
     pub, pub_log = start_publisher(tmp_path, env, procs, 40, 5, 0, 'anonymous')
-    assert pub.wait(timeout=120) == 0, pub_log.read_text()
+    assert exit_code(procs, pub, 120) == 0, logs(procs)
     rec.send_signal(signal.SIGINT)
-    assert rec.wait(timeout=30) == 0, log.read_text()
+    assert exit_code(procs, rec, 30) == 0, logs(procs)
     bag = B.read_bag(bag_path)
     assert bag.complete
     assert bag.count(T.W) == 200 and bag.count(T.CLOCK) == 40
@@ -636,3 +642,69 @@ def test_recorder_requires_bag_path(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
     assert 'bag_path' in r.stderr + r.stdout
+
+
+GONE_PUBLISHER = textwrap.dedent('''
+    import json, sys, time
+    from pcac_ros.nodes.recorder import Recorder, _Waiter
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+    from std_msgs.msg import String
+
+    bag = sys.argv[1]
+    rclpy.init(args=['--ros-args', '-p', f'bag_path:={bag}', '-p', 'clock_mode:=realtime'])
+    rec = Recorder()
+    pub_node = rclpy.create_node('leaving_node')
+    # a QoS the recorder does not ask for (transient_local, a lifespan): discovery carries both
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=7,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL, lifespan=Duration(seconds=42))
+    pub = pub_node.create_publisher(String, '/pcac/stats', qos)
+
+    def until(cond, what):
+        end = time.monotonic() + 30
+        while not cond():
+            if time.monotonic() > end:
+                sys.exit(f'not within 30 s: {what}')
+            time.sleep(0.02)
+    stats_sub = rec._subs['/pcac/stats']
+    until(lambda: stats_sub.get_publisher_count() >= 1 and pub.get_subscription_count() >= 1,
+          'matched')
+    executor = SingleThreadedExecutor()
+    executor.add_node(rec)
+    waiter = _Waiter(rec, executor)
+    for _ in range(10):        # the recorder's loop runs a while (graph looked at every 50 ms)
+        waiter.step(0.02)
+        time.sleep(0.03)
+    waiter.close()
+    pub.publish(String(data=json.dumps({'samples': 3})))   # no 'node' field: keyed by GID
+    until(lambda: pub.wait_for_all_acked(Duration(seconds=1)), 'acknowledged')
+    pub_node.destroy_node()                                # leaves before its message is taken
+    until(lambda: not rec.get_publishers_info_by_topic('/pcac/stats'), 'publisher gone')
+    taken = rec.take_all()
+    rec.close()
+    rec.destroy_node()
+    rclpy.try_shutdown()
+    print(json.dumps({'taken': taken}))
+''')
+
+
+def test_recorder_keeps_qos_and_name_of_publisher_gone_before_its_message_is_taken(tmp_path):
+    """The nodes publish their final statistics and exit while the recorder may still be
+    behind: the channel must still carry the publisher's offered QoS (not the recorder's own)
+    and the statistics its node's name."""
+    env = ros_env()
+    script = tmp_path / 'gone.py'
+    script.write_text(GONE_PUBLISHER)
+    bag_path = tmp_path / 'gone.mcap'
+    r = subprocess.run([PY, str(script), str(bag_path)], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1])['taken'] == 1
+    bag = B.read_bag(bag_path)
+    assert bag.count(T.STATS) == 1
+    offered = bag.topics[T.STATS].offered_qos_profiles
+    assert 'durability: transient_local' in offered and 'sec: 42\n' in offered, offered
+    assert bag.stats['leaving_node'] == {'samples': 3}

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import exit_code, logs
 
 from pcac_ros import bag as B
 from pcac_ros import ros_env
@@ -82,6 +83,7 @@ def start(procs, cmd, env, log: Path, **kw) -> subprocess.Popen:
     p = subprocess.Popen([str(c) for c in cmd], env=env, cwd=REPO, stdout=fh,
                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **kw)
     fh.close()
+    p.log_path = log
     procs.append(p)
     return p
 
@@ -176,10 +178,21 @@ def alive(pid: int) -> bool:
 #   plant:      publishes y_k = values[k] one at a time (lock-step), collects the answers, then
 #               announces the end of the run like plant_sim and collects the controller's stats
 FAKE = textwrap.dedent('''
-    import json, math, sys, time
+    import faulthandler, json, math, signal, sys, time
     import rclpy
     from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
     from std_msgs.msg import Float64, String
+    from pcac_ros.nodes._common import teardown_guard
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # the test's report on a timeout
+    T0 = time.monotonic()
+    def say(text):
+        print(f"[fake {time.monotonic() - T0:8.3f} s] {text}", file=sys.stderr, flush=True)
+    def give_up(text, state):
+        say("error: " + text)
+        json.dump({"answers": state["answers"], "stats": state["stats"], "error": text},
+                  open(out_path, "w"))
+        sys.exit(4)
 
     role, cfg_path, out_path = sys.argv[1:4]
     cfg = json.load(open(cfg_path))
@@ -219,7 +232,10 @@ FAKE = textwrap.dedent('''
             state["k"] = k + 1
         sub = node.create_subscription(Float64, "/pcac/y", on_y, DATA)
         last = None
+        end = time.monotonic() + 150
         while rclpy.ok() and not state["done"]:
+            if time.monotonic() > end:
+                give_up(f"no end of the run within 150 s ({state['k']} answers sent)", state)
             if state["k"] == 0 and cfg.get("announce", True):
                 counts = {"pub:/pcac/u": pub.get_subscription_count(),
                           "sub:/pcac/y": sub.get_publisher_count()}
@@ -236,22 +252,40 @@ FAKE = textwrap.dedent('''
         def controller_ready():
             m = state["ready"].get(cfg["controller"], {}).get("matched", {})
             return m.get("sub:/pcac/y", 0) >= 1 and m.get("pub:/pcac/u", 0) >= 1
+        # every wait has a deadline and says what it waited for: a stalled run ends here with
+        # a reason, long before the test's own timeout
+        end = time.monotonic() + 60
         while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1
                or not controller_ready()):
+            if time.monotonic() > end:
+                give_up("start handshake not complete within 60 s: y matched "
+                        f"{pub.get_subscription_count()}, u matched {sub.get_publisher_count()},"
+                        f" ready {state['ready']}", state)
             rclpy.spin_once(node, timeout_sec=0.01)
+        say("handshake complete")
         for k, y in enumerate(values):
             pub.publish(Float64(data=y))
             end = time.monotonic() + 30
-            while len(state["answers"]) < k + 1 and time.monotonic() < end:
+            while len(state["answers"]) < k + 1:
+                if time.monotonic() > end:
+                    give_up(f"no answer to y_{k} within 30 s ({len(state['answers'])} answers)",
+                            state)
                 rclpy.spin_once(node, timeout_sec=0.1)
+        say(f"{len(state['answers'])} answers")
         spub.publish(String(data=json.dumps({"node": "plant_sim", "event": "end"})))
         end = time.monotonic() + 30
-        while time.monotonic() < end and not any(
-                s.get("node") == cfg["controller"] for s in state["stats"]):
+        while not any(s.get("node") == cfg["controller"] for s in state["stats"]):
+            if time.monotonic() > end:
+                give_up("no statistics from the controller within 30 s of the end", state)
             rclpy.spin_once(node, timeout_sec=0.1)
+        say("controller statistics received")
     json.dump({"answers": state["answers"], "stats": state["stats"]}, open(out_path, "w"))
-    node.destroy_node()
-    rclpy.try_shutdown()
+    say("results written; tearing down")
+    # bounded like the pcac_ros nodes' own teardown (a DDS teardown once hung in CI)
+    with teardown_guard("fake_" + role, lambda: 0):
+        node.destroy_node()
+        rclpy.try_shutdown()
+    say("done")
 ''')
 
 
@@ -275,9 +309,9 @@ def start_recorder(procs, tmp_path, env, pfile: Path, bag: Path, mode="lockstep"
     return p, log
 
 
-def stop_recorder(rec: subprocess.Popen, log: Path):
+def stop_recorder(procs, rec: subprocess.Popen):
     rec.send_signal(signal.SIGINT)
-    assert rec.wait(timeout=60) == 0, log.read_text()
+    assert exit_code(procs, rec, 60) == 0, logs(procs)
 
 
 # --------------------------------------------------------------------------- 1. lock-step equality
@@ -429,14 +463,14 @@ def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
                                 clock_mode="realtime", wait_for_recorder=True)
     values = [0.05 * (k + 1) for k in range(K)]            # u_{k+1} answering y_k
     bag = tmp_path / "rt_late.mcap"
-    rec, rec_log = start_recorder(procs, tmp_path, env, pfile, bag, mode="realtime")
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag, mode="realtime")
     fake, _out, fake_log = start_fake(procs, tmp_path, env, "controller", {
         "values": values, "subscribers": 2, "delays": {"4": 1.5 * Ts, "11": 1.5 * Ts}})
     start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
     plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
-    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
-    assert fake.wait(timeout=60) == 0, fake_log.read_text()
-    stop_recorder(rec, rec_log)
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    assert exit_code(procs, fake, 60) == 0, logs(procs)
+    stop_recorder(procs, rec)
     data = B.read_bag(bag)
     stats = data.stats["plant_sim"]
     assert stats["deadline_misses"] == 2, stats
@@ -599,16 +633,16 @@ def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
     bad = {5: math.nan, 6: math.nan, 7: math.inf, 20: -math.inf, 30: math.nan}
     sent = [bad.get(k, v) for k, v in enumerate(values)]
     bag = tmp_path / "nan_u.mcap"
-    rec, rec_log = start_recorder(procs, tmp_path, env, pfile, bag)
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag)
     fake, _out, fake_log = start_fake(procs, tmp_path, env, "controller",
                                       {"values": sent, "subscribers": 2, "announce": False})
     start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
     plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
-    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
     assert "starting without the readiness announcement of: a controller" in \
         (tmp_path / "p.log").read_text()
-    assert fake.wait(timeout=60) == 0, fake_log.read_text()
-    stop_recorder(rec, rec_log)
+    assert exit_code(procs, fake, 60) == 0, logs(procs)
+    stop_recorder(procs, rec)
     data = B.read_bag(bag)
     stats = data.stats["plant_sim"]
     assert stats["nonfinite_u"] == len(bad) and stats["nonfinite_w"] == 0
@@ -635,8 +669,8 @@ def test_nonfinite_y_never_reaches_rls_or_qp(tmp_path, env, procs):
                  tmp_path / "c.log")
     fake, out, fake_log = start_fake(procs, tmp_path, env, "plant",
                                      {"values": values, "controller": "pcac_controller"})
-    assert fake.wait(timeout=120) == 0, fake_log.read_text()
-    assert ctrl.wait(timeout=30) == 0, (tmp_path / "c.log").read_text()
+    assert exit_code(procs, fake, 120) == 0, logs(procs)
+    assert exit_code(procs, ctrl, 30) == 0, logs(procs)
     res = json.loads(out.read_text())
     answers = res["answers"]
     assert len(answers) == K and all(math.isfinite(u) for u in answers)
@@ -672,12 +706,12 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
     cfg = CONFIG / "open_loop_ts5.yaml"
     common = ["--params-file", cfg, "-p", "duration:=10.0", "-p", "score_window:=10.0"]
     bag = tmp_path / "open_loop.mcap"
-    rec, rec_log = start_recorder(procs, tmp_path, env, cfg, bag, extra=common[2:])
+    rec, _ = start_recorder(procs, tmp_path, env, cfg, bag, extra=common[2:])
     start(procs, node_cmd("disturbance", *common), env, tmp_path / "d.log")
     plant = start(procs, node_cmd("plant_sim", *common, "-p", "wait_for_recorder:=true"), env,
                   tmp_path / "p.log")
-    assert plant.wait(timeout=120) == 0, (tmp_path / "p.log").read_text()
-    stop_recorder(rec, rec_log)
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    stop_recorder(procs, rec)
     data = B.read_bag(bag)
     params = scenario.load_scenario_file(cfg, {"duration": 10.0, "score_window": 10.0})
     ref = in_process(params)

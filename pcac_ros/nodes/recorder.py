@@ -35,8 +35,9 @@ QoS: reliable, KEEP_ALL, volatile (nothing is dropped on the subscriber side; no
 publisher with KEEP_LAST history can still overwrite samples the recorder has not
 acknowledged yet, so fine-grid publishers should use KEEP_ALL or a deep history). A publisher
 offering best-effort cannot match a reliable subscription: the recorder logs a warning
-naming the topic. Each channel's ``offered_qos_profiles`` are the discovered publishers'
-QoS (like rosbag2), falling back to the recorder's own profile.
+naming the topic. Each channel's ``offered_qos_profiles`` are the QoS of every publisher
+discovered on the topic during the recording, also those gone by the time their first message
+is written (like rosbag2's), falling back to the recorder's own profile.
 
 Signals: rclpy's own signal handlers are disabled (they shut the context down at once, so
 no final stats could be received); SIGINT, SIGTERM and SIGHUP set a stop flag instead, the
@@ -211,6 +212,9 @@ class Recorder(Node):
         self._stats_topics: set = set()          # resolved names of String */stats topics
         self._sim_now = 0
         self._registered: set = set()  # topics with a channel in the bag
+        #: every publisher seen per topic: GID -> (node name, QoS dict); see note_publishers
+        self._seen_publishers: Dict[str, Dict[bytes, Any]] = {}
+        self._seen_counts: Dict[str, int] = {}
         self._started = time.monotonic()
         self.last_message_wall = time.monotonic()
         try:
@@ -291,12 +295,31 @@ class Recorder(Node):
         if type_name == T.STRING and name.rstrip('/').rsplit('/', 1)[-1] == 'stats':
             self._stats_topics.add(name)
 
+    def note_publishers(self) -> None:
+        """Remember every publisher seen on a recorded topic (GID -> node name, QoS).
+
+        Why: a topic's channel is written with its first message, and a message can be taken
+        after its publisher has left the graph (the nodes publish their final statistics and
+        exit while the recorder is still behind); asked only then, the graph has no publisher
+        and the channel would get the recorder's own QoS and no node name. Looked up again only
+        when a subscription's matched-publisher count changes."""
+        for topic, sub in self._subs.items():
+            try:
+                count = sub.get_publisher_count()
+                known = self._seen_publishers.setdefault(topic, {})
+                if count == self._seen_counts.get(topic) and len(known) >= count:
+                    continue
+                self._seen_counts[topic] = count
+                for info in self.get_publishers_info_by_topic(topic):
+                    known[bytes(info.endpoint_gid)] = (info.node_name,
+                                                       qos_to_dict(info.qos_profile))
+            except Exception:  # noqa: BLE001 - metadata only: never stop recording for it
+                pass
+
     def _offered_qos(self, topic: str) -> str:
-        try:
-            infos = self.get_publishers_info_by_topic(topic)
-            profiles = [qos_to_dict(i.qos_profile) for i in infos]
-        except Exception:  # noqa: BLE001
-            profiles = []
+        self._seen_counts.pop(topic, None)      # look the graph up now
+        self.note_publishers()
+        profiles = [qos for _node, qos in self._seen_publishers.get(topic, {}).values()]
         return qos_profiles_yaml(profiles or [qos_to_dict(RECORD_QOS)])
 
     def _on_message(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
@@ -328,12 +351,14 @@ class Recorder(Node):
         gid = (info.get('publisher_gid') or {}).get('data')
         if not gid:
             return ''
-        try:
-            for ep in self.get_publishers_info_by_topic(topic):
-                if bytes(ep.endpoint_gid)[:len(gid)] == bytes(gid)[:len(ep.endpoint_gid)]:
-                    return ep.node_name
-        except Exception:  # noqa: BLE001
-            pass
+        gid = bytes(gid)
+        for attempt in range(2):          # the remembered publishers, then the graph now
+            for ep_gid, (node_name, _qos) in self._seen_publishers.get(topic, {}).items():
+                if ep_gid[:len(gid)] == gid[:len(ep_gid)]:
+                    return node_name
+            if attempt == 0:
+                self._seen_counts.pop(topic, None)
+                self.note_publishers()
         return ''
 
     def take_all(self) -> int:
@@ -447,6 +472,7 @@ class _Waiter:
             if self.ws is not None:
                 self.executor.spin_once(timeout_sec=0)
             node.announcer.poll()
+            node.note_publishers()
         node.writer.maybe_flush()
 
     def close(self) -> None:
@@ -473,8 +499,10 @@ def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None
 
 
 def main(args: Optional[List[str]] = None) -> int:
+    import faulthandler
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)   # kill -USR1: stacks to the log
     from pcac_ros.nodes._common import init_or_report, take_partial_node, teardown_guard
     if not init_or_report(NODE_NAME, args):
         return 2
