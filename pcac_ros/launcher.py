@@ -175,6 +175,8 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     log_dir = Path(tempfile.mkdtemp(prefix=f"pcac_ros_{bag.stem}_"))
     env = ros_env.ros_environ()
     graph = Graph(resolved, bag, log_dir, env)
+    # where to look (or whom to send kill -USR1 for a stack) while the run is still going
+    print(f"pcac-ros run: node logs in {log_dir}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     interrupted = None
     failure = None          # (node, text)

@@ -537,6 +537,16 @@ def test_sigint_on_launcher_stops_everything(tmp_path, env, procs):
     _wait_for_run_start(launcher, "progress 160/1600")
     nodes = children(launcher.pid)
     assert len(nodes) == 4
+    # SIGUSR1 asks a node for its stacks (faulthandler) and it goes on with the run
+    ctrl = node_pid(launcher, "pcac_controller")
+    progress_before = log_of(node_pid(launcher, "plant_sim")).read_text().count("progress ")
+    os.kill(ctrl, signal.SIGUSR1)
+    wait_until(lambda: "most recent call first" in log_of(ctrl).read_text(errors="replace"), 10,
+               "stack dump after SIGUSR1")
+    plant_log = log_of(node_pid(launcher, "plant_sim"))
+    wait_until(lambda: plant_log.read_text().count("progress ") > progress_before, 30,
+               "the run going on after SIGUSR1", launcher)
+    assert alive(ctrl) and "_controller_node.py" in log_of(ctrl).read_text(errors="replace")
     launcher.send_signal(signal.SIGINT)
     launcher.communicate(timeout=60)
     stderr = err.read_text()
