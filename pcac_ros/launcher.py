@@ -37,12 +37,9 @@ from pathlib import Path
 
 from . import ros_env
 from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, _fmt, load_params
-from .core.scenario import controller_label, dump_scenario_yaml
+from .core.scenario import PLANT_ABORT_FLUSH_S, controller_label, dump_scenario_yaml
 
 NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
-#: the plant's bound on its final flush after an abort (plant_sim's ``_end``): a dead reader
-#: keeps counting as matched until its lease expires, so the flush after a death often takes it
-PLANT_ABORT_FLUSH_S = 4.0
 #: exit code of `pcac-ros run` when it was stopped by SIGTERM (SIGINT/Ctrl-C: 130)
 EXIT_TERMINATED = 143
 
@@ -175,7 +172,7 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     log_dir = Path(tempfile.mkdtemp(prefix=f"pcac_ros_{bag.stem}_"))
     env = ros_env.ros_environ()
     graph = Graph(resolved, bag, log_dir, env)
-    # where to look (or whom to send kill -USR1 for a stack) while the run is still going
+    # where to look while the run is still going (kill -USR1 <node pid>: stacks to its log)
     print(f"pcac-ros run: node logs in {log_dir}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     interrupted = None

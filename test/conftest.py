@@ -33,13 +33,14 @@ def logs(procs, tail_chars: int = 6000) -> str:
 
 def exit_code(procs, proc: subprocess.Popen, timeout: float) -> int:
     """``proc``'s exit code, waiting up to ``timeout`` s. Should it still run then, every
-    tracked process still running is asked for its threads' stacks (SIGUSR1: the pcac_ros nodes
-    and the tests' stand-ins print them with faulthandler), and the test fails with every log."""
+    tracked process still running that prints its stacks on SIGUSR1 (marked ``dumps_on_usr1``:
+    the pcac_ros nodes, ``pcac-ros`` and the tests' stand-ins, with faulthandler; for any other
+    process SIGUSR1 is fatal) is asked for them, and the test fails with every log."""
     try:
         return proc.wait(timeout=timeout)
     except subprocess.TimeoutExpired:
         for p in procs:
-            if p.poll() is None:
+            if p.poll() is None and getattr(p, "dumps_on_usr1", False):
                 p.send_signal(signal.SIGUSR1)
         time.sleep(1.0)
         pytest.fail(f"{' '.join(str(a) for a in proc.args[:3])} still running after "

@@ -179,7 +179,7 @@ def start_recorder(tmp_path: Path, env: dict, procs: list, extra: list | None = 
         cmd += ['--params-file', str(params_file)]
     with open(log, 'wb') as logf:
         proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=logf, stderr=subprocess.STDOUT)
-    proc.log_path = log
+    proc.log_path, proc.dumps_on_usr1 = log, True
     procs.append(proc)
     wait_for_text(log, B_READY, 60, proc)
     return proc, bag, log
@@ -196,7 +196,7 @@ def start_publisher(tmp_path: Path, env: dict, procs: list, samples: int, fine: 
     with open(out, 'wb') as f:
         proc = subprocess.Popen([PY, str(script), str(samples), str(fine), str(rate), *extra],
                                 cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT)
-    proc.log_path = out
+    proc.log_path, proc.dumps_on_usr1 = out, True
     procs.append(proc)
     return proc, out
 
@@ -708,3 +708,58 @@ def test_recorder_keeps_qos_and_name_of_publisher_gone_before_its_message_is_tak
     offered = bag.topics[T.STATS].offered_qos_profiles
     assert 'durability: transient_local' in offered and 'sec: 42\n' in offered, offered
     assert bag.stats['leaving_node'] == {'samples': 3}
+
+
+SEEN_PUBLISHERS = textwrap.dedent('''
+    import json
+    from types import SimpleNamespace as NS
+    from rclpy.qos import QoSProfile
+    from pcac_ros.nodes.recorder import Recorder
+
+    rec = Recorder.__new__(Recorder)       # the bookkeeping alone, over a scripted graph
+    graph = {'topic': []}
+    sub = NS(get_publisher_count=lambda: graph['count'])
+    rec._subs = {'/t': sub}
+    rec._seen_publishers, rec._seen_counts = {}, {}
+    rec.get_publishers_info_by_topic = lambda topic: graph['topic']
+
+    def pub(gid, name):
+        return NS(endpoint_gid=[gid] * 16, node_name=name, qos_profile=QoSProfile(depth=1))
+
+    def node_of(gid):
+        return rec._publisher_node('/t', {'publisher_gid': {'data': [gid] * 16}})
+
+    out = {}
+    # a writer listed before its node's name is known, then named, then gone
+    graph.update(count=1, topic=[pub(1, '_NODE_NAME_UNKNOWN_')])
+    rec.note_publishers()
+    graph['topic'] = [pub(1, 'plant_sim')]
+    rec.note_publishers()                  # same matched count: looked up again, name learned
+    graph.update(count=0, topic=[])
+    rec.note_publishers()
+    out['named_after_leaving'] = node_of(1)
+    # a new writer matched before the graph lists it; the count stays 1 while the graph catches up
+    graph.update(count=1, topic=[])
+    rec.note_publishers()
+    graph['topic'] = [pub(2, 'pcac_controller')]
+    rec.note_publishers()
+    graph.update(count=0, topic=[])
+    out['late_listed_writer'] = node_of(2)
+    out['qos_profiles'] = len(rec._seen_publishers['/t'])
+    print(json.dumps(out))
+''')
+
+
+def test_recorder_remembers_publishers_named_late_or_listed_late(tmp_path):
+    """The recorder's memory of publishers (GID -> node, QoS): a writer discovered before its
+    node's name is known gets the name once the graph knows it, and a writer matched before the
+    graph lists it is looked up until it is listed, both though the matched count never
+    changes in between; both are still known after they left."""
+    script = tmp_path / 'seen.py'
+    script.write_text(SEEN_PUBLISHERS)
+    r = subprocess.run([PY, str(script)], cwd=REPO, env=ros_env(), capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out == {'named_after_leaving': 'plant_sim', 'late_listed_writer': 'pcac_controller',
+                   'qos_profiles': 2}

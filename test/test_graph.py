@@ -84,6 +84,7 @@ def start(procs, cmd, env, log: Path, **kw) -> subprocess.Popen:
                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, **kw)
     fh.close()
     p.log_path = log
+    p.dumps_on_usr1 = True          # every command started here registers faulthandler on it
     procs.append(p)
     return p
 
@@ -224,7 +225,11 @@ FAKE = textwrap.dedent('''
         delays = {int(k): v for k, v in cfg.get("delays", {}).items()}
         def on_y(msg):
             k = state["k"]
+            end = time.monotonic() + 60
             while pub.get_subscription_count() < cfg["subscribers"]:
+                if time.monotonic() > end:
+                    give_up(f"u matched {pub.get_subscription_count()} of "
+                            f"{cfg['subscribers']} subscribers within 60 s of y_{k}", state)
                 time.sleep(0.005)
             if k in delays:
                 time.sleep(delays[k])
@@ -491,6 +496,7 @@ def _start_launcher(tmp_path, env, name, *extra) -> tuple[subprocess.Popen, Path
                                      str(bag), *extra],
                          env=env, cwd=REPO, stdout=subprocess.PIPE,
                          stderr=open(err, "wb"), stdin=subprocess.DEVNULL, text=True)
+    p.log_path, p.dumps_on_usr1 = err, True
     return p, bag, err
 
 
@@ -547,6 +553,9 @@ def test_sigint_on_launcher_stops_everything(tmp_path, env, procs):
     wait_until(lambda: plant_log.read_text().count("progress ") > progress_before, 30,
                "the run going on after SIGUSR1", launcher)
     assert alive(ctrl) and "_controller_node.py" in log_of(ctrl).read_text(errors="replace")
+    launcher.send_signal(signal.SIGUSR1)          # and so does pcac-ros, on its stderr
+    wait_until(lambda: "launcher.py" in err.read_text(errors="replace"), 10,
+               "launcher stack dump after SIGUSR1", launcher)
     launcher.send_signal(signal.SIGINT)
     launcher.communicate(timeout=60)
     stderr = err.read_text()

@@ -55,6 +55,11 @@ def _finite(v):
 
 
 SHARED = "/**"
+
+#: after an abort (``input_timeout``) the plant flushes its last messages for at most this long
+#: [s]: a dead reader keeps counting as matched until its lease expires, so that flush usually
+#: takes all of it; the launcher waits that long too before it reports the plant's message
+PLANT_ABORT_FLUSH_S = 4.0
 PLANT, DIST, LQG, PCAC, RECORDER = ("plant_sim", "disturbance", "lqg_controller",
                                     "pcac_controller", "recorder")
 

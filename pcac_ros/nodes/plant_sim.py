@@ -59,6 +59,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
 from ..core.engine import build_plant, step_count  # noqa: E402
+from ..core.scenario import PLANT_ABORT_FLUSH_S  # noqa: E402
 
 #: how long the plant waits for the graph to connect at start at least [s]
 GRAPH_TIMEOUT_S = 30.0
@@ -440,7 +441,8 @@ class PlantSim(LoopNode):
         # (it still counts as matched until its lease expires) must not hold us long: y last,
         # its reader is the controller
         flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,
-                         self.pub_y.publisher, timeout_s=4.0 if event == "abort" else 10.0, node=self)
+                         self.pub_y.publisher,
+                         timeout_s=PLANT_ABORT_FLUSH_S if event == "abort" else 10.0, node=self)
 
     def finish(self):
         self._end("end")

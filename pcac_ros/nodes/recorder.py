@@ -159,6 +159,10 @@ def _flatten_params(doc: Any) -> Dict[str, Any]:
     return out
 
 
+#: the node name rmw reports for a writer whose node is not known (yet)
+_NODE_NAME_UNKNOWN = '_NODE_NAME_UNKNOWN_'
+
+
 class Recorder(Node):
     """Records raw messages of the configured topics into one MCAP file."""
 
@@ -212,9 +216,10 @@ class Recorder(Node):
         self._stats_topics: set = set()          # resolved names of String */stats topics
         self._sim_now = 0
         self._registered: set = set()  # topics with a channel in the bag
-        #: every publisher seen per topic: GID -> (node name, QoS dict); see note_publishers
+        #: every publisher seen per topic: GID -> (node name or '', QoS dict); note_publishers
         self._seen_publishers: Dict[str, Dict[bytes, Any]] = {}
-        self._seen_counts: Dict[str, int] = {}
+        #: per topic, at the last graph lookup: (matched count, publishers found with a name)
+        self._seen_counts: Dict[str, Any] = {}
         self._started = time.monotonic()
         self.last_message_wall = time.monotonic()
         try:
@@ -301,18 +306,25 @@ class Recorder(Node):
         Why: a topic's channel is written with its first message, and a message can be taken
         after its publisher has left the graph (the nodes publish their final statistics and
         exit while the recorder is still behind); asked only then, the graph has no publisher
-        and the channel would get the recorder's own QoS and no node name. Looked up again only
-        when a subscription's matched-publisher count changes."""
+        and the channel would get the recorder's own QoS and no node name. The graph is looked
+        up again until a lookup has found, with their node names, as many publishers as the
+        subscription has matched (discovery can list a writer before its node's name is known:
+        ``_NODE_NAME_UNKNOWN_``), and again whenever that matched count changes."""
         for topic, sub in self._subs.items():
             try:
                 count = sub.get_publisher_count()
-                known = self._seen_publishers.setdefault(topic, {})
-                if count == self._seen_counts.get(topic) and len(known) >= count:
+                last = self._seen_counts.get(topic)
+                if last is not None and last[0] == count and last[1] >= count:
                     continue
-                self._seen_counts[topic] = count
+                known = self._seen_publishers.setdefault(topic, {})
+                named = 0
                 for info in self.get_publishers_info_by_topic(topic):
-                    known[bytes(info.endpoint_gid)] = (info.node_name,
-                                                       qos_to_dict(info.qos_profile))
+                    gid = bytes(info.endpoint_gid)
+                    name = info.node_name if info.node_name != _NODE_NAME_UNKNOWN else ''
+                    if name or gid not in known:      # never forget a name once learned
+                        known[gid] = (name, qos_to_dict(info.qos_profile))
+                    named += bool(name)
+                self._seen_counts[topic] = (count, named)
             except Exception:  # noqa: BLE001 - metadata only: never stop recording for it
                 pass
 
@@ -354,7 +366,7 @@ class Recorder(Node):
         gid = bytes(gid)
         for attempt in range(2):          # the remembered publishers, then the graph now
             for ep_gid, (node_name, _qos) in self._seen_publishers.get(topic, {}).items():
-                if ep_gid[:len(gid)] == gid[:len(ep_gid)]:
+                if ep_gid[:len(gid)] == gid[:len(ep_gid)] and node_name:
                     return node_name
             if attempt == 0:
                 self._seen_counts.pop(topic, None)
