@@ -247,18 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import faulthandler
-    import signal
-    # kill -USR1 prints where the tool is (every thread's stack) instead of killing it, as the
-    # nodes do: one signal for "where are you" across the launcher and its graph. faulthandler
-    # needs a real file descriptor: a replaced sys.stderr (main() called in-process, e.g. by a
-    # test harness) has none, then the process's own fd 2 is used
-    for stream in (sys.stderr, sys.__stderr__):
-        try:
-            faulthandler.register(signal.SIGUSR1, file=stream, all_threads=True)
-            break
-        except (AttributeError, ValueError, OSError, RuntimeError):  # UnsupportedOperation: OSError
-            continue
+    from .diagnostics import dump_stacks_on_sigusr1
+    dump_stacks_on_sigusr1()       # as the nodes do: one "where are you" across the graph
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

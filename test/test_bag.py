@@ -92,11 +92,12 @@ def wait_for_text(path: Path, text: str, timeout: float, proc=None) -> str:
 # A stand-in for plant_sim/controller: per sample k it publishes /clock = k*T, y = k, u = -k
 # and `fine` fine-grid values on w and y_intersample; at the end one stats String.
 PUBLISHER = textwrap.dedent('''
-    import faulthandler, json, signal, sys, time
+    import json, sys, time
     import rclpy
     from rclpy.duration import Duration
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
     from pcac_ros.nodes._common import teardown_guard
-    faulthandler.register(signal.SIGUSR1, all_threads=True)   # the test's report on a timeout
+    dump_stacks_on_sigusr1()          # the test's report on a timeout
     from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
     from std_msgs.msg import Float64, String
     from rosgraph_msgs.msg import Clock

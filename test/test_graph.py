@@ -179,13 +179,14 @@ def alive(pid: int) -> bool:
 #   plant:      publishes y_k = values[k] one at a time (lock-step), collects the answers, then
 #               announces the end of the run like plant_sim and collects the controller's stats
 FAKE = textwrap.dedent('''
-    import faulthandler, json, math, signal, sys, time
+    import json, math, sys, time
     import rclpy
     from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
     from std_msgs.msg import Float64, String
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
     from pcac_ros.nodes._common import teardown_guard
 
-    faulthandler.register(signal.SIGUSR1, all_threads=True)   # the test's report on a timeout
+    dump_stacks_on_sigusr1()          # the test's report on a timeout
     T0 = time.monotonic()
     def say(text):
         print(f"[fake {time.monotonic() - T0:8.3f} s] {text}", file=sys.stderr, flush=True)

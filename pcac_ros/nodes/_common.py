@@ -98,10 +98,10 @@ def install_stop_handlers() -> None:
     """SIGINT/SIGTERM/SIGHUP set the stop flag; SIGUSR1 prints every thread's Python stack to
     stderr (the node's log) and the node goes on: ``kill -USR1 <pid>`` shows where a node that
     seems stuck is waiting, without stopping it."""
-    import faulthandler
+    from ..diagnostics import dump_stacks_on_sigusr1
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    dump_stacks_on_sigusr1()
 
 
 def stop_requested() -> bool:

@@ -511,10 +511,10 @@ def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None
 
 
 def main(args: Optional[List[str]] = None) -> int:
-    import faulthandler
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
-    faulthandler.register(signal.SIGUSR1, all_threads=True)   # kill -USR1: stacks to the log
+    dump_stacks_on_sigusr1()          # kill -USR1: every thread's stack to the log
     from pcac_ros.nodes._common import init_or_report, take_partial_node, teardown_guard
     if not init_or_report(NODE_NAME, args):
         return 2
