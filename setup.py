@@ -41,8 +41,8 @@ setup(
     maintainer="pcac_ros maintainers",
     maintainer_email="maintainers@pcac-ros.invalid",
     packages=find_packages(exclude=["test", "test.*"]),
-    # the Fast DDS profile that pcac_ros.ros_env points FASTDDS_DEFAULT_PROFILES_FILE to
-    package_data={package_name: ["fastdds_profiles.xml"]},
+    # the Fast DDS profile that pcac_ros.graph.ros_env points FASTDDS_DEFAULT_PROFILES_FILE to
+    package_data={"pcac_ros.graph": ["fastdds_profiles.xml"]},
     data_files=_data_files(),
     python_requires=">=3.10",
     # Versions are the ones tested (constraints.txt pins every transitive dependency). ROS client
@@ -67,6 +67,6 @@ setup(
     zip_safe=True,
     entry_points={
         "console_scripts": ["pcac-ros = pcac_ros.cli:main"]
-        + [f"{node} = pcac_ros.nodes.{node}:main" for node in NODES],
+        + [f"{node} = pcac_ros.graph.nodes.{node}:main" for node in NODES],
     },
 )

@@ -8,7 +8,7 @@ Fig. 4: PCAC (:func:`pcac_ros.core.engine.simulate`) at 40 log-spaced T_s in [0.
 stars 0.05 and 0.25 (42 runs of 400 s), the open-loop references and the LQG + IM stars;
 target under 5 min on 2 cores.
 
-Each figure is run through :func:`pcac_ros.reproduce.reproduce` exactly as
+Each figure is run through :func:`pcac_ros.offline.reproduce.reproduce` exactly as
 ``pcac-ros reproduce fig3`` / ``fig4`` does (sweeps, PNG, CSV, summary.md) into a temporary
 directory; the time of each sweep and of the whole figure is printed with runs per second.
 
@@ -33,7 +33,7 @@ TARGETS_S = {"fig3": 60.0, "fig4": 300.0}
 
 
 def bench_figure(fig: str, workers, progress: bool) -> dict:
-    from pcac_ros.reproduce import Grids, reproduce
+    from pcac_ros.offline.reproduce import Grids, reproduce
     with tempfile.TemporaryDirectory(prefix=f"pcac_bench_{fig}_") as out:
         t0 = time.perf_counter()
         data = reproduce([fig], out, Grids.full(), workers=workers, progress=progress)

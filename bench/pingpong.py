@@ -74,7 +74,7 @@ def _setup_env(domain_id: int | None) -> None:
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     elif 'ROS_DOMAIN_ID' not in os.environ:
         try:  # the project's helper picks a free id, if present
-            from pcac_ros import ros_env  # type: ignore[attr-defined]
+            from pcac_ros.graph import ros_env  # type: ignore[attr-defined]
             ros_env.apply()
         except Exception:  # noqa: BLE001 - module may not exist yet
             pass

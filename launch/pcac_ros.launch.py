@@ -10,7 +10,7 @@ Arguments:
                lqg starts lqg_controller, pcac starts pcac_controller, open_loop starts none.
   namespace    optional namespace for all nodes (default: none; topic names are absolute)
 
-DDS policy as in pcac_ros/ros_env.py: ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST for the
+DDS policy as in pcac_ros/graph/ros_env.py: ROS_AUTOMATIC_DISCOVERY_RANGE defaults to LOCALHOST for the
 nodes unless already set; ROS_DOMAIN_ID is left to the caller's environment.
 
 Requires the ROS 2 ``launch`` and ``launch_ros`` packages (a ROS 2 install; not the PyPI wheels).

@@ -25,40 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-
-class CliError(Exception):
-    """An error reported as one line on stderr with an exit code, never a traceback."""
-
-    def __init__(self, message: str, code: int = EXIT_FAILURE):
-        super().__init__(message)
-        self.code = code
+from .base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CommandError,
+                   config_dir, format_value, load_params)
+from .graph.launcher import add_run_parser, demo_graph
+from .offline.reproduce import add_reproduce_parser
+from .offline.scoring import add_replay_parser, add_score_parser
 
 
 # --- helpers -----------------------------------------------------------------------------------
-def parse_overrides(items: list[str] | None) -> dict:
-    from .core.scenario import ScenarioError, parse_value
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise CliError(f"--param expects NAME=VALUE, got {item!r}", EXIT_USAGE)
-        name, text = item.split("=", 1)
-        try:
-            out[name.strip()] = parse_value(name.strip(), text)
-        except ScenarioError as exc:
-            raise CliError(str(exc), EXIT_USAGE) from None
-    return out
-
-
-def load_params(config: str, overrides: list[str] | None) -> dict:
-    from .core.scenario import ScenarioError, load_scenario_file
-    try:
-        return load_scenario_file(config, parse_overrides(overrides))
-    except ScenarioError as exc:
-        raise CliError(str(exc), EXIT_USAGE) from None
-
-
 def progress_bar(total: int, desc: str, enabled: bool):
     """A tqdm bar on stderr (or a no-op); returns ``(callback, close)``."""
     if not enabled:
@@ -98,7 +72,7 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     try:
         controller = build_controller(params)
     except LQGDesignError as exc:
-        raise CliError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
+        raise CommandError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
     cb, close = progress_bar(step_count(params["duration"], params["sample_interval"]),
                              controller_label(params), progress)
     try:
@@ -128,7 +102,7 @@ def _json_ready(d: dict) -> dict:
     return {k: v for k, v in d.items() if not k.startswith("_")}
 
 
-def _fmt(v):
+def format_value(v):
     if isinstance(v, float):
         return f"{v:.6g}"
     return str(v)
@@ -145,19 +119,19 @@ def cmd_sim(args) -> int:
                 "step_ms_median", "step_ms_p99", "qp_status", "spectral_radius"]
         for k in keys:
             if k in out:
-                print(f"{k:16s} {_fmt(out[k])}")
+                print(f"{k:16s} {format_value(out[k])}")
     return EXIT_OK
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from .offline.bench import run_bench
     report = run_bench(duration=args.duration, sample_interval=args.sample_interval,
                        repeats=args.repeats, progress=not args.json)
     if args.json:
         print(json.dumps(report))
     else:
         for k, v in report.items():
-            print(f"{k:28s} {_fmt(v)}")
+            print(f"{k:28s} {format_value(v)}")
         p99 = report["pcac_step_ms_p99"]
         if args.sample_interval == 0.05 and args.duration == 400.0:
             print(f"target: PCAC step p99 < 1 ms (T_s = 0.05, 400 s, 2 cores) -> "
@@ -169,7 +143,6 @@ def cmd_bench(args) -> int:
 def cmd_demo(args) -> int:
     if args.in_process:
         return demo_in_process()
-    from .launcher import demo_graph
     return demo_graph(args)
 
 
@@ -191,18 +164,6 @@ def demo_in_process() -> int:
         print(f"{name:24s} {r['sample_interval']:6.2f} {r['rms']:18.6g} {r['rms_sampled']:14.6g} "
               f"{r['wall_s']:7.2f}")
     return EXIT_OK
-
-
-def config_dir() -> Path:
-    """The scenario files: the checkout's config/ or the installed share/pcac_ros/config."""
-    here = Path(__file__).resolve().parent.parent / "config"
-    if here.is_dir():
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory("pcac_ros")) / "config"
-    except Exception:  # noqa: BLE001
-        return Path(sys.prefix) / "share" / "pcac_ros" / "config"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -234,15 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_demo)
 
-    for name, module in (("run", "launcher"), ("score", "scoring"), ("replay", "scoring"),
-                         ("reproduce", "reproduce")):
-        try:
-            mod = __import__(f"pcac_ros.{module}", fromlist=["add_parser"])
-        except ImportError:
-            continue
-        adder = getattr(mod, f"add_{name}_parser", None)
-        if adder is not None:
-            adder(sub)
+    for add_parser in (add_run_parser, add_score_parser, add_replay_parser,
+                       add_reproduce_parser):
+        add_parser(sub)
     return ap
 
 
@@ -253,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
+    except CommandError as exc:
         print(f"pcac-ros {args.command}: error: {exc}", file=sys.stderr)
         return exc.code
     except KeyboardInterrupt:

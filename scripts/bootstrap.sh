@@ -135,8 +135,8 @@ mkdir -p "$ROOT/log"
 # Verify: (a) CLI + import from the venv; (b) ros2 run layout resolvable through ament_index.
 [[ -x "$VENV/bin/pcac-ros" ]] || die ".venv/bin/pcac-ros missing"
 "$PY" -c 'import pcac_ros' || die "import pcac_ros fails in .venv"
-"$PY" "$ROOT/pcac_ros/ros_env.py" --check >/dev/null || {
-    "$PY" "$ROOT/pcac_ros/ros_env.py" --check || true
+"$PY" "$ROOT/pcac_ros/graph/ros_env.py" --check >/dev/null || {
+    "$PY" "$ROOT/pcac_ros/graph/ros_env.py" --check || true
     die "ros2 run layout check failed"
 }
 products_ok || die "products missing after install"

@@ -5,7 +5,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 "$ROOT/scripts/bootstrap.sh"
 cd "$ROOT"
-# pcac_ros.ros_env applies the DDS policy (LOCALHOST discovery, a free locked ROS_DOMAIN_ID,
+# pcac_ros.graph.ros_env applies the DDS policy (LOCALHOST discovery, a free locked ROS_DOMAIN_ID,
 # rmw_fastrtps_cpp, AMENT_PREFIX_PATH += install/pcac_ros) unless already set, and holds the
 # domain-id lock for the lifetime of the command.
-exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/ros_env.py" -- "$ROOT/.venv/bin/pcac-ros" demo "$@"
+exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/graph/ros_env.py" -- "$ROOT/.venv/bin/pcac-ros" demo "$@"

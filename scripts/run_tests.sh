@@ -11,5 +11,5 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 export MPLBACKEND="${MPLBACKEND:-Agg}"
 # ros_env picks and locks a free ROS_DOMAIN_ID (1..101) unless set, exports it (and
 # RMW_IMPLEMENTATION, AMENT_PREFIX_PATH), and execs pytest holding the lock.
-exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/ros_env.py" --announce -- \
+exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/graph/ros_env.py" --announce -- \
     "$ROOT/.venv/bin/python" -m pytest test/ -q "$@"

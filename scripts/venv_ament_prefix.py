@@ -44,7 +44,7 @@ def main() -> int:
         path = lib / node
         path.write_text(f"#!{sys.executable}\n"
                         f"# ros2-run executable of pcac_ros {node} (scripts/venv_ament_prefix.py)\n"
-                        f"import sys\nfrom pcac_ros.nodes.{node} import main\nsys.exit(main())\n")
+                        f"import sys\nfrom pcac_ros.graph.nodes.{node} import main\nsys.exit(main())\n")
         path.chmod(0o755)
     return 0
 

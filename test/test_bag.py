@@ -1,7 +1,7 @@
-"""Tests of pcac_ros.bag, pcac_ros.topics and the recorder node.
+"""Tests of pcac_ros.offline.bag, pcac_ros.offline.schemas and the recorder node.
 
 Pure tests exercise BagWriter/read_bag without ROS. The recorder tests start real separate
-processes (a small rclpy publisher and ``python -m pcac_ros.nodes.recorder``), each test
+processes (a small rclpy publisher and ``python -m pcac_ros.graph.nodes.recorder``), each test
 with its own ROS_DOMAIN_ID (150..230, never 0) and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
 and check the bags with two independent readers: ``mcap`` + ``mcap_ros2`` and
 ``rosbags.highlevel.AnyReader``.
@@ -26,8 +26,8 @@ from conftest import exit_code, logs
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from pcac_ros import bag as B
-from pcac_ros import topics as T
+from pcac_ros.offline import bag as B
+from pcac_ros.offline import schemas as T
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -96,7 +96,7 @@ PUBLISHER = textwrap.dedent('''
     import rclpy
     from rclpy.duration import Duration
     from pcac_ros.diagnostics import dump_stacks_on_sigusr1
-    from pcac_ros.nodes._common import teardown_guard
+    from pcac_ros.graph.nodes._common import teardown_guard
     dump_stacks_on_sigusr1()          # the test's report on a timeout
     from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
     from std_msgs.msg import Float64, String
@@ -173,7 +173,7 @@ def start_recorder(tmp_path: Path, env: dict, procs: list, extra: list | None = 
                    params_file: Path | None = None, bag_name='run.mcap'):
     bag = tmp_path / bag_name
     log = tmp_path / (bag_name + '.log')
-    cmd = [PY, '-m', 'pcac_ros.nodes.recorder', '--ros-args', '-p', f'bag_path:={bag}']
+    cmd = [PY, '-m', 'pcac_ros.graph.nodes.recorder', '--ros-args', '-p', f'bag_path:={bag}']
     for p in extra or []:
         cmd += ['-p', p]
     if params_file is not None:
@@ -256,7 +256,7 @@ def test_schema_texts_are_rosbag2_ros2msg():
 
 
 def test_topics_and_bag_do_not_import_rclpy():
-    code = ('import sys; import pcac_ros.topics, pcac_ros.bag; '
+    code = ('import sys; import pcac_ros.offline.schemas, pcac_ros.offline.bag; '
             'bad = [m for m in sys.modules if m.split(".")[0] in ("rclpy", "rosidl_runtime_py")]; '
             'sys.exit("imported: %s" % bad if bad else 0)')
     r = subprocess.run([PY, '-c', code], cwd=REPO, capture_output=True, text=True,
@@ -639,7 +639,7 @@ def test_recorder_sigkill_leaves_readable_prefix(tmp_path, procs):
 
 def test_recorder_requires_bag_path(tmp_path):
     env = ros_env()
-    r = subprocess.run([PY, '-m', 'pcac_ros.nodes.recorder'], cwd=REPO, env=env,
+    r = subprocess.run([PY, '-m', 'pcac_ros.graph.nodes.recorder'], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
     assert 'bag_path' in r.stderr + r.stdout
@@ -647,7 +647,7 @@ def test_recorder_requires_bag_path(tmp_path):
 
 GONE_PUBLISHER = textwrap.dedent('''
     import json, sys, time
-    from pcac_ros.nodes.recorder import Recorder, _Waiter
+    from pcac_ros.graph.nodes.recorder import Recorder, _Waiter
     import rclpy
     from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
@@ -715,7 +715,7 @@ SEEN_PUBLISHERS = textwrap.dedent('''
     import json
     from types import SimpleNamespace as NS
     from rclpy.qos import QoSProfile
-    from pcac_ros.nodes.recorder import Recorder
+    from pcac_ros.graph.nodes.recorder import Recorder
 
     rec = Recorder.__new__(Recorder)       # the bookkeeping alone, over a scripted graph
     graph = {'topic': []}

@@ -2,7 +2,7 @@
 separate processes, started through `pcac-ros run` or directly from the ament prefix
 (``install/pcac_ros/lib/pcac_ros/<node>``, what ``ros2 run`` executes).
 
-Every test gets its own ROS_DOMAIN_ID, locked with pcac_ros.ros_env's lock files for the
+Every test gets its own ROS_DOMAIN_ID, locked with pcac_ros.graph.ros_env's lock files for the
 test's lifetime (so parallel sessions and other engineers' runs never share it), and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. Processes a test starts are killed (by pid) at its end
 should they still run.
@@ -29,9 +29,9 @@ import pytest
 import yaml
 from conftest import exit_code, logs
 
-from pcac_ros import bag as B
-from pcac_ros import ros_env
-from pcac_ros import topics as T
+from pcac_ros.offline import bag as B
+from pcac_ros.graph import ros_env
+from pcac_ros.offline import schemas as T
 from pcac_ros.core import scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -184,7 +184,7 @@ FAKE = textwrap.dedent('''
     from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
     from std_msgs.msg import Float64, String
     from pcac_ros.diagnostics import dump_stacks_on_sigusr1
-    from pcac_ros.nodes._common import teardown_guard
+    from pcac_ros.graph.nodes._common import teardown_guard
 
     dump_stacks_on_sigusr1()          # the test's report on a timeout
     T0 = time.monotonic()
@@ -207,7 +207,7 @@ FAKE = textwrap.dedent('''
     rclpy.init()
     node = rclpy.create_node("fake_" + role)
     state = {"done": False, "k": 0, "answers": [], "stats": [], "ready": {}}
-    # start handshake (pcac_ros.nodes._common.ReadyAnnouncer): matched counts of both sides
+    # start handshake (pcac_ros.graph.nodes._common.ReadyAnnouncer): matched counts of both sides
     ready_pub = node.create_publisher(String, "/pcac/ready", STATS)
     def on_ready(msg):
         info = json.loads(msg.data)
@@ -621,7 +621,8 @@ def test_launcher_bad_parameter_and_node_start_failure(tmp_path, env):
     driver = tmp_path / "driver.py"
     driver.write_text(textwrap.dedent('''
         import sys
-        from pcac_ros import launcher, cli
+        from pcac_ros import cli
+        from pcac_ros.graph import launcher
         command = launcher.Graph.command
         def bad(self, node, params_file):
             cmd = command(self, node, params_file)
@@ -745,7 +746,7 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
 
 def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_path):
     """ros_env points Fast DDS at the package's XML profile (writer heartbeat 10 ms instead of
-    3 s, see pcac_ros/fastdds_profiles.xml) unless the user set a profile file; Fast DDS itself
+    3 s, see pcac_ros/graph/fastdds_profiles.xml) unless the user set a profile file; Fast DDS itself
     loads it without a parser error."""
     import xml.etree.ElementTree as ET
     profile = ros_env.FASTDDS_PROFILES_FILE
@@ -788,7 +789,7 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
 ])
 def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, needle):
     code = ("import re, time\n"
-            "import pcac_ros.nodes._common as c\n"
+            "import pcac_ros.graph.nodes._common as c\n"
             "c.TEARDOWN_TIMEOUT_S = 0.5\n"
             "with c.teardown_guard('probe', lambda: 7 if %r != 'pass' else 0):\n"
             "    %s\n" % (hang, hang))

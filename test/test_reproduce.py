@@ -20,7 +20,7 @@ from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.lqg import LQGController, design_for_paper_plant
 from pcac_ros.core.plant import peak_frequency
 from pcac_ros.core.scenario import validate
-from pcac_ros.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO, PAPER_TS,
+from pcac_ros.offline.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO, PAPER_TS,
                                 SUPPRESS_FRACTION, Grids, ReproduceError, Runner,
                                 open_loop_point, read_csv, reproduce)
 

@@ -1,6 +1,6 @@
 """``pcac-ros score`` and ``pcac-ros replay``: scoring and replay from the bag alone.
 
-Bags come from in-process runs written with :func:`pcac_ros.scoring.write_run_bag` (no ROS), and
+Bags come from in-process runs written with :func:`pcac_ros.offline.scoring.write_run_bag` (no ROS), and
 once from a real ROS 2 graph run (``pcac-ros run``, lock-step), which is compared with
 ``pcac-ros sim`` of the same scenario.
 """
@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pcac_ros import cli, topics
-from pcac_ros.bag import BagWriter, cdr_float64, read_bag
+from pcac_ros import cli
+from pcac_ros.offline import schemas as topics
+from pcac_ros.offline.bag import BagWriter, cdr_float64, read_bag
 from pcac_ros.core import engine, metrics
 from pcac_ros.core.scenario import dump_scenario_yaml, load_scenario_file, validate
-from pcac_ros.scoring import replay_bag, score_bag, write_run_bag
+from pcac_ros.offline.scoring import replay_bag, score_bag, write_run_bag
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "config"
@@ -264,7 +265,7 @@ def test_replay_changed_controller_reports_step(capsys, tmp_path, pcac_bag, lqg_
 # --- a real ROS 2 graph run --------------------------------------------------------------------
 def _ros_available() -> bool:
     try:
-        from pcac_ros import ros_env
+        from pcac_ros.graph import ros_env
         ros_env.find_executable("plant_sim")
         import rclpy  # noqa: F401
         return True

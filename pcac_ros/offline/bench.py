@@ -29,9 +29,9 @@ def _count_cpu_time(ctrl) -> list:
 
 def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: int = 1,
               progress: bool = True) -> dict:
-    from .core.engine import build_disturbance, build_plant, simulate, step_count
-    from .core.pcac import PCAC
-    from .core.scenario import validate
+    from pcac_ros.core.engine import build_disturbance, build_plant, simulate, step_count
+    from pcac_ros.core.pcac import PCAC
+    from pcac_ros.core.scenario import validate
     params = validate({"controller": "pcac", "sample_interval": sample_interval,
                        "duration": duration, "score_window": min(100.0, duration)})
     steps_ms, stages, walls, steps = [], {"rls": [], "realization": [], "qp": []}, [], 0

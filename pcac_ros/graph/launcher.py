@@ -4,7 +4,7 @@ Every node is started as its own process with exactly what ``ros2 run`` would ex
 
     <prefix>/lib/pcac_ros/<node> --ros-args --params-file <scenario.yaml> [-p bag_path:=...]
 
-where ``<prefix>`` is pcac_ros's ament prefix (:func:`pcac_ros.ros_env.find_executable`). The
+where ``<prefix>`` is pcac_ros's ament prefix (:func:`pcac_ros.graph.ros_env.find_executable`). The
 scenario file given to the nodes is the user's file resolved with the ``--param`` overrides and
 ``--mode`` (written next to the bag as ``<bag>.yaml``, so the run can be repeated with ``ros2 run``
 alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a free
@@ -35,13 +35,12 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from . import ros_env
-from .cli import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CliError, _fmt, load_params
-from .core.scenario import PLANT_ABORT_FLUSH_S, controller_label, dump_scenario_yaml
+from pcac_ros.graph import ros_env
+from pcac_ros.base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
+                           CommandError, format_value, load_params)
+from pcac_ros.core.scenario import PLANT_ABORT_FLUSH_S, controller_label, dump_scenario_yaml
 
 NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
-#: exit code of `pcac-ros run` when it was stopped by SIGTERM (SIGINT/Ctrl-C: 130)
-EXIT_TERMINATED = 143
 
 
 def nodes_for(params: dict) -> list[str]:
@@ -157,14 +156,14 @@ def _on_sigterm(_signum, _frame):
 
 def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool = True,
               wall_limit_s: float | None = None) -> dict:
-    """Run one scenario as a ROS 2 graph and return the scored result (raises CliError)."""
-    from .bag import BagError, read_bag
-    from .scoring import score_bag
+    """Run one scenario as a ROS 2 graph and return the scored result (raises CommandError)."""
+    from pcac_ros.offline.bag import BagError, read_bag
+    from pcac_ros.offline.scoring import score_bag
     mode = params["clock_mode"]
     bag = Path(bag) if bag else default_bag_path(config, mode)
     bag.parent.mkdir(parents=True, exist_ok=True)
     if bag.exists():
-        raise CliError(f"bag {bag} exists already; choose another --bag", EXIT_USAGE)
+        raise CommandError(f"bag {bag} exists already; choose another --bag", EXIT_USAGE)
     resolved = dict(params, wait_for_recorder=True, bag_path=str(bag))
     params_file = bag.with_suffix(".yaml")
     params_file.write_text(f"# resolved scenario of {config} for {bag.name}\n"
@@ -218,20 +217,20 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     if interrupted:
         text, code = interrupted
         print(f"pcac-ros run: {text}; all nodes stopped, bag finalized: {bag}", file=sys.stderr)
-        raise CliError(text, code)
+        raise CommandError(text, code)
     if failure:
         name, text = failure
-        raise CliError(f"{text}\nother nodes stopped; bag so far: {bag}; logs: {log_dir}",
+        raise CommandError(f"{text}\nother nodes stopped; bag so far: {bag}; logs: {log_dir}",
                        EXIT_FAILURE)
     rec = graph.procs["recorder"].returncode
     if rec not in (0, None):
-        raise CliError(f"recorder {describe_exit(rec)}: {graph.error_message('recorder')}")
+        raise CommandError(f"recorder {describe_exit(rec)}: {graph.error_message('recorder')}")
     bad = {n: p.returncode for n, p in graph.procs.items() if p.returncode not in (0, None)}
     try:
         data = read_bag(bag, warn=False)
         result = score_bag(bag, bag=data)
     except BagError as exc:
-        raise CliError(str(exc)) from None
+        raise CommandError(str(exc)) from None
     stats = data.stats if isinstance(data.stats, dict) else {}
     plant = stats.get("plant_sim", {}) if isinstance(stats.get("plant_sim"), dict) else {}
     for key in ("late_ticks", "loop_ms"):
@@ -324,7 +323,7 @@ def cmd_run(args) -> int:
     else:
         for k in RESULT_KEYS + STATS_KEYS:
             if k in result:
-                print(f"{k:16s} {_fmt(result[k])}")
+                print(f"{k:16s} {format_value(result[k])}")
     return EXIT_OK
 
 
@@ -342,7 +341,7 @@ def add_run_parser(sub):
 
 def demo_graph(args) -> int:
     """README main job: resonance at T_s = 0.25 s, LQG + internal model and PCAC as ROS graphs."""
-    from .cli import config_dir, load_params as _load
+    from pcac_ros.base import config_dir, load_params as _load
     rows = []
     for name in ("lqg_im_ts0.25", "pcac_ts0.25"):
         config = str(config_dir() / f"{name}.yaml")
@@ -357,7 +356,7 @@ def demo_graph(args) -> int:
     print(f"{'':24s}" + "".join(f"{r['controller']:>16s}" for r in rows))
     for key, label in (("rms", "RMS intersample"), ("rms_sampled", "RMS samples"),
                        ("steps", "steps"), ("wall_s", "wall s")):
-        print(f"{label:24s}" + "".join(f"{_fmt(r[key]):>16s}" for r in rows))
+        print(f"{label:24s}" + "".join(f"{format_value(r[key]):>16s}" for r in rows))
     for r in rows:
         print(f"bag {r['controller']}: {r['bag']}")
     return EXIT_OK

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile of pcac_ros (used through FASTDDS_DEFAULT_PROFILES_FILE, see pcac_ros/ros_env.py,
+  Fast DDS profile of pcac_ros (used through FASTDDS_DEFAULT_PROFILES_FILE, see pcac_ros/graph/ros_env.py,
   unless you set FASTDDS_DEFAULT_PROFILES_FILE yourself).
 
   Why: the graph's writers are reliable KEEP_ALL, whose history Fast DDS caps at 5000 samples; a

@@ -89,7 +89,7 @@ class Grids:
 def base_params(grids: Grids, **overrides) -> dict:
     """Validated scenario parameters shared by every run (paper defaults + the grid's run
     length and score window)."""
-    from .core.scenario import validate
+    from pcac_ros.core.scenario import validate
     return validate({"duration": float(grids.duration),
                      "score_window": float(grids.score_window), **overrides})
 
@@ -103,8 +103,8 @@ def _zero_controller():
 
 def open_loop_point(task: dict) -> dict:
     """Open-loop RMS for one scenario (exact linear recursion, no controller)."""
-    from .core import engine, linear_loop
-    from .core.scenario import validate
+    from pcac_ros.core import engine, linear_loop
+    from pcac_ros.core.scenario import validate
     params = validate({**task["params"], "controller": "open_loop"})
     plant = engine.build_plant(params)
     r, rs, _, y_fine = linear_loop.simulate_linear(plant, engine.build_disturbance(params),
@@ -121,9 +121,9 @@ def lqg_chunk(task: dict) -> list:
     Per alpha: ``status`` = ``stable`` | ``unstable`` (closed-loop spectral radius >= 1) |
     ``design_failed`` (:class:`LQGDesignError`); RMS from :func:`simulate_linear`.
     """
-    from .core import engine, linear_loop
-    from .core.lqg import LQGDesignError, design_for_paper_plant
-    from .core.scenario import validate
+    from pcac_ros.core import engine, linear_loop
+    from pcac_ros.core.lqg import LQGDesignError, design_for_paper_plant
+    from pcac_ros.core.scenario import validate
     im = bool(task["internal_model"])
     params = validate({**task["params"], "controller": "lqg", "internal_model": im})
     Ts = params["sample_interval"]
@@ -168,8 +168,8 @@ def identified_model(controller) -> dict:
 def pcac_point(task: dict) -> dict:
     """One PCAC run (engine.simulate); with ``series`` the time series, with ``model`` the
     identified model at the end of the run."""
-    from .core import engine
-    from .core.scenario import validate
+    from pcac_ros.core import engine
+    from pcac_ros.core.scenario import validate
     params = validate({**task["params"], "controller": "pcac"})
     t0 = time.perf_counter()
     with np.errstate(all="ignore"):          # a diverging run is recorded (finite = False)
@@ -205,8 +205,8 @@ def pcac_point(task: dict) -> dict:
 
 def _pcac_cost(params: dict) -> float:
     """Rough relative cost of a PCAC run (for scheduling the expensive ones first)."""
-    from .core.engine import step_count
-    from .core.plant import substeps_for
+    from pcac_ros.core.engine import step_count
+    from pcac_ros.core.plant import substeps_for
     Ts = params["sample_interval"]
     return step_count(params["duration"], Ts) * (1.5 + 0.02 * substeps_for(Ts, params["substeps"]))
 
@@ -316,7 +316,7 @@ class _pool:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["pcac_ros.reproduce"])
+        ctx.set_forkserver_preload(["pcac_ros.offline.reproduce"])
         saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
         for k, v in saved.items():
             if v is None:
@@ -353,7 +353,7 @@ def sweep_open_loop(runner: Runner, grids: Grids, points: list[tuple]) -> dict:
 
 def _shared(params: dict) -> dict:
     """The scenario parameters a task needs (plain, picklable)."""
-    from .core.scenario import PARAMETERS
+    from pcac_ros.core.scenario import PARAMETERS
     return {k: v for k, v in params.items() if k in PARAMETERS and v is not None
             and k not in ("bag_path",)}
 
@@ -414,7 +414,7 @@ def pcac_tasks_for(figures, grids: Grids) -> dict:
 
 def sweep_pcac(runner: Runner, tasks: dict) -> dict:
     keys = list(tasks)
-    from .core.scenario import validate
+    from pcac_ros.core.scenario import validate
     costs = [_pcac_cost(validate(tasks[k]["params"])) for k in keys]
     res = runner.map(pcac_point, [tasks[k] for k in keys], "PCAC runs", costs=costs)
     return dict(zip(keys, res))
@@ -859,7 +859,7 @@ def claim5(model: dict, ts: float, wp: float) -> Claim:
 def reproduce(figures, out, grids: Grids | None = None, *, workers: int | None = None,
               dask=None, progress: bool = True) -> dict:
     """Compute and write the requested figures; returns the data, claims and file paths."""
-    from .core.plant import peak_frequency
+    from pcac_ros.core.plant import peak_frequency
     figures = [f for f in FIGURES if f in set(figures) or "all" in set(figures)]
     grids = grids or Grids.full()
     out = Path(out)
@@ -959,7 +959,7 @@ def write_summary(out: Path, figures, data: dict, wn0: float, wp: float) -> Path
          f"intersample output y(t) over the last {g.score_window:g} s. Computed on "
          f"{data['where']} in {data['timing']['total_s']:.1f} s.", "",
          "Criteria and their fixed thresholds are in docs/reproduction.md; they are constants "
-         "of pcac_ros/reproduce.py, not tuned to the data.", "", "## Claims", "",
+         "of pcac_ros/offline/reproduce.py, not tuned to the data.", "", "## Claims", "",
          "| # | claim | verdict |", "| --- | --- | --- |"]
     for c in data["claims"]:
         L.append(f"| {c.number} | {c.text} | **{c.verdict}** |")
@@ -1035,16 +1035,16 @@ def write_summary(out: Path, figures, data: dict, wn0: float, wp: float) -> Path
 
 
 def cmd_reproduce(args) -> int:
-    from .cli import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CliError
+    from pcac_ros.base import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CommandError
     if args.workers is not None and args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}", EXIT_USAGE)
+        raise CommandError(f"--workers must be >= 1, got {args.workers}", EXIT_USAGE)
     grids = Grids.quick() if args.quick else Grids.full()
     out = Path(args.out or ("out/quick" if args.quick else "out/paper"))
     try:
         data = reproduce(args.figures, out, grids, workers=args.workers, dask=args.dask,
                          progress=not args.no_progress)
     except ReproduceError as exc:
-        raise CliError(str(exc), EXIT_FAILURE) from None
+        raise CommandError(str(exc), EXIT_FAILURE) from None
     print(f"wrote {len(data['files'])} files to {out}/ in {data['timing']['total_s']:.1f} s")
     for f in data["files"]:
         print(f"  {f}")

@@ -1,5 +1,5 @@
 """Thin rclpy nodes of pcac_ros: plant_sim, disturbance, lqg_controller, pcac_controller, recorder.
 
-Each node module has a ``main()`` and runs with ``python -m pcac_ros.nodes.<name> --ros-args ...``;
+Each node module has a ``main()`` and runs with ``python -m pcac_ros.graph.nodes.<name> --ros-args ...``;
 the numerics live in :mod:`pcac_ros.core` (ROS-free). See docs/DESIGN.md for the topics.
 """

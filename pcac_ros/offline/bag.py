@@ -2,7 +2,7 @@
 
 Writing (:class:`BagWriter`) produces files that rosbag2 tooling and third-party readers
 treat as ordinary rosbag2 MCAP bags: header profile ``ros2``, ``ros2msg`` Schema records
-with the complete message definitions (:mod:`pcac_ros.topics`), channels with
+with the complete message definitions (:mod:`pcac_ros.offline.schemas`), channels with
 ``message_encoding='cdr'`` and the ``offered_qos_profiles`` channel metadata (YAML text, as
 rosbag2 writes it), CDR payloads exactly as they came off the wire.
 
@@ -35,7 +35,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
-from . import topics as T
+from pcac_ros.offline import schemas as T
 
 try:
     from importlib.metadata import version as _pkg_version
@@ -56,7 +56,7 @@ SCENARIO_METADATA = 'pcac_ros.scenario'   # every scenario parameter, str -> str
 STATS_METADATA = 'pcac_ros.stats'         # final stats per node (JSON text), written at close
 RECORDING_METADATA = 'pcac_ros.recording'  # who/when/how recorded (written at open)
 try:
-    from . import __version__ as _PCAC_VERSION
+    from pcac_ros import __version__ as _PCAC_VERSION
 except ImportError:  # pragma: no cover
     _PCAC_VERSION = '0'
 LIBRARY = f'pcac_ros/{_PCAC_VERSION} mcap-python/{_MCAP_VERSION}'
@@ -274,7 +274,7 @@ class BagWriter:
                   qos_profiles: Union[None, str, Sequence[Mapping[str, Any]]] = None) -> int:
         """Register a channel (idempotent); returns the channel id.
 
-        ``type_name`` defaults to :func:`pcac_ros.topics.type_for_topic`; ``qos_profiles`` is
+        ``type_name`` defaults to :func:`pcac_ros.offline.schemas.type_for_topic`; ``qos_profiles`` is
         the offered QoS (YAML text or a list of :func:`qos_profile` dicts; default reliable,
         keep all).
         """

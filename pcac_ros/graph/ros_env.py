@@ -25,11 +25,11 @@ Each variable is set only where the user has not set it (an empty value counts a
 Use :func:`apply` before importing rclpy, :func:`ros_environ` to build a child's environment, and
 :func:`find_executable` for the ``ros2 run`` path of a node.
 
-Command line (also works as ``python pcac_ros/ros_env.py``, without importing the package)::
+Command line (also works as ``python pcac_ros/graph/ros_env.py``, without importing the package)::
 
-    python -m pcac_ros.ros_env                print the policy as shell `export` lines
-    python -m pcac_ros.ros_env --check        verify <prefix>/lib/pcac_ros/<node> for every node
-    python -m pcac_ros.ros_env -- CMD [ARG..] exec CMD with the policy applied; the domain-id lock
+    python -m pcac_ros.graph.ros_env                print the policy as shell `export` lines
+    python -m pcac_ros.graph.ros_env --check        verify <prefix>/lib/pcac_ros/<node> for every node
+    python -m pcac_ros.graph.ros_env -- CMD [ARG..] exec CMD with the policy applied; the domain-id lock
                                               is passed on to CMD and held for its lifetime
 """
 
@@ -120,7 +120,7 @@ def acquire_domain_id() -> int:
                 _held_domain = (domain_id, fd)
                 return domain_id
         warnings.warn(
-            f"pcac_ros.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are locked in "
+            f"pcac_ros.graph.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are locked in "
             f"{lock_dir()}; using {ids[0]} unlocked",
             RuntimeWarning,
             stacklevel=2,
@@ -263,7 +263,7 @@ def apply(environ: Optional[MutableMapping[str, str]] = None) -> dict[str, str]:
     target = os.environ if environ is None else environ
     if target is os.environ and "rclpy" in sys.modules:
         warnings.warn(
-            "pcac_ros.ros_env.apply() called after rclpy was imported; call it first",
+            "pcac_ros.graph.ros_env.apply() called after rclpy was imported; call it first",
             RuntimeWarning,
             stacklevel=2,
         )
@@ -362,7 +362,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     env = ros_environ()
     if verbose or (cmd and "--announce" in opts):
         print(
-            "pcac_ros.ros_env: " + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),
+            "pcac_ros.graph.ros_env: " + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),
             file=sys.stderr,
         )
     if not cmd:
@@ -377,7 +377,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         os.execvpe(cmd[0], cmd, env)
     except OSError as exc:
-        print(f"pcac_ros.ros_env: cannot run {cmd[0]!r}: {exc}", file=sys.stderr)
+        print(f"pcac_ros.graph.ros_env: cannot run {cmd[0]!r}: {exc}", file=sys.stderr)
         return 127
     return 0  # not reached
 

@@ -2,11 +2,11 @@
 
 Subscribes to the run's topics with ``raw=True`` (the serialized CDR bytes are written as
 they came off the wire, never decoded/re-encoded) and writes them through
-:class:`pcac_ros.bag.BagWriter`.
+:class:`pcac_ros.offline.bag.BagWriter`.
 
 Run::
 
-    python -m pcac_ros.nodes.recorder --ros-args -p bag_path:=bags/run.mcap \\
+    python -m pcac_ros.graph.nodes.recorder --ros-args -p bag_path:=bags/run.mcap \\
         [--params-file config/pcac_ts0.1.yaml]
 
 Parameters (all read-only; every other parameter of the params file is accepted too and
@@ -16,7 +16,7 @@ stored, with these, in the ``pcac_ros.scenario`` metadata record at open):
     output ``.mcap`` file.
 ``topics`` (string array, default the DESIGN.md topics)
     topics to record; an entry may be ``name:pkg/msg/Type`` to give the type explicitly,
-    otherwise :func:`pcac_ros.topics.type_for_topic` guesses it (``clock`` -> Clock,
+    otherwise :func:`pcac_ros.offline.schemas.type_for_topic` guesses it (``clock`` -> Clock,
     ``stats`` -> String, else Float64). Remapping (``-r``) applies as usual.
 ``clock_mode`` (string, default ``lockstep``)
     with ``lockstep`` the node uses sim time (``use_sim_time`` is set True), so log times are
@@ -59,16 +59,16 @@ from typing import Any, Dict, List, Optional
 
 
 def _prepare_env() -> None:
-    """Keep DDS on this host before rclpy is imported (pcac_ros.ros_env if present)."""
+    """Keep DDS on this host before rclpy is imported (pcac_ros.graph.ros_env if present)."""
     try:
-        from pcac_ros import ros_env  # type: ignore[attr-defined]
+        from pcac_ros.graph import ros_env  # type: ignore[attr-defined]
     except ImportError:
         ros_env = None
     if ros_env is not None:
         try:
             ros_env.apply()
         except Exception as e:  # noqa: BLE001 - never fail recording because of this
-            print(f'recorder: pcac_ros.ros_env.apply() failed: {e}', file=sys.stderr)
+            print(f'recorder: pcac_ros.graph.ros_env.apply() failed: {e}', file=sys.stderr)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
@@ -84,8 +84,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E40
 from rclpy.serialization import deserialize_message  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from pcac_ros import topics as T  # noqa: E402
-from pcac_ros.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter,  # noqa: E402
+from pcac_ros.offline import schemas as T  # noqa: E402
+from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter,  # noqa: E402
                           qos_profile, qos_profiles_yaml)
 
 NODE_NAME = 'recorder'
@@ -113,7 +113,7 @@ def _duration_ns(d: Any) -> Optional[int]:
 
 
 def qos_to_dict(q: QoSProfile) -> Dict[str, Any]:
-    """rclpy QoSProfile -> :func:`pcac_ros.bag.qos_profile` dict (rosbag2 spelling)."""
+    """rclpy QoSProfile -> :func:`pcac_ros.offline.bag.qos_profile` dict (rosbag2 spelling)."""
     def name(policy: Any) -> str:
         return getattr(policy, 'name', str(policy)).lower()
     return qos_profile(
@@ -169,7 +169,7 @@ class Recorder(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
                          **kwargs)
-        from pcac_ros.nodes._common import under_construction
+        from pcac_ros.graph.nodes._common import under_construction
         under_construction(self)         # main() destroys it should the rest of __init__ fail
         self.bag_path = str(self._param(
             'bag_path', '', 'Output MCAP file (required, non-empty).'))
@@ -233,7 +233,7 @@ class Recorder(Node):
         # is; exact even when the executor is not spun between messages)
         self._sim_from_clock = self.clock_mode == 'lockstep' and self._clock_topic is not None
         # start handshake: tell the plant which recorded topics have matched publishers
-        from pcac_ros.nodes._common import ReadyAnnouncer
+        from pcac_ros.graph.nodes._common import ReadyAnnouncer
         self.announcer = ReadyAnnouncer(self, 'recorder', (), list(self._subs.values()))
         self.announcer.poll()
         self.get_logger().info(
@@ -515,7 +515,7 @@ def main(args: Optional[List[str]] = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
     dump_stacks_on_sigusr1()          # kill -USR1: every thread's stack to the log
-    from pcac_ros.nodes._common import init_or_report, take_partial_node, teardown_guard
+    from pcac_ros.graph.nodes._common import init_or_report, take_partial_node, teardown_guard
     if not init_or_report(NODE_NAME, args):
         return 2
     node: Optional[Recorder] = None

@@ -15,14 +15,14 @@ from __future__ import annotations
 import math
 import sys
 
-from ._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
+from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
                       declare_scenario_parameters, flush_publishers, plant_end_event,
                       publish_stats, run_node, topics, use_realtime_priority)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..core.engine import build_disturbance, build_plant, step_count  # noqa: E402
+from pcac_ros.core.engine import build_disturbance, build_plant, step_count  # noqa: E402
 
 
 class DisturbanceNode(LoopNode):

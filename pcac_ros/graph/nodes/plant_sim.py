@@ -47,7 +47,7 @@ from __future__ import annotations
 import json
 import time
 
-from ._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
+from pcac_ros.graph.nodes._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
                       LoopNode,
                       StopRequested, declare_scenario_parameters, use_realtime_priority,
                       flush_publishers, percentiles_ms, publish_stats, run_node,
@@ -58,8 +58,8 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from ..core.engine import build_plant, step_count  # noqa: E402
-from ..core.scenario import PLANT_ABORT_FLUSH_S  # noqa: E402
+from pcac_ros.core.engine import build_plant, step_count  # noqa: E402
+from pcac_ros.core.scenario import PLANT_ABORT_FLUSH_S  # noqa: E402
 
 #: how long the plant waits for the graph to connect at start at least [s]
 GRAPH_TIMEOUT_S = 30.0

@@ -31,7 +31,7 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from .. import ros_env  # noqa: E402
+from pcac_ros.graph import ros_env  # noqa: E402
 
 if "rclpy" not in sys.modules:   # (the recorder applies it itself, then imports this module)
     ros_env.apply()  # LOCALHOST discovery + own ROS_DOMAIN_ID unless the user set them
@@ -46,8 +46,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E40
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from .. import topics  # noqa: E402
-from ..core import scenario  # noqa: E402
+from pcac_ros.offline import schemas as topics  # noqa: E402
+from pcac_ros.core import scenario  # noqa: E402
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -98,7 +98,7 @@ def install_stop_handlers() -> None:
     """SIGINT/SIGTERM/SIGHUP set the stop flag; SIGUSR1 prints every thread's Python stack to
     stderr (the node's log) and the node goes on: ``kill -USR1 <pid>`` shows where a node that
     seems stuck is waiting, without stopping it."""
-    from ..diagnostics import dump_stacks_on_sigusr1
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
     dump_stacks_on_sigusr1()
@@ -149,7 +149,7 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict:
         params[spec.name] = _declare(node, spec, default, descriptor)
     if any(s.name == "frequency" for s in specs):
         spec = scenario.PARAMETERS["frequency"]
-        from ..core.plant import peak_frequency
+        from pcac_ros.core.plant import peak_frequency
         try:
             wp = peak_frequency(params["natural_frequency"], params["damping_ratio"])
         except ValueError as exc:

@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import topics
-from .bag import (STATS_METADATA, BagData, BagError, BagWriter, cdr_clock, cdr_float64,
+from pcac_ros.offline import schemas as topics
+from pcac_ros.offline.bag import (STATS_METADATA, BagData, BagError, BagWriter, cdr_clock, cdr_float64,
                   read_bag, require_topics)
-from .core import metrics
-from .core.plant import substeps_for
-from .core.scenario import PARAMETERS, ScenarioError, controller_label, parse_value, validate
+from pcac_ros.core import metrics
+from pcac_ros.core.plant import substeps_for
+from pcac_ros.core.scenario import PARAMETERS, ScenarioError, controller_label, parse_value, validate
 
 RUN_METADATA = "pcac_ros.run"        # written by write_run_bag: {scenario, source}
 
@@ -197,7 +197,7 @@ def write_run_bag(result, params: dict, path, *, scenario: str = "",
     writer = BagWriter(path, params, fsync=False, flush_interval_s=1e9)
     writer.add_metadata(RUN_METADATA, {"scenario": scenario or
                                        f"{controller_label(params)}_ts{Ts:g}",
-                                       "source": "pcac_ros.scoring.write_run_bag (in-process)"})
+                                       "source": "pcac_ros.offline.scoring.write_run_bag (in-process)"})
     for topic in (topics.CLOCK, topics.Y, topics.U, topics.Y_INTERSAMPLE, topics.W):
         if topic == topics.U and params["controller"] == "open_loop":
             continue
@@ -238,8 +238,8 @@ def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
     ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the step whose
     ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values.
     """
-    from .core.engine import build_controller
-    from .core.lqg import LQGDesignError
+    from pcac_ros.core.engine import build_controller
+    from pcac_ros.core.lqg import LQGDesignError
     bag = bag or load_bag(path)
     bag_params = scenario_from_bag(bag)
     params = bag_params if params is None else params
@@ -355,9 +355,9 @@ def _public(r: dict) -> dict:
 
 
 def cmd_score(args) -> int:
-    from .cli import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CliError
+    from pcac_ros.base import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CommandError
     if args.window is not None and not args.window > 0:
-        raise CliError(f"--window must be > 0, got {args.window:g}", EXIT_USAGE)
+        raise CommandError(f"--window must be > 0, got {args.window:g}", EXIT_USAGE)
     rows, failed = [], 0
     for path in args.bags:
         try:
@@ -380,7 +380,7 @@ def cmd_score(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .cli import EXIT_FAILURE, EXIT_OK, load_params, parse_overrides
+    from pcac_ros.base import EXIT_FAILURE, EXIT_OK, load_params, parse_overrides
     params = None
     try:
         if args.config:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import time
 
-from ._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
+from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
                       StopRequested, declare_scenario_parameters, flush_publishers,
                       percentiles_ms, plant_end_event, publish_stats, topics,
                       use_realtime_priority)
@@ -49,8 +49,8 @@ class ControllerNode(LoopNode):
                                         [self.subscription(self.SUB_Y)])
 
     def build(self, params):
-        from ..core.engine import build_controller
-        from ..core.lqg import LQGDesignError
+        from pcac_ros.core.engine import build_controller
+        from pcac_ros.core.lqg import LQGDesignError
         try:
             return build_controller(params)
         except LQGDesignError as exc:

@@ -1,0 +1,73 @@
+"""What every wing of pcac_ros shares: exit codes, the error a command reports, scenario loading.
+
+A low module (imports only :mod:`pcac_ros.core`), so that :mod:`pcac_ros.graph`,
+:mod:`pcac_ros.offline` and :mod:`pcac_ros.cli` can all use it without importing each other.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .core.scenario import ScenarioError, load_scenario_file, parse_value
+
+#: Exit codes of ``pcac-ros`` and of every node (docs/DESIGN.md).
+EXIT_OK = 0
+#: a run-time failure: a failed design, a node that died, a bad bag
+EXIT_FAILURE = 1
+#: a bad command line, scenario or parameter (the message names it, its value and range)
+EXIT_USAGE = 2
+#: a node aborted the run (its message says why; e.g. the plant's ``input_timeout``)
+EXIT_ABORTED = 3
+#: interrupted by SIGINT (Ctrl-C)
+EXIT_INTERRUPTED = 130
+#: stopped by SIGTERM
+EXIT_TERMINATED = 143
+
+
+class CommandError(Exception):
+    """An error reported as one line on stderr with an exit code, never a traceback."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILURE):
+        super().__init__(message)
+        self.code = code
+
+
+def parse_overrides(items: list[str] | None) -> dict:
+    """``--param NAME=VALUE`` items as a ``{name: value}`` dict of type-checked values."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CommandError(f"--param expects NAME=VALUE, got {item!r}", EXIT_USAGE)
+        name, text = item.split("=", 1)
+        try:
+            out[name.strip()] = parse_value(name.strip(), text)
+        except ScenarioError as exc:
+            raise CommandError(str(exc), EXIT_USAGE) from None
+    return out
+
+
+def load_params(config: str, overrides: list[str] | None) -> dict:
+    """A scenario file with ``--param`` overrides, validated; a bad one is a usage error."""
+    try:
+        return load_scenario_file(config, parse_overrides(overrides))
+    except ScenarioError as exc:
+        raise CommandError(str(exc), EXIT_USAGE) from None
+
+
+def format_value(value) -> str:
+    """One value of a command's plain-text output (floats to 6 significant digits)."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def config_dir() -> Path:
+    """The scenario files: the checkout's config/ or the installed share/pcac_ros/config."""
+    here = Path(__file__).resolve().parent.parent / "config"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("pcac_ros")) / "config"
+    except Exception:  # noqa: BLE001
+        return Path(sys.prefix) / "share" / "pcac_ros" / "config"
