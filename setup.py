@@ -13,13 +13,16 @@ Two ways this file gets installed:
 """
 
 import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "pcac_ros"
 
-NODES = ("plant_sim", "disturbance", "lqg_controller", "pcac_controller", "recorder")
+# the node executables come from the controller registry (a module without dependencies)
+NODE_EXECUTABLES = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                               "pcac_ros", "core", "registry.py"))["NODE_EXECUTABLES"]
 
 
 def _data_files():
@@ -67,6 +70,6 @@ setup(
     zip_safe=True,
     entry_points={
         "console_scripts": ["pcac-ros = pcac_ros.cli:main"]
-        + [f"{node} = pcac_ros.graph.nodes.{node}:main" for node in NODES],
+        + [f"{node} = {module}:main" for node, module in NODE_EXECUTABLES.items()],
     },
 )

@@ -22,9 +22,9 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironment
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration
 from launch_ros.actions import Node
 
-CONTROLLERS = ("lqg", "pcac", "open_loop")
-CONTROLLER_EXECUTABLE = {"lqg": "lqg_controller", "pcac": "pcac_controller", "open_loop": None}
-ALWAYS = ("plant_sim", "disturbance", "recorder")
+from pcac_ros.core.registry import CONTROLLERS, GRAPH_NODES
+
+ALWAYS = tuple(GRAPH_NODES)
 
 
 def _controller_from_file(params_file: str) -> str:
@@ -47,8 +47,8 @@ def _nodes(context, *_args, **_kwargs):
             f"got {controller!r}"
         )
     executables = list(ALWAYS)
-    if CONTROLLER_EXECUTABLE[controller]:
-        executables.insert(2, CONTROLLER_EXECUTABLE[controller])
+    if CONTROLLERS[controller].executable:
+        executables.insert(2, CONTROLLERS[controller].executable)
     bag_path = LaunchConfiguration("bag_path").perform(context)
     # per-node additions to the scenario file: the plant waits until the recorder has subscribed
     # (nothing of the run is lost), the recorder gets its output file and stores the scenario
@@ -85,7 +85,7 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "controller",
                 default_value="",
-                description="lqg | pcac | open_loop (default: `controller` in params_file)",
+                description=" | ".join(CONTROLLERS) + " (default: `controller` in params_file)",
             ),
             DeclareLaunchArgument(
                 "namespace", default_value="", description="Namespace for all pcac_ros nodes"

@@ -64,16 +64,18 @@ def summarize_controller(controller, result) -> dict:
 
 def sim_result(params: dict, config: str | None = None, progress: bool = False) -> dict:
     """Run a validated scenario in-process and return the JSON-able summary."""
-    from .core.engine import build_controller, build_disturbance, build_plant, simulate, step_count
+    from .core.engine import build_disturbance, build_plant, simulate
+    from .core.grid import SampleGrid
+    from .core.registry import build_controller
     from .core.lqg import LQGDesignError
-    from .core.scenario import controller_label
+    from .core.registry import controller_label
     t0 = time.perf_counter()
     plant = build_plant(params)
     try:
         controller = build_controller(params)
     except LQGDesignError as exc:
         raise CommandError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
-    cb, close = progress_bar(step_count(params["duration"], params["sample_interval"]),
+    cb, close = progress_bar(SampleGrid.from_params(params).steps,
                              controller_label(params), progress)
     try:
         result = simulate(plant, build_disturbance(params), controller, params["duration"],

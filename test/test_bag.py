@@ -28,6 +28,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from pcac_ros.offline import bag as B
 from pcac_ros.offline import schemas as T
+from pcac_ros.core import interfaces
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -161,11 +162,11 @@ PUBLISHER = textwrap.dedent('''
 
 def expected_series(samples: int, fine: int) -> dict:
     return {
-        T.CLOCK: [k * 100_000_000 for k in range(samples)],
-        T.Y: [float(k) for k in range(samples)],
-        T.U: [-float(k) for k in range(samples)],
-        T.W: [k + i / fine for k in range(samples) for i in range(fine)],
-        T.Y_INTERSAMPLE: [-(k + i / fine) for k in range(samples) for i in range(fine)],
+        interfaces.CLOCK: [k * 100_000_000 for k in range(samples)],
+        interfaces.Y: [float(k) for k in range(samples)],
+        interfaces.U: [-float(k) for k in range(samples)],
+        interfaces.W: [k + i / fine for k in range(samples) for i in range(fine)],
+        interfaces.Y_INTERSAMPLE: [-(k + i / fine) for k in range(samples) for i in range(fine)],
     }
 
 
@@ -208,13 +209,13 @@ def write_sample_bag(path, samples=200, fine=10, metadata=None, **kw) -> dict:
                      **kw) as w:
         for k in range(samples):
             t = k * 100_000_000
-            w.write(T.CLOCK, B.cdr_clock(t), t)
-            w.write(T.Y, B.cdr_float64(exp[T.Y][k]), t)
-            w.write(T.U, B.cdr_float64(exp[T.U][k]), t)
+            w.write(interfaces.CLOCK, B.cdr_clock(t), t)
+            w.write(interfaces.Y, B.cdr_float64(exp[interfaces.Y][k]), t)
+            w.write(interfaces.U, B.cdr_float64(exp[interfaces.U][k]), t)
             for i in range(fine):
-                w.write(T.W, B.cdr_float64(exp[T.W][k * fine + i]), t)
-                w.write(T.Y_INTERSAMPLE, B.cdr_float64(exp[T.Y_INTERSAMPLE][k * fine + i]), t)
-        w.write(T.STATS, B.cdr_string(json.dumps({'node': 'plant_sim', 'misses': 0})),
+                w.write(interfaces.W, B.cdr_float64(exp[interfaces.W][k * fine + i]), t)
+                w.write(interfaces.Y_INTERSAMPLE, B.cdr_float64(exp[interfaces.Y_INTERSAMPLE][k * fine + i]), t)
+        w.write(interfaces.STATS, B.cdr_string(json.dumps({'node': 'plant_sim', 'misses': 0})),
                 samples * 100_000_000)
         w.close({B.STATS_METADATA: {'plant_sim': json.dumps({'misses': 0})}})
     return exp
@@ -223,33 +224,33 @@ def write_sample_bag(path, samples=200, fine=10, metadata=None, **kw) -> dict:
 # --------------------------------------------------------------------------- topics.py
 
 def test_topic_constants():
-    assert (T.Y, T.U, T.W, T.Y_INTERSAMPLE, T.STATS, T.CLOCK) == (
+    assert (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE, interfaces.STATS, interfaces.CLOCK) == (
         '/pcac/y', '/pcac/u', '/pcac/w', '/pcac/y_intersample', '/pcac/stats', '/clock')
-    assert T.FLOAT64 == 'std_msgs/msg/Float64'
-    assert T.CLOCK_TYPE == 'rosgraph_msgs/msg/Clock'
-    assert T.STRING == 'std_msgs/msg/String'
-    assert T.TOPIC_TYPES[T.CLOCK] == T.CLOCK_TYPE and T.TOPIC_TYPES[T.STATS] == T.STRING
-    assert set(T.DEFAULT_TOPICS) == set(T.TOPIC_TYPES)
-    assert T.type_for_topic('/ns/pcac/stats') == T.STRING
-    assert T.type_for_topic('/sim/clock') == T.CLOCK_TYPE
-    assert T.type_for_topic('/other/y') == T.FLOAT64
-    assert T.parse_topic_spec('/x:std_msgs/String') == ('/x', T.STRING)
+    assert interfaces.FLOAT64 == 'std_msgs/msg/Float64'
+    assert interfaces.CLOCK_TYPE == 'rosgraph_msgs/msg/Clock'
+    assert interfaces.STRING == 'std_msgs/msg/String'
+    assert interfaces.TOPIC_TYPES[interfaces.CLOCK] == interfaces.CLOCK_TYPE and interfaces.TOPIC_TYPES[interfaces.STATS] == interfaces.STRING
+    assert set(interfaces.DEFAULT_TOPICS) <= set(interfaces.TOPIC_TYPES)
+    assert T.type_for_topic('/ns/pcac/stats') == interfaces.STRING
+    assert T.type_for_topic('/sim/clock') == interfaces.CLOCK_TYPE
+    assert T.type_for_topic('/other/y') == interfaces.FLOAT64
+    assert T.parse_topic_spec('/x:std_msgs/String') == ('/x', interfaces.STRING)
 
 
 def test_schema_texts_are_rosbag2_ros2msg():
-    clock = T.SCHEMAS[T.CLOCK_TYPE]
+    clock = T.SCHEMAS[interfaces.CLOCK_TYPE]
     sep = '\n' + '=' * 80 + '\nMSG: builtin_interfaces/Time\n'
     assert sep in clock
     top, dep = clock.split(sep)
     assert top.rstrip().endswith('builtin_interfaces/Time clock')
     assert 'int32 sec' in dep and 'uint32 nanosec' in dep
     assert top.startswith('# This message communicates the current time.')
-    assert T.SCHEMAS[T.FLOAT64].rstrip().endswith('float64 data')
-    assert T.SCHEMAS[T.STRING].rstrip().endswith('string data')
-    assert '# It is deprecated as of Foxy' in T.SCHEMAS[T.FLOAT64]
+    assert T.SCHEMAS[interfaces.FLOAT64].rstrip().endswith('float64 data')
+    assert T.SCHEMAS[interfaces.STRING].rstrip().endswith('string data')
+    assert '# It is deprecated as of Foxy' in T.SCHEMAS[interfaces.FLOAT64]
     # the hard-coded fallback equals what the installed wheels ship
     assert T.SCHEMAS == T.BUILTIN_SCHEMAS
-    for t in (T.FLOAT64, T.STRING, T.CLOCK_TYPE):
+    for t in (interfaces.FLOAT64, interfaces.STRING, interfaces.CLOCK_TYPE):
         path = T.find_msg_file(t)
         if path is not None:
             assert Path(path).read_text() == T.BUILTIN_MSG_TEXTS[t]
@@ -269,13 +270,13 @@ def test_topics_and_bag_do_not_import_rclpy():
 def test_cdr_helpers_match_mcap_ros2_decoding(tmp_path):
     path = tmp_path / 'cdr.mcap'
     with B.BagWriter(path, {}) as w:
-        w.write(T.W, B.cdr_float64(-1.25e-3), 1)
-        w.write(T.STATS, B.cdr_string('héllo {"a": 1}'), 2)
-        w.write(T.CLOCK, B.cdr_clock(3_500_000_001), 3)
+        w.write(interfaces.W, B.cdr_float64(-1.25e-3), 1)
+        w.write(interfaces.STATS, B.cdr_string('héllo {"a": 1}'), 2)
+        w.write(interfaces.CLOCK, B.cdr_clock(3_500_000_001), 3)
     bag = B.read_bag(path)
-    assert bag.values(T.W).tolist() == [-1.25e-3]
-    assert bag.strings(T.STATS) == ['héllo {"a": 1}']
-    assert bag.values(T.CLOCK).tolist() == [3_500_000_001]
+    assert bag.values(interfaces.W).tolist() == [-1.25e-3]
+    assert bag.strings(interfaces.STATS) == ['héllo {"a": 1}']
+    assert bag.values(interfaces.CLOCK).tolist() == [3_500_000_001]
     # same bytes as rclpy's serializer (checked once against rclpy in development)
     assert B.cdr_float64(1.5).hex() == '00010000000000000000f83f'
     assert B.cdr_string('abc').hex() == '000100000400000061626300'
@@ -291,14 +292,14 @@ def test_writer_roundtrip_all_readers(tmp_path):
     assert bag.profile == 'ros2' and bag.library.startswith('pcac_ros')
     for topic, vals in exp.items():
         assert bag.values(topic).tolist() == vals, topic
-    assert bag.values(T.W).dtype == np.float64
-    assert bag.log_times(T.Y).tolist() == exp[T.CLOCK]
+    assert bag.values(interfaces.W).dtype == np.float64
+    assert bag.log_times(interfaces.Y).tolist() == exp[interfaces.CLOCK]
     assert bag.scenario == {'T_s': '0.1', 'controller': 'pcac', 'flag': 'true',
                             'list': '[1, 2]', 'name': 'x'}
     assert bag.stats == {'plant_sim': {'misses': 0}}
     assert bag.stats_messages == [json.dumps({'node': 'plant_sim', 'misses': 0})]
-    assert bag.topics[T.W].type_name == T.FLOAT64
-    assert 'reliability: reliable' in bag.topics[T.W].offered_qos_profiles
+    assert bag.topics[interfaces.W].type_name == interfaces.FLOAT64
+    assert 'reliability: reliable' in bag.topics[interfaces.W].offered_qos_profiles
 
     m = read_with_mcap(path)
     assert m['header'].profile == 'ros2'
@@ -310,30 +311,30 @@ def test_writer_roundtrip_all_readers(tmp_path):
         schema = m['summary'].schemas[ch.schema_id]
         assert schema.encoding == 'ros2msg'
         assert schema.data.decode() == T.SCHEMAS[schema.name]
-    assert [d.data for _, d in m['topics'][T.W]] == exp[T.W]
-    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in m['topics'][T.CLOCK]] == \
-        exp[T.CLOCK]
+    assert [d.data for _, d in m['topics'][interfaces.W]] == exp[interfaces.W]
+    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in m['topics'][interfaces.CLOCK]] == \
+        exp[interfaces.CLOCK]
     assert m['summary'].statistics.message_count == sum(len(v) for v in exp.values()) + 1
 
     r = read_with_rosbags(path)
-    assert [d.data for _, d in r['topics'][T.Y_INTERSAMPLE]] == exp[T.Y_INTERSAMPLE]
-    assert [d.clock.sec for _, d in r['topics'][T.CLOCK]] == [t // 10**9 for t in exp[T.CLOCK]]
-    assert r['topics'][T.STATS][0][1].data == json.dumps({'node': 'plant_sim', 'misses': 0})
-    conn = r['connections'][T.W]
-    assert conn.msgtype == T.FLOAT64
+    assert [d.data for _, d in r['topics'][interfaces.Y_INTERSAMPLE]] == exp[interfaces.Y_INTERSAMPLE]
+    assert [d.clock.sec for _, d in r['topics'][interfaces.CLOCK]] == [t // 10**9 for t in exp[interfaces.CLOCK]]
+    assert r['topics'][interfaces.STATS][0][1].data == json.dumps({'node': 'plant_sim', 'misses': 0})
+    conn = r['connections'][interfaces.W]
+    assert conn.msgtype == interfaces.FLOAT64
     assert conn.ext.serialization_format == 'cdr'
     qos = conn.ext.offered_qos_profiles
     assert len(qos) == 1 and qos[0].reliability.name == 'RELIABLE'
     assert qos[0].history.name == 'KEEP_ALL'
-    assert r['connections'][T.CLOCK].msgdef.data == T.SCHEMAS[T.CLOCK_TYPE]
+    assert r['connections'][interfaces.CLOCK].msgdef.data == T.SCHEMAS[interfaces.CLOCK_TYPE]
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
 def test_writer_compressions_readable(tmp_path, compression):
     path = tmp_path / f'c_{compression}.mcap'
     exp = write_sample_bag(path, samples=50, compression=compression)
-    assert B.read_bag(path).values(T.W).tolist() == exp[T.W]
-    assert [d.data for _, d in read_with_rosbags(path)['topics'][T.W]] == exp[T.W]
+    assert B.read_bag(path).values(interfaces.W).tolist() == exp[interfaces.W]
+    assert [d.data for _, d in read_with_rosbags(path)['topics'][interfaces.W]] == exp[interfaces.W]
 
 
 def test_qos_yaml_parsed_by_rosbags():
@@ -374,10 +375,10 @@ def test_periodic_flush_makes_data_durable(tmp_path):
     w = B.BagWriter(path, {'x': 1}, flush_interval_s=0.05)
     try:
         for i in range(100):
-            w.write(T.W, B.cdr_float64(i), i)
+            w.write(interfaces.W, B.cdr_float64(i), i)
         snap = tmp_path / 'snap.mcap'
         shutil.copyfile(path, snap)
-        before = B.read_bag(snap, warn=False).count(T.W)
+        before = B.read_bag(snap, warn=False).count(interfaces.W)
         time.sleep(0.06)
         assert w.maybe_flush()  # an idle recorder calls this from its loop
         assert not w.maybe_flush()  # nothing pending
@@ -385,7 +386,7 @@ def test_periodic_flush_makes_data_durable(tmp_path):
         with pytest.warns(B.BagTruncatedWarning):
             bag = B.read_bag(snap)
         assert before < 100
-        assert bag.values(T.W).tolist() == list(map(float, range(100)))
+        assert bag.values(interfaces.W).tolist() == list(map(float, range(100)))
         assert bag.truncated and 'not finalized' in bag.warning and str(snap) in bag.warning
     finally:
         w.close()
@@ -407,15 +408,15 @@ def test_truncated_at_every_cut_reads_a_prefix(tmp_path):
             assert cut < 80 and 'ends inside its header record' in str(e), (cut, e)
             continue
         assert bag.truncated and not bag.complete, cut
-        n = bag.count(T.W)
+        n = bag.count(interfaces.W)
         assert n >= last, cut  # more bytes never mean fewer messages
         last = n
-        for topic in (T.W, T.Y, T.CLOCK):
+        for topic in (interfaces.W, interfaces.Y, interfaces.CLOCK):
             got = bag.values(topic).tolist() if topic in bag else []
             assert got == exp[topic][:len(got)], (cut, topic)
         if cut > 200:
             assert bag.scenario == {'T_s': '0.1', 'N': '10'}
-    assert last == len(exp[T.W])  # everything before the summary is readable
+    assert last == len(exp[interfaces.W])  # everything before the summary is readable
 
 
 def test_corrupted_chunk_stops_at_damage(tmp_path):
@@ -430,9 +431,9 @@ def test_corrupted_chunk_stops_at_damage(tmp_path):
     path.write_bytes(bytes(data))
     bag = B.read_bag(path, warn=False)
     assert bag.truncated and bag.warning
-    n = bag.count(T.W)
-    assert 0 < n < len(exp[T.W])
-    assert bag.values(T.W).tolist() == exp[T.W][:n]
+    n = bag.count(interfaces.W)
+    assert 0 < n < len(exp[interfaces.W])
+    assert bag.values(interfaces.W).tolist() == exp[interfaces.W][:n]
 
 
 def test_writer_errors(tmp_path):
@@ -440,7 +441,7 @@ def test_writer_errors(tmp_path):
     w.close()
     w.close()  # idempotent
     with pytest.raises(B.BagError, match='closed'):
-        w.write(T.W, B.cdr_float64(1), 0)
+        w.write(interfaces.W, B.cdr_float64(1), 0)
     with pytest.raises(B.BagError, match='exists'):
         B.BagWriter(tmp_path / 'e.mcap', {}, overwrite=False)
     with pytest.raises(ValueError):
@@ -488,24 +489,24 @@ def test_bagerror_binary_and_missing(tmp_path):
 def test_bagerror_missing_topics(tmp_path):
     path = tmp_path / 'partial.mcap'
     with B.BagWriter(path, {}) as w:
-        w.write(T.Y, B.cdr_float64(1.0), 0)
-        w.add_topic(T.U)  # channel without messages
+        w.write(interfaces.Y, B.cdr_float64(1.0), 0)
+        w.add_topic(interfaces.U)  # channel without messages
     bag = B.read_bag(path)
-    B.require_topics(bag, [T.Y])
+    B.require_topics(bag, [interfaces.Y])
     with pytest.raises(B.BagError) as ei:
-        B.require_topics(bag, [T.Y, T.U, T.W])
+        B.require_topics(bag, [interfaces.Y, interfaces.U, interfaces.W])
     msg = str(ei.value)
     assert str(path) in msg and '/pcac/u (0 messages)' in msg
     assert '/pcac/w (not recorded)' in msg and '/pcac/y (1)' in msg
     with pytest.raises(B.BagError, match='topic /pcac/w not in bag'):
-        bag.values(T.W)
+        bag.values(interfaces.W)
 
 
 def test_directory_with_one_mcap(tmp_path):
     d = tmp_path / 'run'
     d.mkdir()
     write_sample_bag(d / 'run_0.mcap', samples=3)
-    assert B.read_bag(d).count(T.Y) == 3
+    assert B.read_bag(d).count(interfaces.Y) == 3
 
 
 # --------------------------------------------------------------------------- recorder (ROS)
@@ -541,17 +542,17 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
     assert bag.complete and not bag.truncated
     for topic, vals in exp.items():
         assert bag.values(topic).tolist() == vals, topic
-    B.require_topics(bag, list(T.DEFAULT_TOPICS))
+    B.require_topics(bag, list(interfaces.DEFAULT_TOPICS))
     # lock-step log times are sim time: /clock is stamped with its own value
-    assert bag.log_times(T.CLOCK).tolist() == exp[T.CLOCK]
+    assert bag.log_times(interfaces.CLOCK).tolist() == exp[interfaces.CLOCK]
     # data messages carry the sim time at their reception (a DDS retransmission can make
     # them arrive after later /clock messages, so only bounds and monotonicity hold)
-    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE):
+    for topic in (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE):
         lt = bag.log_times(topic)
-        assert np.all(np.diff(lt) >= 0) and lt[0] >= 0 and lt[-1] <= exp[T.CLOCK][-1], topic
+        assert np.all(np.diff(lt) >= 0) and lt[0] >= 0 and lt[-1] <= exp[interfaces.CLOCK][-1], topic
     # publish times are the publishers' source timestamps (wall clock, in order)
-    assert np.all(np.diff(bag.topics[T.W].publish_time_ns) >= 0)
-    assert abs(bag.topics[T.W].publish_time_ns[0] / 1e9 - time.time()) < 300
+    assert np.all(np.diff(bag.topics[interfaces.W].publish_time_ns) >= 0)
+    assert abs(bag.topics[interfaces.W].publish_time_ns[0] / 1e9 - time.time()) < 300
     # every parameter it was given, incl. the params file and (via scenario_file) plant_sim's
     sc = bag.scenario
     assert sc['T_s'] == '0.1' and sc['controller'] == 'pcac' and sc['horizon'] == '20'
@@ -560,8 +561,8 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
     assert 'plant_sim' in bag.metadata['pcac_ros.scenario_file']['yaml']
     assert bag.metadata[B.RECORDING_METADATA]['ros_domain_id'] == env['ROS_DOMAIN_ID']
     assert bag.stats['testpub'] == {'node': 'testpub', 'samples': samples}
-    assert bag.stats['recorder']['message_counts'][T.W] == samples * fine
-    assert 'reliability: reliable' in bag.topics[T.W].offered_qos_profiles
+    assert bag.stats['recorder']['message_counts'][interfaces.W] == samples * fine
+    assert 'reliability: reliable' in bag.topics[interfaces.W].offered_qos_profiles
 
     m = read_with_mcap(bag_path)
     assert m['header'].profile == 'ros2'
@@ -572,17 +573,17 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
         assert ch.metadata['offered_qos_profiles'].startswith('- history:')
         schema = m['summary'].schemas[ch.schema_id]
         assert (schema.encoding, schema.data.decode()) == ('ros2msg', T.SCHEMAS[schema.name])
-    assert [d.data for _, d in m['topics'][T.W]] == exp[T.W]
-    assert [d.data for _, d in m['topics'][T.U]] == exp[T.U]
+    assert [d.data for _, d in m['topics'][interfaces.W]] == exp[interfaces.W]
+    assert [d.data for _, d in m['topics'][interfaces.U]] == exp[interfaces.U]
 
     r = read_with_rosbags(bag_path)
-    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE):
+    for topic in (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE):
         assert [d.data for _, d in r['topics'][topic]] == exp[topic], topic
         assert r['connections'][topic].ext.offered_qos_profiles, topic
-    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in r['topics'][T.CLOCK]] == \
-        exp[T.CLOCK]
-    assert json.loads(r['topics'][T.STATS][0][1].data)['node'] == 'testpub'
-    assert r['connections'][T.CLOCK].msgtype == T.CLOCK_TYPE
+    assert [d.clock.sec * 10**9 + d.clock.nanosec for _, d in r['topics'][interfaces.CLOCK]] == \
+        exp[interfaces.CLOCK]
+    assert json.loads(r['topics'][interfaces.STATS][0][1].data)['node'] == 'testpub'
+    assert r['connections'][interfaces.CLOCK].msgtype == interfaces.CLOCK_TYPE
 
 
 def test_recorder_sigint_finalizes(tmp_path, procs):
@@ -594,11 +595,11 @@ def test_recorder_sigint_finalizes(tmp_path, procs):
     assert exit_code(procs, rec, 30) == 0, logs(procs)
     bag = B.read_bag(bag_path)
     assert bag.complete
-    assert bag.count(T.W) == 200 and bag.count(T.CLOCK) == 40
+    assert bag.count(interfaces.W) == 200 and bag.count(interfaces.CLOCK) == 40
     assert bag.scenario['controller'] == 'lqg'
     # stats without a 'node' field are keyed by the publishing node's name
     assert bag.stats['testpub'] == {'samples': 40}
-    assert read_with_rosbags(bag_path)['connections'][T.W].msgtype == T.FLOAT64
+    assert read_with_rosbags(bag_path)['connections'][interfaces.W].msgtype == interfaces.FLOAT64
 
 
 def _last_sent(log: Path) -> int:
@@ -625,12 +626,12 @@ def test_recorder_sigkill_leaves_readable_prefix(tmp_path, procs):
         bag = B.read_bag(bag_path)
     assert bag.truncated and not bag.complete and 'not finalized' in bag.warning
     assert bag.scenario['T_s'] == '0.1' and bag.scenario['bag_path'] == str(bag_path)
-    got = bag.count(T.Y)
+    got = bag.count(interfaces.Y)
     # at most ~flush_interval (0.5 s) + loop slack of data is lost
     assert sent_before - 1.2 * rate <= got <= sent_after + 10, (got, sent_before, sent_after)
     assert got > 0.5 * sent_before
     exp = expected_series(1000, fine)
-    for topic in (T.Y, T.U, T.W, T.Y_INTERSAMPLE, T.CLOCK):
+    for topic in (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE, interfaces.CLOCK):
         n = bag.count(topic)
         assert n > 0 and bag.values(topic).tolist() == exp[topic][:n], topic
     with pytest.raises(Exception):  # the summary-based reader cannot open it
@@ -705,8 +706,8 @@ def test_recorder_keeps_qos_and_name_of_publisher_gone_before_its_message_is_tak
     assert r.returncode == 0, r.stdout + r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1])['taken'] == 1
     bag = B.read_bag(bag_path)
-    assert bag.count(T.STATS) == 1
-    offered = bag.topics[T.STATS].offered_qos_profiles
+    assert bag.count(interfaces.STATS) == 1
+    offered = bag.topics[interfaces.STATS].offered_qos_profiles
     assert 'durability: transient_local' in offered and 'sec: 42\n' in offered, offered
     assert bag.stats['leaving_node'] == {'samples': 3}
 

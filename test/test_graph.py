@@ -32,6 +32,7 @@ from conftest import exit_code, logs
 from pcac_ros.offline import bag as B
 from pcac_ros.graph import ros_env
 from pcac_ros.offline import schemas as T
+from pcac_ros.core import interfaces
 from pcac_ros.core import scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -352,11 +353,11 @@ def test_lockstep_equals_in_process(lockstep_runs, name):
     bag = B.read_bag(bag_path)
     assert bag.complete
     # every sample and every fine point, in order, bit for bit
-    assert np.array_equal(bag.values(T.Y), ref.y[:, 0])
-    assert np.array_equal(bag.values(T.U), ref.u_command[:, 0])       # u_{k+1} answers y_k
-    assert np.array_equal(bag.values(T.Y_INTERSAMPLE), ref.y_fine[:, 0])
-    assert np.array_equal(bag.values(T.W), ref.w_fine[:, 0])
-    assert bag.count(T.CLOCK) == 1600
+    assert np.array_equal(bag.values(interfaces.Y), ref.y[:, 0])
+    assert np.array_equal(bag.values(interfaces.U), ref.u_command[:, 0])       # u_{k+1} answers y_k
+    assert np.array_equal(bag.values(interfaces.Y_INTERSAMPLE), ref.y_fine[:, 0])
+    assert np.array_equal(bag.values(interfaces.W), ref.w_fine[:, 0])
+    assert bag.count(interfaces.CLOCK) == 1600
     plant = bag.stats["plant_sim"]
     assert plant["event"] == "end" and plant["steps"] == 1600
     assert plant["nonfinite_u"] == plant["nonfinite_w"] == 0
@@ -380,7 +381,7 @@ def test_graph_bags_read_by_both_readers(lockstep_runs):
         for _s, channel, _m, msg in reader.iter_decoded_messages(log_time_order=False):
             decoded.setdefault(channel.topic, []).append(msg)
     assert header.profile == "ros2"
-    assert {c.topic for c in summary.channels.values()} == set(T.DEFAULT_TOPICS)
+    assert {c.topic for c in summary.channels.values()} == set(interfaces.DEFAULT_TOPICS)
     for ch in summary.channels.values():
         assert ch.message_encoding == "cdr"
         schema = summary.schemas[ch.schema_id]
@@ -389,7 +390,7 @@ def test_graph_bags_read_by_both_readers(lockstep_runs):
         assert qos and all(q["reliability"] == "reliable" for q in qos), ch.topic
         # DDS discovery does not carry the writer's history kind: rosbag2 writes 'unknown' too
         assert all(q["history"] in ("keep_all", "unknown") for q in qos), ch.topic
-        want = "transient_local" if ch.topic == T.STATS else "volatile"
+        want = "transient_local" if ch.topic == interfaces.STATS else "volatile"
         assert all(q["durability"] == want for q in qos), ch.topic
     # every scenario parameter, with its value (as the launcher resolved it)
     meta = metadata[B.SCENARIO_METADATA]
@@ -397,23 +398,23 @@ def test_graph_bags_read_by_both_readers(lockstep_runs):
         assert name in meta, name
         assert scenario.parse_value(name, meta[name]) == value, name
     assert set(json.loads(metadata[B.STATS_METADATA]["plant_sim"])) >= {"steps", "event"}
-    assert [m.data for m in decoded[T.Y]] == ref.y[:, 0].tolist()
-    assert [m.data for m in decoded[T.U]] == ref.u_command[:, 0].tolist()
-    clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in decoded[T.CLOCK]]
+    assert [m.data for m in decoded[interfaces.Y]] == ref.y[:, 0].tolist()
+    assert [m.data for m in decoded[interfaces.U]] == ref.u_command[:, 0].tolist()
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for m in decoded[interfaces.CLOCK]]
     assert clock == [k * 250_000_000 for k in range(1600)]
 
     with AnyReader([Path(bag_path)]) as reader:
         conns = {c.topic: c for c in reader.connections}
-        assert set(conns) == set(T.DEFAULT_TOPICS)
-        assert conns[T.CLOCK].msgtype == T.CLOCK_TYPE and conns[T.Y].msgtype == T.FLOAT64
+        assert set(conns) == set(interfaces.DEFAULT_TOPICS)
+        assert conns[interfaces.CLOCK].msgtype == interfaces.CLOCK_TYPE and conns[interfaces.Y].msgtype == interfaces.FLOAT64
         for c in reader.connections:
             assert c.ext.offered_qos_profiles, c.topic
         got: dict = {}
         for conn, _t, raw in reader.messages(connections=reader.connections):
             got.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
-    assert [m.data for m in got[T.Y_INTERSAMPLE]] == ref.y_fine[:, 0].tolist()
-    assert [m.data for m in got[T.U]] == ref.u_command[:, 0].tolist()
-    nodes = {json.loads(m.data)["node"] for m in got[T.STATS]}
+    assert [m.data for m in got[interfaces.Y_INTERSAMPLE]] == ref.y_fine[:, 0].tolist()
+    assert [m.data for m in got[interfaces.U]] == ref.u_command[:, 0].tolist()
+    nodes = {json.loads(m.data)["node"] for m in got[interfaces.STATS]}
     assert nodes >= {"plant_sim", "disturbance", "lqg_controller"}
 
 
@@ -452,7 +453,7 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     slow, cpu = ctrl_stats["slowest_steps"], ctrl_stats["slowest_steps_cpu_ms"]
     assert len(slow) == 5 and set(cpu) == set(slow)
     assert all(0.0 <= cpu[k] <= 1.02 * slow[k] + 0.1 for k in slow), (slow, cpu)
-    on_topic = {json.loads(s)["node"]: json.loads(s) for s in bag.strings(T.STATS)}
+    on_topic = {json.loads(s)["node"]: json.loads(s) for s in bag.strings(interfaces.STATS)}
     assert on_topic["plant_sim"]["jitter_ms"] == res["jitter_ms"]   # and on the stats topic
     assert on_topic[controller]["steps"] == 200
     print(f"{name} realtime: misses {res['deadline_misses']}, jitter {res['jitter_ms']}, "
@@ -484,8 +485,8 @@ def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
     # interval k holds u_k = values[k-1]; at ticks 5 and 12 u_5 / u_12 were late: u_4 / u_11 held
     applied = [0.0] + values[:K - 1]
     applied[5], applied[12] = values[3], values[10]
-    assert data.values(T.Y_INTERSAMPLE).tolist() == intersample_with_held_inputs(params, applied)
-    assert data.values(T.U).tolist() == values
+    assert data.values(interfaces.Y_INTERSAMPLE).tolist() == intersample_with_held_inputs(params, applied)
+    assert data.values(interfaces.U).tolist() == values
 
 
 # --------------------------------------------------------------------------- 3. faults
@@ -529,13 +530,13 @@ def test_controller_killed_mid_run(tmp_path, env, procs):
     assert not any(alive(pid) for pid in nodes), "a node survived the launcher"
     bag = B.read_bag(bag_path)                       # recorder was stopped cleanly
     assert bag.complete and not bag.truncated
-    steps = bag.count(T.Y)
+    steps = bag.count(interfaces.Y)
     assert 320 <= steps < 1600
     plant = bag.stats["plant_sim"]
     assert plant["event"] == "abort" and "waited for u_" in plant["error"]
     # what was recorded is the in-process run up to there
     ref = in_process(scenario.load_scenario_file(CONFIG / "lqg_im_ts0.25.yaml"))
-    assert np.array_equal(bag.values(T.Y), ref.y[:steps, 0])
+    assert np.array_equal(bag.values(interfaces.Y), ref.y[:steps, 0])
 
 
 def test_sigint_on_launcher_stops_everything(tmp_path, env, procs):
@@ -567,8 +568,8 @@ def test_sigint_on_launcher_stops_everything(tmp_path, env, procs):
     assert bag.complete and not bag.truncated
     plant = bag.stats["plant_sim"]
     assert plant["event"] == "stopped" and plant["signal"] == "SIGINT"
-    assert 160 <= bag.count(T.Y) < 1600
-    assert bag.stats["pcac_controller"]["steps"] == bag.count(T.U)
+    assert 160 <= bag.count(interfaces.Y) < 1600
+    assert bag.stats["pcac_controller"]["steps"] == bag.count(interfaces.U)
 
 
 def test_node_rejects_bad_parameters(tmp_path, env, procs):
@@ -667,7 +668,7 @@ def test_nonfinite_u_never_reaches_the_integration(tmp_path, env, procs):
     data = B.read_bag(bag)
     stats = data.stats["plant_sim"]
     assert stats["nonfinite_u"] == len(bad) and stats["nonfinite_w"] == 0
-    y_fine = data.values(T.Y_INTERSAMPLE)
+    y_fine = data.values(interfaces.Y_INTERSAMPLE)
     assert y_fine.size == K * 50 + 1 and np.all(np.isfinite(y_fine))
     # expected inputs: u_{k+1} = sent[k], a non-finite one replaced by the last finite one
     held, last = [], 0.0
@@ -697,7 +698,7 @@ def test_nonfinite_y_never_reaches_rls_or_qp(tmp_path, env, procs):
     assert len(answers) == K and all(math.isfinite(u) for u in answers)
     stats = next(s for s in res["stats"] if s.get("node") == "pcac_controller")
     assert stats["nonfinite_y"] == 3 and stats["steps"] == K
-    from pcac_ros.core.engine import build_controller
+    from pcac_ros.core.registry import build_controller
     core = build_controller(params)
     assert answers == [float(core.make_step(np.array([y]))[0]) for y in values]
 
@@ -736,9 +737,9 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
     data = B.read_bag(bag)
     params = scenario.load_scenario_file(cfg, {"duration": 10.0, "score_window": 10.0})
     ref = in_process(params)
-    assert np.array_equal(data.values(T.Y_INTERSAMPLE), ref.y_fine[:, 0])
-    assert np.array_equal(data.values(T.Y), ref.y[:, 0])
-    assert data.count(T.Y) == 2 and data.stats["plant_sim"]["steps"] == 2
+    assert np.array_equal(data.values(interfaces.Y_INTERSAMPLE), ref.y_fine[:, 0])
+    assert np.array_equal(data.values(interfaces.Y), ref.y[:, 0])
+    assert data.count(interfaces.Y) == 2 and data.stats["plant_sim"]["steps"] == 2
     assert data.scenario["duration"] == "10.0" and data.scenario["controller"] == "open_loop"
 
 

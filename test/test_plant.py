@@ -16,7 +16,8 @@ from pcac_ros.core import engine
 from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.disturbance import HarmonicDisturbance
 from pcac_ros.core.plant import (ContinuousPlant, SampledPlant, paper_plant, peak_frequency,
-                                 substeps_for)
+                                 )
+from pcac_ros.core.grid import substeps_for
 
 WN = 2 * math.pi
 ZETA = 0.01

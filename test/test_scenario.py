@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pcac_ros.core.scenario import (PARAMETERS, ScenarioError, controller_label, defaults,
+from pcac_ros.core.registry import controller_label
+from pcac_ros.core.scenario import (PARAMETERS, ScenarioError, defaults,
                                     dump_scenario_yaml, load_scenario_file, parse_value,
                                     read_yaml_sections, validate)
 

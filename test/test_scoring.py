@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pcac_ros import cli
-from pcac_ros.offline import schemas as topics
+from pcac_ros.core import interfaces, registry
 from pcac_ros.offline.bag import BagWriter, cdr_float64, read_bag
 from pcac_ros.core import engine, metrics
 from pcac_ros.core.scenario import dump_scenario_yaml, load_scenario_file, validate
@@ -196,12 +196,12 @@ def test_unusable_bags(capsys, tmp_path):
     only_y = tmp_path / "only_y.mcap"
     with BagWriter(only_y, params) as w:
         for k in range(10):
-            w.write(topics.Y, cdr_float64(0.0), k)
-    _one_line_error(capsys, only_y, ["missing required topics", topics.Y_INTERSAMPLE,
-                                     topics.U])
+            w.write(interfaces.Y, cdr_float64(0.0), k)
+    _one_line_error(capsys, only_y, ["missing required topics", interfaces.Y_INTERSAMPLE,
+                                     interfaces.U])
     no_meta = tmp_path / "no_meta.mcap"
     with BagWriter(no_meta) as w:
-        w.write(topics.Y, cdr_float64(0.0), 0)
+        w.write(interfaces.Y, cdr_float64(0.0), 0)
     _one_line_error(capsys, no_meta, ["no scenario metadata"])
     # several bags: the good ones are scored, the bad one reported, exit 1
     good = write_run_bag(run(params), params, tmp_path / "good.mcap")
@@ -242,7 +242,7 @@ def test_replay_changed_controller_reports_step(capsys, tmp_path, pcac_bag, lqg_
     assert r["changed_parameters"] == {"move_weight": [params["move_weight"],
                                                        changed["move_weight"]]}
     # independently: the first step where a controller with the new weight answers differently
-    ctrl = engine.build_controller(validate(changed))
+    ctrl = registry.build_controller(validate(changed))
     mine = np.array([ctrl.make_step(res.y[k])[0] for k in range(res.steps)])
     k0 = int(np.argmax(mine != res.u_command[:, 0]))
     assert r["first_diff_step"] == k0
@@ -299,9 +299,9 @@ def test_real_ros_bag_numbers_equal_in_process(capsys, ros_bag):
                                 {"duration": 50.0, "score_window": 20.0})
     res = run(params)
     b = read_bag(bag, warn=False)
-    yf = b.values(topics.Y_INTERSAMPLE)
-    assert b.values(topics.Y).tolist() == res.y[:, 0].tolist()
-    assert b.values(topics.U).tolist() == res.u_command[:, 0].tolist()
+    yf = b.values(interfaces.Y_INTERSAMPLE)
+    assert b.values(interfaces.Y).tolist() == res.y[:, 0].tolist()
+    assert b.values(interfaces.U).tolist() == res.u_command[:, 0].tolist()
     assert yf.tolist() == res.y_fine[:yf.size, 0].tolist()        # a prefix, bit for bit
     code, out, _ = cli_run(capsys, "score", bag, "--json")
     assert code == 0
@@ -319,11 +319,11 @@ def test_real_ros_bag_score_equals_sim(capsys, ros_bag):
                            "duration=50.0", "--param", "score_window=20.0", "--json")
     sim = json.loads(out)
     b = read_bag(bag, warn=False)
-    counts = {t: b.count(t) for t in (topics.Y_INTERSAMPLE, topics.Y, topics.U)}
-    if counts[topics.Y_INTERSAMPLE] < sim["steps"] * sim["substeps"] + 1:
-        pytest.xfail(f"the ROS run's recorder kept {counts[topics.Y_INTERSAMPLE]} of "
+    counts = {t: b.count(t) for t in (interfaces.Y_INTERSAMPLE, interfaces.Y, interfaces.U)}
+    if counts[interfaces.Y_INTERSAMPLE] < sim["steps"] * sim["substeps"] + 1:
+        pytest.xfail(f"the ROS run's recorder kept {counts[interfaces.Y_INTERSAMPLE]} of "
                      f"{sim['steps'] * sim['substeps'] + 1} fine points on "
-                     f"{topics.Y_INTERSAMPLE} (messages lost at the end of the run: a "
+                     f"{interfaces.Y_INTERSAMPLE} (messages lost at the end of the run: a "
                      "recorder/launcher issue, not scoring); the recorded part is checked by "
                      "test_real_ros_bag_numbers_equal_in_process")
     code, out, err = cli_run(capsys, "score", bag, "--json")

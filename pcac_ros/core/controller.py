@@ -43,3 +43,8 @@ class OpenLoop:
 
     def reset(self) -> None:
         pass
+
+
+def open_loop_from_params(params: dict, **_options) -> OpenLoop:
+    """The ``open_loop`` entry of :mod:`pcac_ros.core.registry`."""
+    return OpenLoop()

@@ -17,7 +17,9 @@ import numpy as np
 from . import metrics
 from .controller import Controller
 from .disturbance import HarmonicDisturbance
+from .grid import SampleGrid
 from .plant import SampledPlant
+from .registry import build_controller
 
 
 @dataclass
@@ -61,16 +63,11 @@ class RunResult:
         return metrics.rms_window(self.t, self.y[:, 0], self.score_window, t_end=self.t_end)
 
 
-def step_count(duration: float, sample_interval: float) -> int:
-    """Number of sample intervals K that fit in ``duration`` (round-off tolerant)."""
-    return int(np.floor(duration / sample_interval + 1e-9))
-
-
 def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: Controller,
              duration: float, score_window: float = 100.0, progress=None) -> RunResult:
     """Run the closed loop for ``floor(duration / T_s)`` sample intervals."""
-    N, h = plant.N, plant.h
-    K = step_count(duration, plant.sample_interval)
+    grid = SampleGrid.from_values(plant.sample_interval, duration, plant.N)
+    N, h, K = grid.substeps, grid.h, grid.steps
     p, m = plant.plant.p, plant.plant.m
     w_fine = disturbance.fine_samples(0, K * N + 1, h).reshape(-1, plant.plant.lw)
     y_fine = np.empty((K * N + 1, p))
@@ -95,9 +92,8 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
         u = u_next
         if progress is not None:
             progress(k + 1, K)
-    t_fine = np.arange(K * N + 1) * h
-    return RunResult(t=np.arange(K) * plant.sample_interval, y=y, u_applied=u_applied,
-                     u_command=u_command, t_fine=t_fine, y_fine=y_fine, w_fine=w_fine,
+    return RunResult(t=grid.sample_times(), y=y, u_applied=u_applied,
+                     u_command=u_command, t_fine=grid.fine_times(), y_fine=y_fine, w_fine=w_fine,
                      step_seconds=step_seconds, sample_interval=plant.sample_interval,
                      substeps=N, score_window=score_window)
 
@@ -111,32 +107,6 @@ def build_plant(params: dict) -> SampledPlant:
 
 def build_disturbance(params: dict) -> HarmonicDisturbance:
     return HarmonicDisturbance(params["amplitude"], params["frequency"], params["phase"])
-
-
-def build_controller(params: dict, timing: bool = False):
-    """The controller a scenario names; raises ``LQGDesignError`` for an unsolvable LQG design."""
-    from .controller import OpenLoop
-    kind = params["controller"]
-    if kind == "open_loop":
-        return OpenLoop()
-    if kind == "lqg":
-        from .lqg import LQGController, design_for_paper_plant
-        return LQGController(design_for_paper_plant(
-            params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
-            internal_model=params["internal_model"],
-            model_frequency_factor=params["model_frequency_factor"],
-            control_weight=params["control_weight"],
-            measurement_noise=params["measurement_noise"],
-            internal_model_noise=params["internal_model_noise"]))
-    if kind == "pcac":
-        from .pcac import PCAC
-        return PCAC(model_order=params["model_order"], horizon=params["horizon"],
-                    output_weight=params["output_weight"], move_weight=params["move_weight"],
-                    u_max=params["u_max"], du_max=params["du_max"], p0=params["p0"],
-                    theta0=params["theta0"], forgetting_eta=params["forgetting_eta"],
-                    tau_n=params["tau_n"], tau_d=params["tau_d"],
-                    significance=params["significance"], timing=timing)
-    raise ValueError(f"unknown controller {kind!r}")
 
 
 def run_scenario(params: dict, progress=None, timing: bool = False) -> RunResult:

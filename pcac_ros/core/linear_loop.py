@@ -14,7 +14,7 @@ import numpy as np
 
 from . import metrics
 from .disturbance import HarmonicDisturbance
-from .engine import step_count
+from .grid import step_count
 from .lqg import LQGDesign
 from .plant import SampledPlant
 

@@ -167,3 +167,20 @@ class LQGController:
             y = d.C @ self.xi[:d.C.shape[1]]
         self.xi = d.Ac @ self.xi + d.Bc @ y
         return d.Cc @ self.xi
+
+
+def from_params(params: dict, **_options) -> LQGController:
+    """LQG or LQG + internal model of a validated scenario (the ``lqg`` registry entry).
+
+    Raises
+    ------
+    LQGDesignError
+        when a Riccati equation of the design has no stabilizing solution.
+    """
+    return LQGController(design_for_paper_plant(
+        params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
+        internal_model=params["internal_model"],
+        model_frequency_factor=params["model_frequency_factor"],
+        control_weight=params["control_weight"],
+        measurement_noise=params["measurement_noise"],
+        internal_model_noise=params["internal_model_noise"]))

@@ -116,3 +116,14 @@ class PCAC:
             self.stage_times["realization"].append(t2 - t1)
             self.stage_times["qp"].append(t3 - t2)
         return u_next
+
+
+def from_params(params: dict, timing: bool = False) -> PCAC:
+    """PCAC of a validated scenario (the ``pcac`` registry entry); ``timing`` records the time
+    of each stage of a step."""
+    return PCAC(model_order=params["model_order"], horizon=params["horizon"],
+                output_weight=params["output_weight"], move_weight=params["move_weight"],
+                u_max=params["u_max"], du_max=params["du_max"], p0=params["p0"],
+                theta0=params["theta0"], forgetting_eta=params["forgetting_eta"],
+                tau_n=params["tau_n"], tau_d=params["tau_d"],
+                significance=params["significance"], timing=timing)

@@ -22,19 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-#: Largest fine-grid step of the intersample grid (NOTES.md: N = max(10, ceil(T_s / 0.005 s))).
-MAX_FINE_STEP = 0.005
-#: Fewest fine points per sample interval.
-MIN_SUBSTEPS = 10
-
-
-def substeps_for(sample_interval: float, substeps: int = 0) -> int:
-    """Number N of fine steps per sample interval; ``substeps > 0`` overrides the NOTES.md rule."""
-    if substeps and substeps > 0:
-        return int(substeps)
-    # the 1e-9 keeps T_s = 0.05 at N = 10 despite 0.05/0.005 = 10.000000000000002
-    return max(MIN_SUBSTEPS, math.ceil(sample_interval / MAX_FINE_STEP - 1e-9))
-
+from .grid import substeps_for
 
 def peak_frequency(natural_frequency: float, damping_ratio: float) -> float:
     """Peak-amplification frequency ``w_p = w_n sqrt(1 - 2 zeta^2)`` of the lightly damped mode."""

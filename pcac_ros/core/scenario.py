@@ -27,6 +27,7 @@ from typing import Any, Callable
 import yaml
 
 from .plant import peak_frequency
+from .registry import CONTROLLERS
 
 
 class ScenarioError(ValueError):
@@ -34,92 +35,146 @@ class ScenarioError(ValueError):
 
 
 @dataclass(frozen=True)
+class Range:
+    """A numeric parameter's valid interval, as data: the error text and the ROS parameter
+    descriptor are both made from it (``None``: unbounded on that side; always finite)."""
+
+    min: float | None = None
+    max: float | None = None
+    min_inclusive: bool = True
+    max_inclusive: bool = True
+
+    def contains(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if self.min is not None and not (value >= self.min if self.min_inclusive
+                                         else value > self.min):
+            return False
+        if self.max is not None and not (value <= self.max if self.max_inclusive
+                                         else value < self.max):
+            return False
+        return True
+
+    def text(self) -> str:
+        """``> 0``, ``>= 1``, ``0 < value < 1``, ``finite``."""
+        if self.min is not None and self.max is not None:
+            return (f"{self.min:g} {'<=' if self.min_inclusive else '<'} value "
+                    f"{'<=' if self.max_inclusive else '<'} {self.max:.8g}")
+        if self.min is not None:
+            return f"{'>=' if self.min_inclusive else '>'} {self.min:g}"
+        if self.max is not None:
+            return f"{'<=' if self.max_inclusive else '<'} {self.max:.8g}"
+        return "finite"
+
+
+POSITIVE = Range(0.0, None, min_inclusive=False)
+NON_NEGATIVE = Range(0.0, None)
+FINITE = Range()
+
+
+@dataclass(frozen=True)
 class Param:
+    """One scenario parameter: type, default, meaning, section and valid values.
+
+    ``range`` (numbers) or ``choices`` (strings) say what is valid; ``note`` adds what depends
+    on other parameters (checked by :func:`validate`); :attr:`valid` is the text of both.
+    """
+
     name: str
     type: type            # float, int, bool or str
-    default: Any          # None: computed from other parameters (see ``derived``)
+    default: Any          # None: computed from other parameters (see ``validate``)
     description: str
     section: str          # '/**' or a node name
-    valid: str            # human-readable valid range
-    check: Callable[[Any], bool] = lambda v: True
+    range: Range | None = None
+    note: str = ""
     read_only: bool = True
     choices: tuple = ()
 
+    @property
+    def valid(self) -> str:
+        """Human-readable valid values (used in every error message and ROS descriptor)."""
+        if self.choices:
+            base = ("one of " + ", ".join(self.choices)) if len(self.choices) > 2 \
+                else " or ".join(self.choices)
+        elif self.type is bool:
+            base = "true or false"
+        elif self.range is not None:
+            base = self.range.text()
+        else:
+            base = "a file path" if self.name.endswith("_path") else "a string"
+        return f"{base} {self.note}".strip() if self.note else base
 
-def _pos(v):
-    return v > 0 and math.isfinite(v)
-
-
-def _finite(v):
-    return math.isfinite(v)
+    def check(self, value: Any) -> bool:
+        """Whether ``value`` (of the right type) is valid on its own."""
+        if self.choices:
+            return value in self.choices
+        if self.range is not None:
+            return self.range.contains(value)
+        return True
 
 
 SHARED = "/**"
 
-#: after an abort (``input_timeout``) the plant flushes its last messages for at most this long
-#: [s]: a dead reader keeps counting as matched until its lease expires, so that flush usually
-#: takes all of it; the launcher waits that long too before it reports the plant's message
-PLANT_ABORT_FLUSH_S = 4.0
 PLANT, DIST, LQG, PCAC, RECORDER = ("plant_sim", "disturbance", "lqg_controller",
                                     "pcac_controller", "recorder")
 
 PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- shared --------------------------------------------------------------------------
     Param("controller", str, "pcac", "controller in the loop", SHARED,
-          "one of open_loop, lqg, pcac", choices=("open_loop", "lqg", "pcac")),
-    Param("sample_interval", float, 0.25, "sample interval T_s [s/step]", SHARED, "> 0", _pos),
-    Param("duration", float, 400.0, "run length [s]", SHARED, "> 0", _pos),
+          choices=tuple(CONTROLLERS)),
+    Param("scenario_name", str, "", "name of the scenario in tables and bags (pcac-ros run "
+          "sets it to the scenario file's name)", SHARED),
+    Param("sample_interval", float, 0.25, "sample interval T_s [s/step]", SHARED, POSITIVE),
+    Param("duration", float, 400.0, "run length [s]", SHARED, POSITIVE),
     Param("score_window", float, 100.0, "RMS over the last score_window seconds", SHARED,
-          "> 0 and <= duration", _pos),
+          POSITIVE, "and <= duration"),
     Param("natural_frequency", float, 2 * math.pi, "plant modal frequency w_n [rad/s] (51)",
-          SHARED, "> 0", _pos),
+          SHARED, POSITIVE),
     Param("damping_ratio", float, 0.01, "plant modal damping zeta (51)", SHARED,
-          "0 <= value < 1/sqrt(2) = 0.70710678 (a peak-amplification frequency exists)",
-          lambda v: 0 <= v < 1 / math.sqrt(2)),
+          Range(0.0, 1 / math.sqrt(2), max_inclusive=False),
+          "(= 1/sqrt(2): a peak-amplification frequency exists)"),
     Param("substeps", int, 0, "fine steps N per sample interval; 0: N = max(10, ceil(T_s/0.005))",
-          SHARED, ">= 0", lambda v: v >= 0),
+          SHARED, Range(0)),
     Param("clock_mode", str, "lockstep", "lockstep: plant is the time authority; realtime: "
-          "wall-clock sampling with deadline misses", SHARED, "lockstep or realtime",
+          "wall-clock sampling with deadline misses", SHARED,
           choices=("lockstep", "realtime")),
     # --- plant_sim -----------------------------------------------------------------------
     Param("input_timeout", float, 10.0, "lockstep: seconds the plant waits for u and w before "
-          "it aborts the run", PLANT, "> 0", _pos),
+          "it aborts the run", PLANT, POSITIVE),
     Param("wait_for_recorder", bool, False, "lockstep: do not start until a recorder subscribes "
-          "to every topic of the run", PLANT, "true or false"),
+          "to every topic of the run", PLANT),
     # --- disturbance ---------------------------------------------------------------------
-    Param("amplitude", float, 1.0, "disturbance amplitude", DIST, "finite", _finite),
+    Param("amplitude", float, 1.0, "disturbance amplitude", DIST, FINITE),
     Param("frequency", float, None, "disturbance frequency [rad/s]; default: the plant's "
-          "peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)", DIST, ">= 0",
-          lambda v: v >= 0 and math.isfinite(v)),
-    Param("phase", float, 0.0, "disturbance phase [rad]", DIST, "finite", _finite),
+          "peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)", DIST, NON_NEGATIVE),
+    Param("phase", float, 0.0, "disturbance phase [rad]", DIST, FINITE),
     # --- lqg_controller ------------------------------------------------------------------
     Param("internal_model", bool, False, "LQG with internal model of the disturbance (12)-(23)",
-          LQG, "true or false"),
+          LQG),
     Param("model_frequency_factor", float, 1.0, "alpha: design model's peak frequency is "
-          "alpha * w_p (NOTES.md)", LQG, "> 0", _pos),
-    Param("control_weight", float, 1.0, "R2 of (5)", LQG, "> 0", _pos),
-    Param("measurement_noise", float, 1e-8, "V2 of (8)-(9)", LQG, "> 0", _pos),
+          "alpha * w_p (docs/conventions.md)", LQG, POSITIVE),
+    Param("control_weight", float, 1.0, "R2 of (5)", LQG, POSITIVE),
+    Param("measurement_noise", float, 1e-8, "V2 of (8)-(9)", LQG, POSITIVE),
     Param("internal_model_noise", float, 1.0, "eps_im: observer process noise on the "
-          "internal-model states", LQG, ">= 0", lambda v: v >= 0 and math.isfinite(v)),
+          "internal-model states", LQG, NON_NEGATIVE),
     # --- pcac_controller -----------------------------------------------------------------
-    Param("model_order", int, 20, "n_hat, identification window (24)", PCAC, ">= 1",
-          lambda v: v >= 1),
-    Param("horizon", int, 50, "ell, prediction horizon (43)", PCAC, ">= 2", lambda v: v >= 2),
-    Param("output_weight", float, 1000.0, "Q = output_weight * I (48)", PCAC, "> 0", _pos),
-    Param("move_weight", float, 1e-4, "R = move_weight * I (48)", PCAC, "> 0", _pos),
-    Param("u_max", float, 10.0, "U_max = -U_min (49)", PCAC, "> 0", _pos),
-    Param("du_max", float, 5.0, "Delta U_max = -Delta U_min (50)", PCAC, "> 0", _pos),
-    Param("p0", float, 1.0, "P_0 = p0 * I (25)", PCAC, "> 0", _pos),
-    Param("theta0", float, 1e-10, "every entry of theta_0 (25)", PCAC, "finite", _finite),
-    Param("forgetting_eta", float, 0.1, "eta of VRF (34)", PCAC, "> 0", _pos),
-    Param("tau_n", int, 40, "tau_n, short VRF window (35)", PCAC, ">= 1 (= p) and < tau_d",
-          lambda v: v >= 1),
-    Param("tau_d", int, 200, "tau_d, long VRF window (35)", PCAC, "> tau_n and > 4",
-          lambda v: v > 4),
+    Param("model_order", int, 20, "n_hat, identification window (24)", PCAC, Range(1)),
+    Param("horizon", int, 50, "ell, prediction horizon (43)", PCAC, Range(2)),
+    Param("output_weight", float, 1000.0, "Q = output_weight * I (48)", PCAC, POSITIVE),
+    Param("move_weight", float, 1e-4, "R = move_weight * I (48)", PCAC, POSITIVE),
+    Param("u_max", float, 10.0, "U_max = -U_min (49)", PCAC, POSITIVE),
+    Param("du_max", float, 5.0, "Delta U_max = -Delta U_min (50)", PCAC, POSITIVE),
+    Param("p0", float, 1.0, "P_0 = p0 * I (25)", PCAC, POSITIVE),
+    Param("theta0", float, 1e-10, "every entry of theta_0 (25)", PCAC, FINITE),
+    Param("forgetting_eta", float, 0.1, "eta of VRF (34)", PCAC, POSITIVE),
+    Param("tau_n", int, 40, "tau_n, short VRF window (35)", PCAC, Range(1),
+          "(= p) and < tau_d"),
+    Param("tau_d", int, 200, "tau_d, long VRF window (35)", PCAC, Range(4, None, False),
+          "and > tau_n"),
     Param("significance", float, 0.001, "alpha_F, VRF significance level (36)", PCAC,
-          "0 < value < 1", lambda v: 0 < v < 1),
+          Range(0.0, 1.0, False, False)),
     # --- recorder ------------------------------------------------------------------------
-    Param("bag_path", str, "", "MCAP file to write (recorder)", RECORDER, "a file path"),
+    Param("bag_path", str, "", "MCAP file to write (recorder)", RECORDER),
 ]}
 
 
@@ -187,8 +242,6 @@ def validate(params: dict[str, Any]) -> dict[str, Any]:
         value = full[name]
         if value is None:
             continue
-        if spec.choices and value not in spec.choices:
-            raise ScenarioError(f"parameter '{name}' = {value!r} is out of range: valid is {spec.valid}")
         if not spec.check(value):
             raise ScenarioError(f"parameter '{name}' = {value!r} is out of range: valid is {spec.valid}")
     if full["score_window"] > full["duration"]:
@@ -252,14 +305,6 @@ def load_scenario_file(path: str | Path, overrides: dict[str, Any] | None = None
         return validate(flat)
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
-
-
-def controller_label(params: dict[str, Any]) -> str:
-    """``open_loop``, ``lqg``, ``lqg_im`` or ``pcac``."""
-    c = params["controller"]
-    if c == "lqg" and params["internal_model"]:
-        return "lqg_im"
-    return c
 
 
 def dump_scenario_yaml(params: dict[str, Any]) -> str:

@@ -38,18 +38,12 @@ from pathlib import Path
 from pcac_ros.graph import ros_env
 from pcac_ros.base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
                            CommandError, format_value, load_params)
-from pcac_ros.core.scenario import PLANT_ABORT_FLUSH_S, controller_label, dump_scenario_yaml
+from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.registry import CONTROLLER_NODES, controller_label, nodes_for
+from pcac_ros.core.scenario import dump_scenario_yaml
+from pcac_ros.graph.timing import PLANT_ABORT_FLUSH_S
 
 NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
-
-
-def nodes_for(params: dict) -> list[str]:
-    nodes = ["recorder", "plant_sim", "disturbance"]
-    if params["controller"] == "lqg":
-        nodes.append("lqg_controller")
-    elif params["controller"] == "pcac":
-        nodes.append("pcac_controller")
-    return nodes
 
 
 def default_bag_path(config: str, mode: str) -> Path:
@@ -184,7 +178,7 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
                 graph.start(node, params_file)
             if progress and sys.stderr.isatty():
                 from tqdm import tqdm
-                steps = int(params["duration"] / params["sample_interval"] + 1e-9)
+                steps = SampleGrid.from_params(params).steps
                 bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
                            file=sys.stderr, leave=False)
             failure = _supervise(graph, params, bar, t0, wall_limit_s)
@@ -236,7 +230,7 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     for key in ("late_ticks", "loop_ms"):
         if key in plant:
             result[key] = plant[key]
-    for name in ("pcac_controller", "lqg_controller"):
+    for name in CONTROLLER_NODES:
         c = stats.get(name)
         if isinstance(c, dict) and "nonfinite_y" in c:
             result["nonfinite_y"] = c["nonfinite_y"]

@@ -47,7 +47,17 @@ from pathlib import Path
 from typing import Iterator, Mapping, MutableMapping, Optional
 
 PACKAGE = "pcac_ros"
-NODE_EXECUTABLES = ("plant_sim", "disturbance", "lqg_controller", "pcac_controller", "recorder")
+
+
+def _node_executables() -> tuple[str, ...]:
+    """The package's executables from the controller registry, read by path: this file also
+    runs as a plain script, without the package on ``sys.path``."""
+    import runpy
+    registry = Path(__file__).resolve().parent.parent / "core" / "registry.py"
+    return tuple(runpy.run_path(str(registry))["NODE_EXECUTABLES"])
+
+
+NODE_EXECUTABLES = _node_executables()
 
 DOMAIN_ID_MIN = 1
 DOMAIN_ID_MAX = 101

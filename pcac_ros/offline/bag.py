@@ -36,6 +36,8 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
 from pcac_ros.offline import schemas as T
+from pcac_ros.core import interfaces
+from pcac_ros.core.interfaces import RECORDING_METADATA, SCENARIO_METADATA, STATS_METADATA
 
 try:
     from importlib.metadata import version as _pkg_version
@@ -52,9 +54,6 @@ __all__ = [
 ]
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
-SCENARIO_METADATA = 'pcac_ros.scenario'   # every scenario parameter, str -> str
-STATS_METADATA = 'pcac_ros.stats'         # final stats per node (JSON text), written at close
-RECORDING_METADATA = 'pcac_ros.recording'  # who/when/how recorded (written at open)
 try:
     from pcac_ros import __version__ as _PCAC_VERSION
 except ImportError:  # pragma: no cover
@@ -447,7 +446,7 @@ class BagData:
     @property
     def stats_messages(self) -> List[str]:
         """The JSON texts published on the stats topic (``/pcac/stats``)."""
-        return self.strings(T.STATS) if T.STATS in self.topics else []
+        return self.strings(interfaces.STATS) if interfaces.STATS in self.topics else []
 
     @property
     def stats(self) -> Dict[str, Any]:
@@ -473,14 +472,14 @@ class BagData:
 
 
 def _decode_value(type_name: str, msg: Any) -> Any:
-    if type_name in (T.FLOAT64, T.STRING):
+    if type_name in (interfaces.FLOAT64, interfaces.STRING):
         return msg.data
-    if type_name == T.CLOCK_TYPE:
+    if type_name == interfaces.CLOCK_TYPE:
         return int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
     return msg
 
 
-_DTYPES = {T.FLOAT64: np.float64, T.CLOCK_TYPE: np.int64}
+_DTYPES = {interfaces.FLOAT64: np.float64, interfaces.CLOCK_TYPE: np.int64}
 
 
 class _Collector:

@@ -29,7 +29,8 @@ def _count_cpu_time(ctrl) -> list:
 
 def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: int = 1,
               progress: bool = True) -> dict:
-    from pcac_ros.core.engine import build_disturbance, build_plant, simulate, step_count
+    from pcac_ros.core.engine import build_disturbance, build_plant, simulate
+    from pcac_ros.core.grid import step_count
     from pcac_ros.core.pcac import PCAC
     from pcac_ros.core.scenario import validate
     params = validate({"controller": "pcac", "sample_interval": sample_interval,

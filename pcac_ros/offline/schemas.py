@@ -23,45 +23,7 @@ import re
 import sys
 from typing import Dict, Iterable, List, Optional, Tuple
 
-# --- topic names (docs/DESIGN.md) --------------------------------------------------------
-CLOCK = '/clock'
-Y = '/pcac/y'
-U = '/pcac/u'
-W = '/pcac/w'
-Y_INTERSAMPLE = '/pcac/y_intersample'
-STATS = '/pcac/stats'
-
-#: short (node-relative) name -> default fully qualified topic name
-NAMES: Dict[str, str] = {
-    'clock': CLOCK,
-    'y': Y,
-    'u': U,
-    'w': W,
-    'y_intersample': Y_INTERSAMPLE,
-    'stats': STATS,
-}
-
-#: the topics a run publishes, in a stable order (what the recorder records by default)
-DEFAULT_TOPICS: Tuple[str, ...] = (CLOCK, Y, U, W, Y_INTERSAMPLE, STATS)
-
-#: the Float64 data topics of a run
-DATA_TOPICS: Tuple[str, ...] = (Y, U, W, Y_INTERSAMPLE)
-
-# --- message type names -----------------------------------------------------------------
-FLOAT64 = 'std_msgs/msg/Float64'
-STRING = 'std_msgs/msg/String'
-CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
-TIME_TYPE = 'builtin_interfaces/msg/Time'
-
-#: default topic -> message type name
-TOPIC_TYPES: Dict[str, str] = {
-    CLOCK: CLOCK_TYPE,
-    Y: FLOAT64,
-    U: FLOAT64,
-    W: FLOAT64,
-    Y_INTERSAMPLE: FLOAT64,
-    STATS: STRING,
-}
+from pcac_ros.core.interfaces import CLOCK_TYPE, FLOAT64, STRING, TIME_TYPE, TOPIC_TYPES
 
 #: MCAP encodings (rosbag2 conventions)
 MESSAGE_ENCODING = 'cdr'
@@ -281,11 +243,3 @@ def parse_topic_spec(spec: str) -> Tuple[str, str]:
     return spec, type_for_topic(spec)
 
 
-__all__ = [
-    'CLOCK', 'Y', 'U', 'W', 'Y_INTERSAMPLE', 'STATS', 'NAMES', 'DEFAULT_TOPICS', 'DATA_TOPICS',
-    'FLOAT64', 'STRING', 'CLOCK_TYPE', 'TIME_TYPE', 'TOPIC_TYPES', 'MESSAGE_ENCODING',
-    'SCHEMA_ENCODING', 'PROFILE', 'DELIMITER', 'BUILTIN_MSG_TEXTS', 'SCHEMAS', 'BUILTIN_SCHEMAS',
-    'FLOAT64_SCHEMA', 'STRING_SCHEMA', 'CLOCK_SCHEMA', 'MSG_SOURCES', 'split_type',
-    'normalize_type', 'python_class_path', 'find_msg_file', 'msg_text', 'msg_dependencies',
-    'full_definition', 'schema_for', 'type_for_topic', 'parse_topic_spec',
-]

@@ -27,14 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pcac_ros.offline import schemas as topics
+from pcac_ros.core import interfaces
+from pcac_ros.core.interfaces import RUN_METADATA, SCENARIO_FILE_METADATA
 from pcac_ros.offline.bag import (STATS_METADATA, BagData, BagError, BagWriter, cdr_clock, cdr_float64,
                   read_bag, require_topics)
 from pcac_ros.core import metrics
-from pcac_ros.core.plant import substeps_for
-from pcac_ros.core.scenario import PARAMETERS, ScenarioError, controller_label, parse_value, validate
+from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.registry import CONTROLLER_NODES, controller_label
+from pcac_ros.core.scenario import PARAMETERS, ScenarioError, parse_value, validate
 
-RUN_METADATA = "pcac_ros.run"        # written by write_run_bag: {scenario, source}
 
 #: relative tolerance for "at a bound" (the applied move is projected exactly onto the bounds)
 BOUND_RTOL = 1e-9
@@ -79,7 +80,7 @@ def raw_name(bag: BagData) -> str:
     meta = bag.metadata.get(RUN_METADATA, {})
     if isinstance(meta, dict) and meta.get("scenario"):
         return _config_stem(meta["scenario"])
-    sf = bag.metadata.get("pcac_ros.scenario_file", {})
+    sf = bag.metadata.get(SCENARIO_FILE_METADATA, {})
     text = sf.get("yaml", "") if isinstance(sf, dict) else ""
     first = text.splitlines()[0] if text else ""
     prefix = "# resolved scenario of "
@@ -113,21 +114,20 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
     """
     bag = bag or load_bag(path)
     params = scenario_from_bag(bag)
-    need = [topics.Y_INTERSAMPLE, topics.Y]
+    need = [interfaces.Y_INTERSAMPLE, interfaces.Y]
     if params["controller"] != "open_loop":
-        need.append(topics.U)
+        need.append(interfaces.U)
     require_topics(bag, need)
-    Ts = params["sample_interval"]
-    N = substeps_for(Ts, params["substeps"])
-    h = Ts / N
-    y_fine_all = bag.values(topics.Y_INTERSAMPLE)
-    y_all = bag.values(topics.Y)
-    planned = int(math.floor(params["duration"] / Ts + 1e-9))
+    grid = SampleGrid.from_params(params)
+    Ts, N, h = grid.sample_interval, grid.substeps, grid.h
+    y_fine_all = bag.values(interfaces.Y_INTERSAMPLE)
+    y_all = bag.values(interfaces.Y)
+    planned = grid.steps
     complete_steps = min((y_fine_all.size - 1) // N, y_all.size, planned)
     if complete_steps < 1:
         raise BagError(f"{bag.path}: not one complete sample interval recorded "
                        f"({y_fine_all.size} of {N + 1} fine points of the first interval on "
-                       f"{topics.Y_INTERSAMPLE}, {y_all.size} samples on {topics.Y})")
+                       f"{interfaces.Y_INTERSAMPLE}, {y_all.size} samples on {interfaces.Y})")
     y_fine = y_fine_all[:complete_steps * N + 1]
     y = y_all[:complete_steps]
     t_fine = np.arange(y_fine.size) * h              # the engine's grid, bit for bit
@@ -138,7 +138,7 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
         raise BagError(f"{bag.path}: --window must be > 0, got {win:g}")
     rms = metrics.rms_window(t_fine, y_fine, win)
     rms_sampled = metrics.rms_window(t, y, win, t_end=t_end)
-    u = bag.values(topics.U) if topics.U in bag.topics else np.zeros(0)
+    u = bag.values(interfaces.U) if interfaces.U in bag.topics else np.zeros(0)
     steps = complete_steps
     applied = np.concatenate([[0.0], u[:steps - 1]]) if u.size else np.zeros(0)
     at_u, at_du = _bound_shares(params, u, steps) if u.size else (None, None)
@@ -168,7 +168,7 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
                 out[key] = plant[key]
         if plant.get("event") == "abort":
             out["abort"] = plant.get("error", "aborted")
-    for name in ("pcac_controller", "lqg_controller"):
+    for name in CONTROLLER_NODES:
         c = stats.get(name)
         if isinstance(c, dict):
             out["compute_ms"] = c.get("compute_ms")
@@ -198,24 +198,24 @@ def write_run_bag(result, params: dict, path, *, scenario: str = "",
     writer.add_metadata(RUN_METADATA, {"scenario": scenario or
                                        f"{controller_label(params)}_ts{Ts:g}",
                                        "source": "pcac_ros.offline.scoring.write_run_bag (in-process)"})
-    for topic in (topics.CLOCK, topics.Y, topics.U, topics.Y_INTERSAMPLE, topics.W):
-        if topic == topics.U and params["controller"] == "open_loop":
+    for topic in (interfaces.CLOCK, interfaces.Y, interfaces.U, interfaces.Y_INTERSAMPLE, interfaces.W):
+        if topic == interfaces.U and params["controller"] == "open_loop":
             continue
         writer.add_topic(topic)
     fine_ns = [int(round(i * h * 1e9)) for i in range(result.y_fine.shape[0])]
     write = writer.write
     # fine point 0 first, then per interval: y_k, u_{k+1}, then the interval's fine points
-    write(topics.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[0, 0])), 0)
-    write(topics.W, cdr_float64(float(result.w_fine[0, 0])), 0)
+    write(interfaces.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[0, 0])), 0)
+    write(interfaces.W, cdr_float64(float(result.w_fine[0, 0])), 0)
     for k in range(result.steps):
         t_ns = int(round(k * Ts * 1e9))
-        write(topics.CLOCK, cdr_clock(t_ns), t_ns)
-        write(topics.Y, cdr_float64(float(result.y[k, 0])), t_ns)
+        write(interfaces.CLOCK, cdr_clock(t_ns), t_ns)
+        write(interfaces.Y, cdr_float64(float(result.y[k, 0])), t_ns)
         if params["controller"] != "open_loop":
-            write(topics.U, cdr_float64(float(result.u_command[k, 0])), t_ns)
+            write(interfaces.U, cdr_float64(float(result.u_command[k, 0])), t_ns)
         for i in range(k * N + 1, (k + 1) * N + 1):
-            write(topics.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[i, 0])), fine_ns[i])
-            write(topics.W, cdr_float64(float(result.w_fine[i, 0])), fine_ns[i])
+            write(interfaces.Y_INTERSAMPLE, cdr_float64(float(result.y_fine[i, 0])), fine_ns[i])
+            write(interfaces.W, cdr_float64(float(result.w_fine[i, 0])), fine_ns[i])
     if complete:
         stats = stats if stats is not None else {"engine": {
             "node": "engine", "event": "end", "steps": result.steps,
@@ -238,16 +238,16 @@ def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
     ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the step whose
     ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values.
     """
-    from pcac_ros.core.engine import build_controller
+    from pcac_ros.core.registry import build_controller
     from pcac_ros.core.lqg import LQGDesignError
     bag = bag or load_bag(path)
     bag_params = scenario_from_bag(bag)
     params = bag_params if params is None else params
-    if bag_params["controller"] == "open_loop" and topics.U not in bag.topics:
-        raise BagError(f"{bag.path}: open-loop recording has no {topics.U}: nothing to replay")
-    require_topics(bag, [topics.Y, topics.U])
-    y = bag.values(topics.Y)
-    u = bag.values(topics.U)
+    if bag_params["controller"] == "open_loop" and interfaces.U not in bag.topics:
+        raise BagError(f"{bag.path}: open-loop recording has no {interfaces.U}: nothing to replay")
+    require_topics(bag, [interfaces.Y, interfaces.U])
+    y = bag.values(interfaces.Y)
+    u = bag.values(interfaces.U)
     n = min(y.size, u.size)
     try:
         controller = build_controller(params)

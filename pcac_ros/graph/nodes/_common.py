@@ -46,8 +46,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E40
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from pcac_ros.offline import schemas as topics  # noqa: E402
-from pcac_ros.core import scenario  # noqa: E402
+from pcac_ros.core import interfaces, scenario  # noqa: E402
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -349,7 +348,7 @@ def steal_ms() -> float | None:
 
 # --- start handshake ----------------------------------------------------------------------------
 #: Readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded).
-READY_TOPIC = "/pcac/ready"
+READY_TOPIC = interfaces.READY
 #: transient-local: the plant gets every node's latest announcement whenever it matches
 READY_QOS = STATS_QOS
 

@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 import time
 
+from pcac_ros.core import interfaces
 from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
                       StopRequested, declare_scenario_parameters, flush_publishers,
-                      percentiles_ms, plant_end_event, publish_stats, topics,
+                      percentiles_ms, plant_end_event, publish_stats,
                       use_realtime_priority)
 
 import numpy as np  # noqa: E402
@@ -40,16 +41,16 @@ class ControllerNode(LoopNode):
         self.pending: list[float] = []
         self.scheduling = "normal"
         self.end_event = None
-        self.pub_u = self.fast_publisher(Float64, topics.U)
-        self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        self.SUB_Y = self.subscribe(Float64, topics.Y, self.on_y)
-        self.subscribe(String, topics.STATS, self.on_stats, STATS_QOS)
+        self.pub_u = self.fast_publisher(Float64, interfaces.U)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        self.SUB_Y = self.subscribe(Float64, interfaces.Y, self.on_y)
+        self.subscribe(String, interfaces.STATS, self.on_stats, STATS_QOS)
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "controller", [self.pub_u.publisher],
                                         [self.subscription(self.SUB_Y)])
 
     def build(self, params):
-        from pcac_ros.core.engine import build_controller
+        from pcac_ros.core.registry import build_controller
         from pcac_ros.core.lqg import LQGDesignError
         try:
             return build_controller(params)

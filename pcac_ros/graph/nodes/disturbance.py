@@ -15,14 +15,16 @@ from __future__ import annotations
 import math
 import sys
 
+from pcac_ros.core import interfaces
 from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
                       declare_scenario_parameters, flush_publishers, plant_end_event,
-                      publish_stats, run_node, topics, use_realtime_priority)
+                      publish_stats, run_node, use_realtime_priority)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from pcac_ros.core.engine import build_disturbance, build_plant, step_count  # noqa: E402
+from pcac_ros.core.engine import build_disturbance  # noqa: E402
+from pcac_ros.core.grid import SampleGrid  # noqa: E402
 
 
 class DisturbanceNode(LoopNode):
@@ -32,10 +34,10 @@ class DisturbanceNode(LoopNode):
         super().__init__()
         self.params = p = declare_scenario_parameters(self, self.node_name)
         self.disturbance = build_disturbance(p)
-        plant = build_plant(p)                  # only for the fine grid: N and h
-        self.N, self.h, self.Ts = plant.N, plant.h, plant.sample_interval
+        grid = SampleGrid.from_params(p)
+        self.N, self.h, self.Ts = grid.substeps, grid.h, grid.sample_interval
         self.next_index = 0                     # first fine index not yet published
-        self.last_index = step_count(p["duration"], self.Ts) * self.N
+        self.last_index = grid.fine_count - 1
         # intervals published ahead of the plant's need: one in lock-step (the plant asks by
         # /clock and never waits for w); in real time ~0.5 s, so that a busy machine delaying
         # this node does not make the plant hold w (w_misses), capped well below the
@@ -47,10 +49,10 @@ class DisturbanceNode(LoopNode):
         self.clock_ns: list[int] = []
         self.end_event = None
         self.scheduling = "normal"
-        self.pub_w = self.fast_publisher(Float64, topics.W)
-        self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        sub_clock = self.subscribe(Clock, topics.CLOCK, self.on_clock)
-        self.subscribe(String, topics.STATS, self.on_stats, STATS_QOS)
+        self.pub_w = self.fast_publisher(Float64, interfaces.W)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        sub_clock = self.subscribe(Clock, interfaces.CLOCK, self.on_clock)
+        self.subscribe(String, interfaces.STATS, self.on_stats, STATS_QOS)
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "disturbance", [self.pub_w.publisher],
                                         [self.subscription(sub_clock)])

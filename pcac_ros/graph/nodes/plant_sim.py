@@ -47,19 +47,21 @@ from __future__ import annotations
 import json
 import time
 
+from pcac_ros.core import interfaces
 from pcac_ros.graph.nodes._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
                       LoopNode,
                       StopRequested, declare_scenario_parameters, use_realtime_priority,
                       flush_publishers, percentiles_ms, publish_stats, run_node,
-                      steal_ms, stop_requested, stop_signal_name, topics)
+                      steal_ms, stop_requested, stop_signal_name)
 
 import numpy as np  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 
-from pcac_ros.core.engine import build_plant, step_count  # noqa: E402
-from pcac_ros.core.scenario import PLANT_ABORT_FLUSH_S  # noqa: E402
+from pcac_ros.core.engine import build_plant  # noqa: E402
+from pcac_ros.core.grid import SampleGrid  # noqa: E402
+from pcac_ros.graph.timing import PLANT_ABORT_FLUSH_S  # noqa: E402
 
 #: how long the plant waits for the graph to connect at start at least [s]
 GRAPH_TIMEOUT_S = 30.0
@@ -81,18 +83,18 @@ class PlantSim(LoopNode):
         super().__init__()
         self.params = p = declare_scenario_parameters(self, self.node_name)
         self.plant = build_plant(p)
-        self.N, self.h, self.Ts = self.plant.N, self.plant.h, self.plant.sample_interval
-        self.K = step_count(p["duration"], self.Ts)
+        grid = SampleGrid.from_params(p)
+        self.N, self.h, self.Ts, self.K = grid.substeps, grid.h, grid.sample_interval, grid.steps
         self.lockstep = p["clock_mode"] == "lockstep"
         self.open_loop = p["controller"] == "open_loop"
         self.timeout = p["input_timeout"]
 
-        self.pub_clock = self.fast_publisher(Clock, topics.CLOCK)
-        self.pub_y = self.fast_publisher(Float64, topics.Y)
-        self.pub_yf = self.fast_publisher(Float64, topics.Y_INTERSAMPLE)
-        self.pub_stats = self.create_publisher(String, topics.STATS, STATS_QOS)
-        self.SUB_U = self.subscribe(Float64, topics.U, self.on_u)
-        self.SUB_W = self.subscribe(Float64, topics.W, self.on_w)
+        self.pub_clock = self.fast_publisher(Clock, interfaces.CLOCK)
+        self.pub_y = self.fast_publisher(Float64, interfaces.Y)
+        self.pub_yf = self.fast_publisher(Float64, interfaces.Y_INTERSAMPLE)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        self.SUB_U = self.subscribe(Float64, interfaces.U, self.on_u)
+        self.SUB_W = self.subscribe(Float64, interfaces.W, self.on_w)
         self.ready: dict = {}                        # node name -> its latest announcement
         self.SUB_READY = self.subscribe(String, READY_TOPIC, self.on_ready, READY_QOS)
         self.open_inbox()
@@ -163,15 +165,15 @@ class PlantSim(LoopNode):
         include our own subscriptions)."""
         rec = 1 if self.params["wait_for_recorder"] else 0
         want = {
-            ("sub", topics.CLOCK): 1 + rec,              # disturbance (+ recorder)
-            ("sub", topics.Y_INTERSAMPLE): rec,
-            ("pub", topics.W): 1,                        # disturbance
-            ("sub", topics.W): 1 + rec,
+            ("sub", interfaces.CLOCK): 1 + rec,              # disturbance (+ recorder)
+            ("sub", interfaces.Y_INTERSAMPLE): rec,
+            ("pub", interfaces.W): 1,                        # disturbance
+            ("sub", interfaces.W): 1 + rec,
         }
         if not self.open_loop:
-            want[("sub", topics.Y)] = 1 + rec            # controller (+ recorder)
-            want[("pub", topics.U)] = 1                  # controller
-            want[("sub", topics.U)] = 1 + rec
+            want[("sub", interfaces.Y)] = 1 + rec            # controller (+ recorder)
+            want[("pub", interfaces.U)] = 1                  # controller
+            want[("sub", interfaces.U)] = 1 + rec
         return want
 
     def missing_peers(self) -> list[str]:
@@ -187,14 +189,14 @@ class PlantSim(LoopNode):
                 what = "subscriber" if kind == "sub" else "publisher"
                 missing.append(f"{n} {what}(s) of {topic} in the ROS graph (found {have})")
         rec = 1 if self.params["wait_for_recorder"] else 0
-        own = [(self.pub_clock.matched(), 1 + rec, f"pub:{self.resolved(topics.CLOCK)}"),
-               (self.pub_yf.matched(), rec, f"pub:{self.resolved(topics.Y_INTERSAMPLE)}"),
+        own = [(self.pub_clock.matched(), 1 + rec, f"pub:{self.resolved(interfaces.CLOCK)}"),
+               (self.pub_yf.matched(), rec, f"pub:{self.resolved(interfaces.Y_INTERSAMPLE)}"),
                (self.subscription(self.SUB_W).get_publisher_count(), 1,
-                f"sub:{self.resolved(topics.W)}")]
+                f"sub:{self.resolved(interfaces.W)}")]
         if not self.open_loop:
-            own += [(self.pub_y.matched(), 1 + rec, f"pub:{self.resolved(topics.Y)}"),
+            own += [(self.pub_y.matched(), 1 + rec, f"pub:{self.resolved(interfaces.Y)}"),
                     (self.subscription(self.SUB_U).get_publisher_count(), 1,
-                     f"sub:{self.resolved(topics.U)}")]
+                     f"sub:{self.resolved(interfaces.U)}")]
         for have, want, key in own:
             if have < want:
                 missing.append(f"plant_sim {key} matched {have} of {want}")
@@ -213,13 +215,13 @@ class PlantSim(LoopNode):
         """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}."""
         rec = 1 if self.params["wait_for_recorder"] else 0
         R = self.resolved
-        need = {"disturbance": {f"pub:{R(topics.W)}": 1 + rec, f"sub:{R(topics.CLOCK)}": 1}}
+        need = {"disturbance": {f"pub:{R(interfaces.W)}": 1 + rec, f"sub:{R(interfaces.CLOCK)}": 1}}
         if not self.open_loop:
-            need["controller"] = {f"pub:{R(topics.U)}": 1 + rec, f"sub:{R(topics.Y)}": 1}
+            need["controller"] = {f"pub:{R(interfaces.U)}": 1 + rec, f"sub:{R(interfaces.Y)}": 1}
         if rec:
-            recorded = [topics.CLOCK, topics.Y_INTERSAMPLE, topics.W]
+            recorded = [interfaces.CLOCK, interfaces.Y_INTERSAMPLE, interfaces.W]
             if not self.open_loop:
-                recorded += [topics.Y, topics.U]
+                recorded += [interfaces.Y, interfaces.U]
             need["recorder"] = {f"sub:{R(t)}": 1 for t in recorded}
         return need
 
@@ -308,10 +310,10 @@ class PlantSim(LoopNode):
         missing = []
         if not self.open_loop and len(self.u_received) < need_u:
             j = len(self.u_received)
-            missing.append(f"u_{j + 1} on {topics.U} from the controller (the answer to y_{j}; "
+            missing.append(f"u_{j + 1} on {interfaces.U} from the controller (the answer to y_{j}; "
                            f"received {j} inputs)")
         if self.w_count < need_w:
-            missing.append(f"disturbance samples on {topics.W} up to fine index {need_w - 1} "
+            missing.append(f"disturbance samples on {interfaces.W} up to fine index {need_w - 1} "
                            f"(received {self.w_count})")
         self.abort(f"no input for {self.timeout:g} s (input_timeout) at step {k}/{self.K}: "
                    "waited for " + " and ".join(missing))

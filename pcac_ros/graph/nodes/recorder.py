@@ -85,6 +85,8 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from pcac_ros.offline import schemas as T  # noqa: E402
+from pcac_ros.core import interfaces  # noqa: E402
+from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA  # noqa: E402
 from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter,  # noqa: E402
                           qos_profile, qos_profiles_yaml)
 
@@ -173,7 +175,7 @@ class Recorder(Node):
         under_construction(self)         # main() destroys it should the rest of __init__ fail
         self.bag_path = str(self._param(
             'bag_path', '', 'Output MCAP file (required, non-empty).'))
-        topics = self._param('topics', list(T.DEFAULT_TOPICS),
+        topics = self._param('topics', list(interfaces.DEFAULT_TOPICS),
                              'Topics to record ("name" or "name:pkg/msg/Type").')
         if isinstance(topics, str):  # tolerate a single string / comma separated list
             topics = [t.strip() for t in topics.split(',') if t.strip()]
@@ -206,7 +208,7 @@ class Recorder(Node):
             'topics': list(topics),
         })
         if file_md is not None:
-            self.writer.add_metadata('pcac_ros.scenario_file', file_md)
+            self.writer.add_metadata(SCENARIO_FILE_METADATA, file_md)
 
         self._stats_texts: List[Any] = []  # (json text, publishing node name)
         self._lost: Dict[str, int] = {}
@@ -295,9 +297,9 @@ class Recorder(Node):
         name = holder['name'] = sub.topic_name  # resolved (remapped, expanded) name
         self._subs[name] = sub
         self._types[name] = type_name
-        if type_name == T.CLOCK_TYPE and self._clock_topic is None:
+        if type_name == interfaces.CLOCK_TYPE and self._clock_topic is None:
             self._clock_topic = name
-        if type_name == T.STRING and name.rstrip('/').rsplit('/', 1)[-1] == 'stats':
+        if type_name == interfaces.STRING and name.rstrip('/').rsplit('/', 1)[-1] == 'stats':
             self._stats_topics.add(name)
 
     def note_publishers(self) -> None:
@@ -341,7 +343,7 @@ class Recorder(Node):
 
     def _record(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
         type_name = self._types[topic]
-        if type_name == T.CLOCK_TYPE and topic == self._clock_topic:
+        if type_name == interfaces.CLOCK_TYPE and topic == self._clock_topic:
             self._sim_now = _clock_ns(data, self._sim_now)
         if self._sim_from_clock:
             now = self._sim_now

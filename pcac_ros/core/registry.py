@@ -1,0 +1,99 @@
+"""The controllers pcac_ros knows: kind -> core builder, node executable, labels.
+
+Adding a controller touches its own files (a core module with a ``from_params`` builder, a node
+module under ``pcac_ros/graph/nodes/``) and this table only: the scenario schema's choices, the
+in-process engine, the launcher, ``setup.py``'s executables, the launch file and the scoring
+labels all read it. This module imports nothing (``setup.py`` reads it without the package's
+dependencies installed).
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One value of the scenario parameter ``controller``.
+
+    Parameters
+    ----------
+    kind : str
+        The value of ``controller``.
+    builder : str
+        ``"module:function"``; the function maps validated scenario parameters to a
+        :class:`pcac_ros.core.controller.Controller`.
+    executable : str
+        The node that runs it in a ROS graph (``ros2 run pcac_ros <executable>``); ``""``: none.
+    node_module : str
+        The module of that node (its ``main()`` is the executable's entry point).
+    label : callable
+        Scenario parameters -> the label of a run in tables and bags (e.g. ``lqg_im``).
+    """
+
+    kind: str
+    builder: str
+    executable: str = ""
+    node_module: str = ""
+    label: Callable[[dict], str] = lambda params: params["controller"]
+
+    def build(self, params: dict[str, Any], **options):
+        """The controller of a validated scenario (``options`` go to the builder)."""
+        module, function = self.builder.split(":")
+        return getattr(importlib.import_module(module), function)(params, **options)
+
+
+def _lqg_label(params: dict) -> str:
+    return "lqg_im" if params["internal_model"] else "lqg"
+
+
+CONTROLLERS: dict[str, ControllerKind] = {c.kind: c for c in (
+    ControllerKind("open_loop", "pcac_ros.core.controller:open_loop_from_params"),
+    ControllerKind("lqg", "pcac_ros.core.lqg:from_params", "lqg_controller",
+                   "pcac_ros.graph.nodes.lqg_controller", _lqg_label),
+    ControllerKind("pcac", "pcac_ros.core.pcac:from_params", "pcac_controller",
+                   "pcac_ros.graph.nodes.pcac_controller"),
+)}
+
+#: the nodes every run has, besides its controller's: executable -> module
+GRAPH_NODES: dict[str, str] = {
+    "recorder": "pcac_ros.graph.nodes.recorder",
+    "plant_sim": "pcac_ros.graph.nodes.plant_sim",
+    "disturbance": "pcac_ros.graph.nodes.disturbance",
+}
+
+#: every executable of the package: executable -> module with ``main()``
+NODE_EXECUTABLES: dict[str, str] = {
+    **GRAPH_NODES,
+    **{c.executable: c.node_module for c in CONTROLLERS.values() if c.executable},
+}
+
+
+#: the controller nodes' executables (their statistics carry the controller's numbers)
+CONTROLLER_NODES: tuple[str, ...] = tuple(c.executable for c in CONTROLLERS.values() if c.executable)
+
+
+def controller_kind(params: dict) -> ControllerKind:
+    """The registry entry of a scenario's ``controller``."""
+    return CONTROLLERS[params["controller"]]
+
+
+def controller_label(params: dict) -> str:
+    """``open_loop``, ``lqg``, ``lqg_im`` or ``pcac``: the label of a run."""
+    return controller_kind(params).label(params)
+
+
+def build_controller(params: dict, **options):
+    """The controller a validated scenario names (builder errors, e.g. an unsolvable LQG
+    design, propagate)."""
+    return controller_kind(params).build(params, **options)
+
+
+def nodes_for(params: dict) -> list[str]:
+    """Executables of a scenario's graph, in start order (recorder first)."""
+    nodes = list(GRAPH_NODES)
+    executable = controller_kind(params).executable
+    if executable:
+        nodes.append(executable)
+    return nodes
