@@ -1,6 +1,6 @@
 # pcac_ros scenario: LQG without internal model, T_s = 0.05 s
 # Paper: Richards et al., "PCAC for harmonic disturbance rejection", Section V, with the
-# project defaults of shared/paper/NOTES.md. ROS 2 parameters file, read by every node
+# project defaults of docs/conventions.md. ROS 2 parameters file, read by every node
 # (`ros2 run pcac_ros <node> --ros-args --params-file config/lqg_ts0.05.yaml`) and by `pcac-ros sim|run`.
 # Parameters under /** are shared; node sections hold that node's parameters only.
 /**:
@@ -24,7 +24,7 @@ disturbance:
 lqg_controller:
   ros__parameters:
     internal_model: false
-    model_frequency_factor: 1.0            # alpha (NOTES.md); 1.0 = exact model
+    model_frequency_factor: 1.0            # alpha (docs/conventions.md); 1.0 = exact model
     control_weight: 1.0                    # R2
     measurement_noise: 1.0e-08             # V2 (D2 = 0 makes V2 singular)
     internal_model_noise: 1.0              # eps_im

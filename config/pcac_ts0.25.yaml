@@ -1,6 +1,6 @@
 # pcac_ros scenario: PCAC, no prior model, T_s = 0.25 s
 # Paper: Richards et al., "PCAC for harmonic disturbance rejection", Section V, with the
-# project defaults of shared/paper/NOTES.md. ROS 2 parameters file, read by every node
+# project defaults of docs/conventions.md. ROS 2 parameters file, read by every node
 # (`ros2 run pcac_ros <node> --ros-args --params-file config/pcac_ts0.25.yaml`) and by `pcac-ros sim|run`.
 # Parameters under /** are shared; node sections hold that node's parameters only.
 /**:

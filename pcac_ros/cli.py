@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, CommandError,
+from .base import (EXIT_INTERRUPTED, EXIT_OK, CommandError,
                    config_dir, format_value, load_params)
 from .graph.launcher import add_run_parser, demo_graph
 from .offline.reproduce import add_reproduce_parser
-from .offline.scoring import add_replay_parser, add_score_parser
+from .offline.replay import add_replay_parser
+from .offline.scoring import add_score_parser
 
 
 # --- helpers -----------------------------------------------------------------------------------

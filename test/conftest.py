@@ -45,3 +45,38 @@ def exit_code(procs, proc: subprocess.Popen, timeout: float) -> int:
         time.sleep(1.0)
         pytest.fail(f"{' '.join(str(a) for a in proc.args[:3])} still running after "
                     f"{timeout:g} s\n{logs(procs)}")
+
+
+#: test module -> the group it belongs to (``./scripts/run_tests.sh -m core`` runs one group):
+#: ``core`` the numerics (no ROS, no processes), ``offline`` bags, scoring, replay, figures and
+#: the command line, ``graph`` ROS 2 graphs of separate processes
+GROUPS = {
+    "test_architecture": "core", "test_plant": "core", "test_lqg": "core", "test_rls": "core",
+    "test_pcac": "core", "test_realization_qp": "core", "test_scenario": "core",
+    "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
+    "test_cli": "offline",
+    "test_graph": "graph",
+}
+#: groups that take minutes rather than seconds
+SLOW_GROUPS = ("graph",)
+
+
+def pytest_configure(config):
+    for name, text in (("core", "numerical core: ROS-free, fast"),
+                       ("offline", "bags, scoring, replay, figures, command line"),
+                       ("graph", "ROS 2 graphs of separate processes (slow)"),
+                       ("slow", "takes minutes: the graph tests"),
+                       ("ros", "starts ROS 2 processes (nodes or the recorder)")):
+        config.addinivalue_line("markers", f"{name}: {text}")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        group = GROUPS.get(item.module.__name__.rsplit(".", 1)[-1])
+        if group is None:
+            continue
+        item.add_marker(getattr(pytest.mark, group))
+        if group in SLOW_GROUPS:
+            item.add_marker(pytest.mark.slow)
+        if group == "graph" or "recorder" in item.name or "real_ros" in item.name:
+            item.add_marker(pytest.mark.ros)

@@ -1,7 +1,7 @@
 """LQG (6)-(11) and LQG with internal model (12)-(23) against the paper's equations.
 
 The design model is rebuilt here from (52)-(53) and ``scipy.signal.cont2discrete``; the Riccati
-residuals are evaluated exactly as (9), (11), (19), (21) are written in NOTES.md, and the
+residuals are evaluated exactly as (9), (11), (19), (21) are written in docs/conventions.md, and the
 closed-loop matrices are assembled independently of ``linear_loop``.
 """
 import math
@@ -25,7 +25,7 @@ CASES = [(ts, im) for ts in (0.05, 0.25, 5.0) for im in (False, True)]
 
 
 def zoh_model(ts, alpha=1.0):
-    """Discretized design model (NOTES.md: w_n -> alpha w_n, zeta unchanged), via SciPy."""
+    """Discretized design model (docs/conventions.md: w_n -> alpha w_n, zeta unchanged), via SciPy."""
     wn = alpha * WN
     A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -wn ** 2, -2 * ZETA * wn]],
                  dtype=float)
@@ -65,7 +65,7 @@ def test_lqg_gains_solve_equations_8_to_11(ts, alpha):
     np.testing.assert_allclose(d.A, A, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(d.B, B, rtol=1e-10, atol=1e-12)
     np.testing.assert_array_equal(d.C, C)
-    # weights (NOTES.md): R1 = C^T C, R2 = 1, V1 = D1 D1^T, V2 = 1e-8
+    # weights (docs/conventions.md): R1 = C^T C, R2 = 1, V1 = D1 D1^T, V2 = 1e-8
     np.testing.assert_allclose(d.R1, C.T @ C)
     np.testing.assert_allclose(d.R2, [[1.0]])
     np.testing.assert_allclose(d.V1, D1 @ D1.T, rtol=1e-10, atol=1e-14)

@@ -60,7 +60,7 @@ def test_peak_frequency():
 
 @pytest.mark.parametrize("ts,n", [(0.05, 10), (0.25, 50), (5.0, 1000), (0.01, 10), (0.0501, 11)])
 def test_substeps_rule(ts, n):
-    # NOTES.md: N = max(10, ceil(T_s / 0.005))
+    # docs/conventions.md: N = max(10, ceil(T_s / 0.005))
     assert substeps_for(ts) == n
     assert SampledPlant(paper_plant(), ts).N == n
     assert SampledPlant(paper_plant(), ts, substeps=7).N == 7
@@ -198,7 +198,7 @@ def test_intersample_sinusoidal_w_first_order_hold_error_is_second_order():
     rng = np.random.default_rng(4)
     u_seq = rng.uniform(-1, 1, K)
     errors, rel = [], []
-    for N in (50, 100, 200):            # N = 50 is the NOTES.md grid, h = 0.005 s
+    for N in (50, 100, 200):            # N = 50 is the default grid, h = 0.005 s
         exact = exact_sinusoid_run(ts, K, u_seq, n_fine=N)
         approx = sampled_plant_run(ts, K, u_seq, N)
         err = np.abs(approx - exact).max()
@@ -211,7 +211,7 @@ def test_intersample_sinusoidal_w_first_order_hold_error_is_second_order():
     for r in ratios:
         assert 3.6 < r < 4.4, ratios            # halving h divides the error by ~4: O(h^2)
     # magnitude: linear interpolation of a sinusoid misses it by <= (omega h)^2 / 8 ~ 1.2e-4 of
-    # its amplitude; at the NOTES.md grid (h = 5 ms) the output error stays below 1e-4 relative
+    # its amplitude; at the default grid (h = 5 ms) the output error stays below 1e-4 relative
     assert rel[0] < 1e-4
 
 
@@ -242,7 +242,7 @@ def test_intersample_against_solve_ivp():
 
 
 def test_open_loop_rms_independent_of_sample_interval():
-    """NOTES.md: open loop, RMS over the last 100 s of 400 s is the same for every T_s."""
+    """docs/conventions.md: open loop, RMS over the last 100 s of 400 s is the same for every T_s."""
     dist = HarmonicDisturbance(1.0, WP, 0.0)
     values = []
     for ts in (0.05, 0.25, 5.0):

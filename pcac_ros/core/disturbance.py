@@ -1,6 +1,6 @@
 """Harmonic disturbance ``w(t) = amplitude * sin(frequency * t + phase)`` (Section V).
 
-The paper (and NOTES.md) use ``frequency = w_p``, the plant's peak-amplification frequency
+The paper (and docs/conventions.md) use ``frequency = w_p``, the plant's peak-amplification frequency
 (resonance), unit amplitude, zero phase, continuous in time from ``t = 0``.
 """
 from __future__ import annotations

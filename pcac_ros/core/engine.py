@@ -1,7 +1,7 @@
 """In-process sampled-data engine: plant, disturbance and controller in one loop.
 
 The same core objects run inside the ROS 2 nodes; with the same scenario both give the same numbers.
-Loop (NOTES.md timing), for ``k = 0 .. K-1`` with ``u_0 = 0``::
+Loop (timing of docs/conventions.md), for ``k = 0 .. K-1`` with ``u_0 = 0``::
 
     y_k     = C x_k
     u_{k+1} = controller.make_step(y_k)

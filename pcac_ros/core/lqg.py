@@ -1,7 +1,7 @@
 """Discrete-time LQG (6)-(11) and LQG with an internal model of the disturbance (12)-(23).
 
 Both are designed from a *model* of the plant whose modal frequency is off by the factor
-``alpha`` (NOTES.md): the model's natural frequency is ``alpha * w_n`` (so its peak-amplification
+``alpha`` (docs/conventions.md): the model's natural frequency is ``alpha * w_n`` (so its peak-amplification
 frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses ``alpha * w_p``.
 
 Riccati equations (9), (11), (19), (21) are solved by :func:`scipy.linalg.solve_discrete_are`;
@@ -78,7 +78,7 @@ def _riccati_pair(A, B, C, R1, R2, V1, V2):
 def design_lqg(A, B, D1, C, *, control_weight=1.0, measurement_noise=1e-8) -> LQGDesign:
     """LQG (6)-(11) for the discrete model ``(A, B, D1, C)``.
 
-    Weights (NOTES.md): ``R1 = C^T C``, ``R2 = control_weight``, ``V1 = D1 D1^T``,
+    Weights (docs/conventions.md): ``R1 = C^T C``, ``R2 = control_weight``, ``V1 = D1 D1^T``,
     ``V2 = measurement_noise``.
     """
     p, m = C.shape[0], B.shape[1]
@@ -98,7 +98,7 @@ def design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval, *, contro
 
     The implemented controller (22)-(23) has order ``n + 2 n_im``: the LQG controller of the
     augmented plant (16)-(17) plus the internal model itself. Weights: ``R1 = diag(C^T C, 0)``,
-    ``V1 = diag(D1 D1^T, eps_im I)`` (NOTES.md).
+    ``V1 = diag(D1 D1^T, eps_im I)`` (docs/conventions.md).
     """
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     if m != 1:

@@ -6,7 +6,7 @@ Each :meth:`PCAC.make_step` at step k, given ``y_k``:
 1. ``z_k = y_k - phi_k theta_k`` (29), ``lambda_k`` by VRF (34)-(36), RLS update (30)-(32)
    gives ``theta_{k+1}``;
 2. realization (37)-(42) with ``theta_{k+1}``: ``x_{1|k} = A_hat x_hat_k + B_hat u_k`` where ``u_k``
-   is the input already applied over ``[k T_s, (k+1) T_s)`` (NOTES.md timing);
+   is the input already applied over ``[k T_s, (k+1) T_s)`` (timing of docs/conventions.md);
 3. prediction (43)-(46) and the QP (47)-(50); the first move ``u_{1|k}`` is returned as
    ``u_{k+1}``.
 

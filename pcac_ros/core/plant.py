@@ -7,7 +7,7 @@ The plant of the paper is (51)-(53)::
 with a rigid-body mode and a lightly damped mode, realized as (52)-(53) with ``B = D1``
 (matched disturbance).
 
-Sampled-data convention (NOTES.md): the input is held at ``u_k`` over ``[k T_s, (k+1) T_s)``; the
+Sampled-data convention (docs/conventions.md): the input is held at ``u_k`` over ``[k T_s, (k+1) T_s)``; the
 disturbance is continuous in time and is delivered as samples on the fine grid
 ``t_i = i h, h = T_s / N``; between fine points it is interpolated linearly (first-order hold).
 The integration over each fine step is exact for that input (matrix exponential of an augmented
@@ -95,7 +95,7 @@ class SampledPlant:
     sample_interval : float
         ``T_s`` in seconds.
     substeps : int, optional
-        ``N`` fine steps per interval; 0 applies the NOTES.md rule.
+        ``N`` fine steps per interval; 0 applies the default rule of :mod:`pcac_ros.core.grid`.
 
     Notes
     -----

@@ -97,7 +97,7 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: in
     """``Gamma`` (45) and the block lower-triangular Toeplitz ``T`` (46) for ``ell = horizon``.
 
     ``Gamma = [C; C A; ..; C A^{ell-1}]``; ``T`` has a zero first block row and row ``i`` (i >= 2)
-    equal to ``[H_{i-1} .. H_1 0 .. 0]`` with Markov parameters ``H_i = C A^{i-1} B`` (NOTES.md),
+    equal to ``[H_{i-1} .. H_1 0 .. 0]`` with Markov parameters ``H_i = C A^{i-1} B`` (docs/conventions.md),
     so that ``Y_{1|k} = Gamma x_{1|k} + T U_{1|k}`` (43).
     """
     p, m = C.shape[0], B.shape[1]

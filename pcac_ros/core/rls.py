@@ -16,7 +16,7 @@ from scipy.stats import f as f_distribution
 def vrf_constants(p: int, tau_n: int, tau_d: int, significance: float):
     """Constants ``a, b, c`` of (36) and the threshold ``f = F^{-1}_{p tau_n, b}(1 - alpha)``.
 
-    With p = 1, tau_n = 40, tau_d = 200: a = 238/196, b = 200, c = 0.2 (NOTES.md).
+    With p = 1, tau_n = 40, tau_d = 200: a = 238/196, b = 200, c = 0.2 (docs/conventions.md).
     """
     if not (p <= tau_n < tau_d):
         raise ValueError(f"need p <= tau_n < tau_d, got p={p}, tau_n={tau_n}, tau_d={tau_d}")
@@ -42,7 +42,7 @@ class VariableRateForgetting:
     ``g = sqrt((tau_n/tau_d) * (Sigma_n Sigma_d^{-1}) / c) - sqrt(f)``, where ``Sigma_n`` and
     ``Sigma_d`` are unbiased sample variances of the residuals ``z_{k-tau_n..k}`` and
     ``z_{k-tau_d..k}``. For p > 1 the matrix ratio is read through ``trace(Sigma_n Sigma_d^{-1})/p``
-    (NOTES.md). ``lambda_k = 1`` until ``tau_d + 1`` residuals exist.
+    (docs/conventions.md). ``lambda_k = 1`` until ``tau_d + 1`` residuals exist.
     """
 
     def __init__(self, p: int = 1, eta: float = 0.1, tau_n: int = 40, tau_d: int = 200,

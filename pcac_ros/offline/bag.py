@@ -24,7 +24,8 @@ import struct
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -41,26 +42,26 @@ from pcac_ros.core.interfaces import RECORDING_METADATA, SCENARIO_METADATA, STAT
 
 try:
     from importlib.metadata import version as _pkg_version
-    _MCAP_VERSION = _pkg_version('mcap')
+    _MCAP_VERSION = _pkg_version("mcap")
 except Exception:  # noqa: BLE001
-    _MCAP_VERSION = '0'
+    _MCAP_VERSION = "0"
 
 __all__ = [
-    'BagError', 'BagTruncatedWarning', 'BagWriter', 'BagData', 'TopicSeries', 'read_bag',
-    'require_topics', 'qos_profile', 'qos_profiles_yaml', 'DEFAULT_QOS_PROFILE',
-    'DEFAULT_QOS_YAML', 'cdr_float64', 'cdr_string', 'cdr_clock', 'metadata_value',
-    'metadata_dict', 'SCENARIO_METADATA', 'STATS_METADATA', 'RECORDING_METADATA', 'LIBRARY',
-    'MCAP_MAGIC',
+    "BagError", "BagTruncatedWarning", "BagWriter", "BagData", "TopicSeries", "read_bag",
+    "require_topics", "qos_profile", "qos_profiles_yaml", "DEFAULT_QOS_PROFILE",
+    "DEFAULT_QOS_YAML", "cdr_float64", "cdr_string", "cdr_clock", "metadata_value",
+    "metadata_dict", "SCENARIO_METADATA", "STATS_METADATA", "RECORDING_METADATA", "LIBRARY",
+    "MCAP_MAGIC",
 ]
 
-MCAP_MAGIC = b'\x89MCAP0\r\n'
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 try:
     from pcac_ros import __version__ as _PCAC_VERSION
 except ImportError:  # pragma: no cover
-    _PCAC_VERSION = '0'
-LIBRARY = f'pcac_ros/{_PCAC_VERSION} mcap-python/{_MCAP_VERSION}'
+    _PCAC_VERSION = "0"
+LIBRARY = f"pcac_ros/{_PCAC_VERSION} mcap-python/{_MCAP_VERSION}"
 
-_CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation header, little endian
+_CDR_LE = b"\x00\x01\x00\x00"  # CDR encapsulation header, little endian
 _INFINITE_SEC = 9223372036     # rosbag2's spelling of an infinite rmw duration
 _INFINITE_NSEC = 854775807
 
@@ -77,19 +78,19 @@ class BagTruncatedWarning(UserWarning):
 
 def cdr_float64(value: float) -> bytes:
     """CDR (little endian) serialization of ``std_msgs/msg/Float64``."""
-    return _CDR_LE + struct.pack('<d', value)
+    return _CDR_LE + struct.pack("<d", value)
 
 
 def cdr_string(text: str) -> bytes:
     """CDR serialization of ``std_msgs/msg/String``."""
-    raw = text.encode('utf-8')
-    return _CDR_LE + struct.pack('<I', len(raw) + 1) + raw + b'\x00'
+    raw = text.encode("utf-8")
+    return _CDR_LE + struct.pack("<I", len(raw) + 1) + raw + b"\x00"
 
 
 def cdr_clock(time_ns: int) -> bytes:
     """CDR serialization of ``rosgraph_msgs/msg/Clock`` at ``time_ns`` nanoseconds."""
     sec, nsec = divmod(int(time_ns), 1_000_000_000)
-    return _CDR_LE + struct.pack('<iI', sec, nsec)
+    return _CDR_LE + struct.pack("<iI", sec, nsec)
 
 
 def metadata_value(value: Any) -> str:
@@ -99,11 +100,11 @@ def metadata_value(value: Any) -> str:
     sequences (incl. ``array.array``) -> JSON list; None -> ``''``.
     """
     if value is None:
-        return ''
+        return ""
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, bool):
-        return 'true' if value else 'false'
+        return "true" if value else "false"
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, (int, str)):
@@ -116,59 +117,59 @@ def metadata_value(value: Any) -> str:
         return str(value)
 
 
-def metadata_dict(values: Mapping[str, Any]) -> Dict[str, str]:
+def metadata_dict(values: Mapping[str, Any]) -> dict[str, str]:
     """Convert a mapping of parameter values to a str -> str metadata dict."""
     return {str(k): metadata_value(v) for k, v in values.items()}
 
 
-def _duration(ns: Optional[int]) -> Dict[str, int]:
+def _duration(ns: int | None) -> dict[str, int]:
     if ns is None or ns < 0:
-        return {'sec': _INFINITE_SEC, 'nsec': _INFINITE_NSEC}
+        return {"sec": _INFINITE_SEC, "nsec": _INFINITE_NSEC}
     sec, nsec = divmod(int(ns), 1_000_000_000)
-    return {'sec': sec, 'nsec': nsec}
+    return {"sec": sec, "nsec": nsec}
 
 
-def qos_profile(history: str = 'keep_all', depth: int = 0, reliability: str = 'reliable',
-                durability: str = 'volatile', deadline_ns: Optional[int] = None,
-                lifespan_ns: Optional[int] = None, liveliness: str = 'automatic',
-                liveliness_lease_duration_ns: Optional[int] = None,
-                avoid_ros_namespace_conventions: bool = False) -> Dict[str, Any]:
+def qos_profile(history: str = "keep_all", depth: int = 0, reliability: str = "reliable",
+                durability: str = "volatile", deadline_ns: int | None = None,
+                lifespan_ns: int | None = None, liveliness: str = "automatic",
+                liveliness_lease_duration_ns: int | None = None,
+                avoid_ros_namespace_conventions: bool = False) -> dict[str, Any]:
     """One QoS profile as rosbag2 stores it (policy names lower case; None = infinite)."""
     return {
-        'history': str(history).lower(),
-        'depth': int(depth),
-        'reliability': str(reliability).lower(),
-        'durability': str(durability).lower(),
-        'deadline': _duration(deadline_ns),
-        'lifespan': _duration(lifespan_ns),
-        'liveliness': str(liveliness).lower(),
-        'liveliness_lease_duration': _duration(liveliness_lease_duration_ns),
-        'avoid_ros_namespace_conventions': bool(avoid_ros_namespace_conventions),
+        "history": str(history).lower(),
+        "depth": int(depth),
+        "reliability": str(reliability).lower(),
+        "durability": str(durability).lower(),
+        "deadline": _duration(deadline_ns),
+        "lifespan": _duration(lifespan_ns),
+        "liveliness": str(liveliness).lower(),
+        "liveliness_lease_duration": _duration(liveliness_lease_duration_ns),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
     }
 
 
 def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     """YAML text of a list of QoS profiles (the ``offered_qos_profiles`` channel metadata)."""
     if not profiles:
-        return '[]'
-    lines: List[str] = []
+        return "[]"
+    lines: list[str] = []
     for p in profiles:
         first = True
-        for key in ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
-                    'liveliness', 'liveliness_lease_duration',
-                    'avoid_ros_namespace_conventions'):
+        for key in ("history", "depth", "reliability", "durability", "deadline", "lifespan",
+                    "liveliness", "liveliness_lease_duration",
+                    "avoid_ros_namespace_conventions"):
             val = p[key]
-            lead = '- ' if first else '  '
+            lead = "- " if first else "  "
             first = False
             if isinstance(val, Mapping):
-                lines.append(f'{lead}{key}:')
+                lines.append(f"{lead}{key}:")
                 lines.append(f'    sec: {int(val["sec"])}')
                 lines.append(f'    nsec: {int(val["nsec"])}')
             elif isinstance(val, bool):
                 lines.append(f'{lead}{key}: {"true" if val else "false"}')
             else:
-                lines.append(f'{lead}{key}: {val}')
-    return '\n'.join(lines)
+                lines.append(f"{lead}{key}: {val}")
+    return "\n".join(lines)
 
 
 #: the profile the recorder subscribes with (reliable, keep all)
@@ -176,8 +177,8 @@ DEFAULT_QOS_PROFILE = qos_profile()
 DEFAULT_QOS_YAML = qos_profiles_yaml([DEFAULT_QOS_PROFILE])
 
 _COMPRESSION = {
-    'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE,
-    '': CompressionType.NONE, None: CompressionType.NONE,
+    "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
+    "": CompressionType.NONE, None: CompressionType.NONE,
 }
 
 
@@ -185,7 +186,7 @@ _COMPRESSION = {
 
 def _end_chunk(writer: McapWriter) -> None:
     """Force a chunk boundary: write the chunk in progress (+ message indexes) now."""
-    if hasattr(writer, 'flush'):  # public in recent mcap (1.6): ends the chunk, flushes
+    if hasattr(writer, "flush"):  # public in recent mcap (1.6): ends the chunk, flushes
         writer.flush()
     else:  # older mcap: the name-mangled private method does the same
         writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
@@ -195,57 +196,67 @@ def _end_chunk(writer: McapWriter) -> None:
 class BagWriter:
     """Write a crash-safe rosbag2-style MCAP file.
 
-    :param path: output file (parent directories are created; an existing file is replaced
-        unless ``overwrite=False``).
-    :param metadata: scenario parameters (values converted with :func:`metadata_value`),
-        written as Metadata record ``metadata_name`` immediately, before any message.
-    :param metadata_name: name of that record (default ``'pcac_ros.scenario'``).
-    :param chunk_size: uncompressed bytes after which a chunk is closed (64 KiB).
-    :param flush_interval_s: at most this long between chunk ends + fsync (0.5 s); checked on
-        every :meth:`write` and by :meth:`maybe_flush`, which an idle recorder should call
-        periodically. 0 flushes after every message (slow).
-    :param compression: ``'zstd'`` (default), ``'lz4'`` or ``'none'``: chunk compression.
-    :param fsync: fsync after each flush (default True; False only for tests/benchmarks).
-    :param library: header library string.
+    Parameters
+    ----------
+    path : str or PathLike
+        Output file (parent directories are created; an existing file is replaced unless
+        ``overwrite=False``).
+    metadata : mapping, optional
+        Scenario parameters (values converted with :func:`metadata_value`), written as Metadata
+        record ``metadata_name`` immediately, before any message.
+    metadata_name : str
+        Name of that record (default ``"pcac_ros.scenario"``).
+    chunk_size : int
+        Uncompressed bytes after which a chunk is closed (64 KiB).
+    flush_interval_s : float
+        At most this long between chunk ends + fsync (0.5 s); checked on every :meth:`write`
+        and by :meth:`maybe_flush`, which an idle recorder should call periodically. 0 flushes
+        after every message (slow).
+    compression : str
+        ``"zstd"`` (default), ``"lz4"`` or ``"none"``: chunk compression.
+    fsync : bool
+        fsync after each flush (default True; False only for tests and benchmarks).
+    library : str
+        Header library string.
     """
 
-    def __init__(self, path: Union[str, os.PathLike], metadata: Optional[Mapping[str, Any]] = None,
+    def __init__(self, path: str | os.PathLike, metadata: Mapping[str, Any] | None = None,
                  *, metadata_name: str = SCENARIO_METADATA, chunk_size: int = 64 * 1024,
-                 flush_interval_s: float = 0.5, compression: Optional[str] = 'zstd',
+                 flush_interval_s: float = 0.5, compression: str | None = "zstd",
                  fsync: bool = True, overwrite: bool = True, library: str = LIBRARY):
         self.path = os.fspath(path)
         if compression not in _COMPRESSION:
-            raise ValueError(f'compression must be zstd, lz4 or none, not {compression!r}')
+            raise ValueError(f"compression must be zstd, lz4 or none, not {compression!r}")
         if not overwrite and os.path.exists(self.path):
-            raise BagError(f'{self.path}: file exists (refusing to overwrite)')
+            raise BagError(f"{self.path}: file exists (refusing to overwrite)")
         parent = os.path.dirname(os.path.abspath(self.path))
         try:
             os.makedirs(parent, exist_ok=True)
-            self._file = open(self.path, 'wb')
+            self._file = open(self.path, "wb")
         except OSError as e:
-            raise BagError(f'{self.path}: cannot create bag file: {e.strerror or e}') from e
+            raise BagError(f"{self.path}: cannot create bag file: {e.strerror or e}") from e
         self.flush_interval_s = float(flush_interval_s)
         self._fsync = bool(fsync)
         self._writer = McapWriter(self._file, chunk_size=int(chunk_size),
                                   compression=_COMPRESSION[compression])
         self._writer.start(profile=T.PROFILE, library=library)
-        self._schemas: Dict[str, int] = {}
-        self._channels: Dict[str, int] = {}
-        self._types: Dict[str, str] = {}
-        self._counts: Dict[str, int] = {}
-        self._sequence: Dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._types: dict[str, str] = {}
+        self._counts: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
         self._pending = 0
         self._closed = False
         self._last_flush = time.monotonic()
         self.flush_count = 0
         self.message_count = 0
-        self.metadata: Dict[str, Dict[str, str]] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
         if metadata is not None:
             self.add_metadata(metadata_name, metadata)
         self.flush(force=True)
 
     # context manager: close (finalize) even on exceptions
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -256,21 +267,21 @@ class BagWriter:
         return self._closed
 
     @property
-    def message_counts(self) -> Dict[str, int]:
+    def message_counts(self) -> dict[str, int]:
         """Messages written per topic."""
         return dict(self._counts)
 
     @property
-    def topics(self) -> Dict[str, str]:
+    def topics(self) -> dict[str, str]:
         """Registered topic -> message type."""
         return dict(self._types)
 
     def _check_open(self) -> None:
         if self._closed:
-            raise BagError(f'{self.path}: bag is closed')
+            raise BagError(f"{self.path}: bag is closed")
 
-    def add_topic(self, topic: str, type_name: Optional[str] = None,
-                  qos_profiles: Union[None, str, Sequence[Mapping[str, Any]]] = None) -> int:
+    def add_topic(self, topic: str, type_name: str | None = None,
+                  qos_profiles: None | str | Sequence[Mapping[str, Any]] = None) -> int:
         """Register a channel (idempotent); returns the channel id.
 
         ``type_name`` defaults to :func:`pcac_ros.offline.schemas.type_for_topic`; ``qos_profiles`` is
@@ -285,10 +296,10 @@ class BagWriter:
             try:
                 text = T.schema_for(type_name)
             except (LookupError, OSError, ValueError) as e:
-                raise BagError(f'{self.path}: no message definition for {type_name} '
-                               f'(topic {topic}): {e}') from e
+                raise BagError(f"{self.path}: no message definition for {type_name} "
+                               f"(topic {topic}): {e}") from e
             self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding=T.SCHEMA_ENCODING, data=text.encode('utf-8'))
+                name=type_name, encoding=T.SCHEMA_ENCODING, data=text.encode("utf-8"))
         if qos_profiles is None:
             qos_text = DEFAULT_QOS_YAML
         elif isinstance(qos_profiles, str):
@@ -298,15 +309,15 @@ class BagWriter:
         cid = self._writer.register_channel(
             topic=topic, message_encoding=T.MESSAGE_ENCODING,
             schema_id=self._schemas[type_name],
-            metadata={'offered_qos_profiles': qos_text})
+            metadata={"offered_qos_profiles": qos_text})
         self._channels[topic] = cid
         self._types[topic] = type_name
         self._counts[topic] = 0
         self._sequence[topic] = 0
         return cid
 
-    def write(self, topic: str, data: Union[bytes, bytearray, memoryview], log_time_ns: int,
-              publish_time_ns: Optional[int] = None) -> None:
+    def write(self, topic: str, data: bytes | bytearray | memoryview, log_time_ns: int,
+              publish_time_ns: int | None = None) -> None:
         """Append one serialized (CDR) message; registers the topic on first use."""
         self._check_open()
         cid = self._channels.get(topic)
@@ -333,7 +344,7 @@ class BagWriter:
         self.metadata.setdefault(name, {}).update(md)
         self.flush(force=True)
 
-    def maybe_flush(self, now: Optional[float] = None) -> bool:
+    def maybe_flush(self, now: float | None = None) -> bool:
         """Flush if ``flush_interval_s`` passed since the last flush and data is pending."""
         if self._closed or not self._pending:
             return False
@@ -363,7 +374,7 @@ class BagWriter:
             self.flush_count += 1
         self._last_flush = time.monotonic()
 
-    def close(self, metadata: Optional[Mapping[str, Mapping[str, Any]]] = None) -> None:
+    def close(self, metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         """Write ``metadata`` records (name -> dict), the summary and footer; close the file."""
         if self._closed:
             return
@@ -391,7 +402,7 @@ class TopicSeries:
     values: np.ndarray
     log_time_ns: np.ndarray
     publish_time_ns: np.ndarray
-    offered_qos_profiles: str = ''
+    offered_qos_profiles: str = ""
 
     def __len__(self) -> int:
         return len(self.values)
@@ -405,10 +416,10 @@ class BagData:
     library: str
     complete: bool                 # summary + footer present (cleanly closed)
     truncated: bool                # not complete: read up to the first damaged record
-    warning: Optional[str]         # explanation when truncated
-    metadata: Dict[str, Dict[str, str]]
-    topics: Dict[str, TopicSeries]
-    schemas: Dict[str, Tuple[str, str]] = field(default_factory=dict)  # type -> (enc, text)
+    warning: str | None         # explanation when truncated
+    metadata: dict[str, dict[str, str]]
+    topics: dict[str, TopicSeries]
+    schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # type -> (enc, text)
     size: int = 0                  # file size in bytes
     bytes_read: int = 0            # offset up to which records were good
 
@@ -435,25 +446,25 @@ class BagData:
         """Log times (ns, int64) of ``topic``."""
         return self.series(topic).log_time_ns
 
-    def strings(self, topic: str) -> List[str]:
+    def strings(self, topic: str) -> list[str]:
         return [str(v) for v in self.series(topic).values]
 
     @property
-    def scenario(self) -> Dict[str, str]:
+    def scenario(self) -> dict[str, str]:
         """The scenario parameters (Metadata record ``pcac_ros.scenario``)."""
         return dict(self.metadata.get(SCENARIO_METADATA, {}))
 
     @property
-    def stats_messages(self) -> List[str]:
+    def stats_messages(self) -> list[str]:
         """The JSON texts published on the stats topic (``/pcac/stats``)."""
         return self.strings(interfaces.STATS) if interfaces.STATS in self.topics else []
 
     @property
-    def stats(self) -> Dict[str, Any]:
+    def stats(self) -> dict[str, Any]:
         """Final stats per node: the ``pcac_ros.stats`` record (JSON-decoded), or, for a bag
         without it (truncated), the stats messages keyed by their ``node`` field."""
         rec = self.metadata.get(STATS_METADATA)
-        out: Dict[str, Any] = {}
+        out: dict[str, Any] = {}
         if rec:
             for k, v in rec.items():
                 try:
@@ -466,8 +477,8 @@ class BagData:
                 obj = json.loads(text)
             except ValueError:
                 obj = text
-            key = obj.get('node') if isinstance(obj, dict) else None
-            out[str(key) if key else f'stats_{i}'] = obj
+            key = obj.get("node") if isinstance(obj, dict) else None
+            out[str(key) if key else f"stats_{i}"] = obj
         return out
 
 
@@ -488,35 +499,35 @@ class _Collector:
     def __init__(self, path: str):
         self.path = path
         self.factory = DecoderFactory()
-        self.decoders: Dict[int, Any] = {}
-        self.vals: Dict[str, list] = {}
-        self.logt: Dict[str, list] = {}
-        self.pubt: Dict[str, list] = {}
-        self.types: Dict[str, str] = {}
-        self.qos: Dict[str, str] = {}
-        self.schemas: Dict[str, Tuple[str, str]] = {}
-        self.metadata: Dict[str, Dict[str, str]] = {}
+        self.decoders: dict[int, Any] = {}
+        self.vals: dict[str, list] = {}
+        self.logt: dict[str, list] = {}
+        self.pubt: dict[str, list] = {}
+        self.types: dict[str, str] = {}
+        self.qos: dict[str, str] = {}
+        self.schemas: dict[str, tuple[str, str]] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
 
-    def channel(self, channel: Channel, schema: Optional[Schema]) -> None:
+    def channel(self, channel: Channel, schema: Schema | None) -> None:
         topic = channel.topic
         if topic not in self.vals:
             self.vals[topic], self.logt[topic], self.pubt[topic] = [], [], []
-        self.types[topic] = schema.name if schema is not None else ''
-        self.qos[topic] = channel.metadata.get('offered_qos_profiles', '')
+        self.types[topic] = schema.name if schema is not None else ""
+        self.qos[topic] = channel.metadata.get("offered_qos_profiles", "")
         if schema is not None:
             self.schemas[schema.name] = (schema.encoding,
-                                         schema.data.decode('utf-8', 'replace'))
+                                         schema.data.decode("utf-8", "replace"))
 
-    def message(self, schema: Optional[Schema], channel: Channel, message: Message) -> None:
+    def message(self, schema: Schema | None, channel: Channel, message: Message) -> None:
         dec = self.decoders.get(channel.id)
         if dec is None:
             self.channel(channel, schema)
             dec = self.factory.decoder_for(channel.message_encoding, schema)
             if dec is None:
                 raise BagError(
-                    f'{self.path}: cannot decode topic {channel.topic}: encoding '
-                    f'{channel.message_encoding!r}, schema '
-                    f'{schema.encoding if schema else None!r} (need cdr + ros2msg)')
+                    f"{self.path}: cannot decode topic {channel.topic}: encoding "
+                    f"{channel.message_encoding!r}, schema "
+                    f"{schema.encoding if schema else None!r} (need cdr + ros2msg)")
             self.decoders[channel.id] = dec
         topic = channel.topic
         self.vals[topic].append(_decode_value(self.types[topic], dec(message.data)))
@@ -526,7 +537,7 @@ class _Collector:
     def add_metadata(self, rec: Metadata) -> None:
         self.metadata.setdefault(rec.name, {}).update(rec.metadata)
 
-    def series(self) -> Dict[str, TopicSeries]:
+    def series(self) -> dict[str, TopicSeries]:
         out = {}
         for topic in self.vals:
             tname = self.types[topic]
@@ -544,23 +555,23 @@ class _Collector:
         return out
 
 
-def _resolve_path(path: Union[str, os.PathLike]) -> str:
+def _resolve_path(path: str | os.PathLike) -> str:
     p = os.fspath(path)
     if os.path.isdir(p):  # a rosbag2 directory holding one .mcap file
-        files = sorted(f for f in os.listdir(p) if f.endswith('.mcap'))
+        files = sorted(f for f in os.listdir(p) if f.endswith(".mcap"))
         if len(files) != 1:
-            raise BagError(f'{p}: is a directory with {len(files)} .mcap files (need exactly 1)')
+            raise BagError(f"{p}: is a directory with {len(files)} .mcap files (need exactly 1)")
         p = os.path.join(p, files[0])
     if not os.path.exists(p):
-        raise BagError(f'{p}: no such bag file')
+        raise BagError(f"{p}: no such bag file")
     return p
 
 
-def _read_complete(path: str, f) -> Tuple[str, str, _Collector]:
+def _read_complete(path: str, f) -> tuple[str, str, _Collector]:
     reader = SeekingReader(f, validate_crcs=True)
     summary = reader.get_summary()
     if summary is None:
-        raise McapError('footer has no summary')
+        raise McapError("footer has no summary")
     header = reader.get_header()
     col = _Collector(path)
     for ch in summary.channels.values():  # include channels that have no messages
@@ -572,50 +583,50 @@ def _read_complete(path: str, f) -> Tuple[str, str, _Collector]:
     return header.profile, header.library, col
 
 
-def _read_stream(path: str, f) -> Tuple[str, str, _Collector, int, Optional[str], bool]:
+def _read_stream(path: str, f) -> tuple[str, str, _Collector, int, str | None, bool]:
     """Sequential read that stops at the first damaged record.
 
     Returns profile, library, collector, good offset, error text (None if clean), saw_footer.
     """
     col = _Collector(path)
-    schemas: Dict[int, Schema] = {}
-    channels: Dict[int, Channel] = {}
-    profile = library = ''
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    profile = library = ""
     good = 0
-    error: Optional[str] = None
+    error: str | None = None
     footer = False
     f.seek(0)
     try:
         for rec in StreamReader(f, validate_crcs=True).records:
             name = type(rec).__name__
-            if name == 'Header':
+            if name == "Header":
                 profile, library = rec.profile, rec.library
-            elif name == 'Schema':
+            elif name == "Schema":
                 schemas[rec.id] = rec
-            elif name == 'Channel':
+            elif name == "Channel":
                 channels[rec.id] = rec
                 col.channel(rec, schemas.get(rec.schema_id))
-            elif name == 'Message':
+            elif name == "Message":
                 ch = channels.get(rec.channel_id)
                 if ch is None:
-                    raise McapError(f'message on unknown channel id {rec.channel_id}')
+                    raise McapError(f"message on unknown channel id {rec.channel_id}")
                 col.message(schemas.get(ch.schema_id), ch, rec)
-            elif name == 'Metadata':
+            elif name == "Metadata":
                 col.add_metadata(rec)
-            elif name == 'Footer':
+            elif name == "Footer":
                 footer = True
             good = f.tell()
     except BagError:
         raise
     except Exception as e:  # noqa: BLE001 - any damage ends the readable part
-        if isinstance(e, (struct.error, EOFError)) or type(e).__name__ == 'EndOfFile':
-            error = f'file ends inside a record after byte {good}'
+        if isinstance(e, (struct.error, EOFError)) or type(e).__name__ == "EndOfFile":
+            error = f"file ends inside a record after byte {good}"
         else:
-            error = f'{type(e).__name__}: {e}' if str(e) else type(e).__name__
+            error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
     return profile, library, col, good, error, footer
 
 
-def read_bag(path: Union[str, os.PathLike], *, warn: bool = True) -> BagData:
+def read_bag(path: str | os.PathLike, *, warn: bool = True) -> BagData:
     """Read a pcac_ros MCAP bag.
 
     A cleanly closed bag is read through its summary (``complete=True``). A bag without a
@@ -623,22 +634,25 @@ def read_bag(path: Union[str, os.PathLike], *, warn: bool = True) -> BagData:
     to the first damaged record: ``truncated=True`` and ``warning`` says what was lost (a
     :class:`BagTruncatedWarning` is also issued unless ``warn=False``).
 
-    :raises BagError: missing, empty or non-MCAP file, or undecodable channels.
+    Raises
+    ------
+    BagError
+        Missing, empty or non-MCAP file, or undecodable channels.
     """
     p = _resolve_path(path)
     size = os.path.getsize(p)
     if size == 0:
-        raise BagError(f'{p}: empty file (0 bytes): the recorder never wrote to it')
-    with open(p, 'rb') as f:
+        raise BagError(f"{p}: empty file (0 bytes): the recorder never wrote to it")
+    with open(p, "rb") as f:
         head = f.read(len(MCAP_MAGIC))
         if head != MCAP_MAGIC:
-            kind = 'text' if head and all(32 <= b < 127 or b in (9, 10, 13) for b in head) \
-                else 'binary'
-            raise BagError(f'{p}: not an MCAP file (first bytes {head!r} look like {kind} '
-                           f'data, expected the MCAP magic {MCAP_MAGIC!r})')
+            kind = "text" if head and all(32 <= b < 127 or b in (9, 10, 13) for b in head) \
+                else "binary"
+            raise BagError(f"{p}: not an MCAP file (first bytes {head!r} look like {kind} "
+                           f"data, expected the MCAP magic {MCAP_MAGIC!r})")
         f.seek(max(len(MCAP_MAGIC), size - len(MCAP_MAGIC)))
         tail_ok = size >= 2 * len(MCAP_MAGIC) and f.read() == MCAP_MAGIC
-        complete_error: Optional[str] = None
+        complete_error: str | None = None
         if tail_ok:
             try:
                 f.seek(0)
@@ -647,21 +661,21 @@ def read_bag(path: Union[str, os.PathLike], *, warn: bool = True) -> BagData:
             except BagError:
                 raise
             except Exception as e:  # noqa: BLE001 - damaged summary or chunk: stream instead
-                complete_error = f'{type(e).__name__}: {e}'
+                complete_error = f"{type(e).__name__}: {e}"
                 tail_ok = False
         if not tail_ok:
             profile, library, col, good, error, footer = _read_stream(p, f)
-            if profile == '' and not col.vals and not col.metadata:
-                raise BagError(f'{p}: truncated MCAP file: it ends inside its header record '
-                               f'({size} bytes; {error or complete_error})')
+            if profile == "" and not col.vals and not col.metadata:
+                raise BagError(f"{p}: truncated MCAP file: it ends inside its header record "
+                               f"({size} bytes; {error or complete_error})")
     complete = tail_ok
     warning = None
     if not complete:
-        why = complete_error or error or 'no footer'
-        warning = (f'{p}: bag was not finalized (no MCAP summary/footer: the recorder was '
-                   f'probably killed or the file is damaged: {why}); read '
-                   f'{sum(len(v) for v in col.vals.values())} messages from the first '
-                   f'{good} of {size} bytes; messages after the last flush are lost')
+        why = complete_error or error or "no footer"
+        warning = (f"{p}: bag was not finalized (no MCAP summary/footer: the recorder was "
+                   f"probably killed or the file is damaged: {why}); read "
+                   f"{sum(len(v) for v in col.vals.values())} messages from the first "
+                   f"{good} of {size} bytes; messages after the last flush are lost")
         if warn:
             warnings.warn(warning, BagTruncatedWarning, stacklevel=2)
     return BagData(path=p, profile=profile, library=library, complete=complete,
@@ -677,7 +691,7 @@ def require_topics(bag: BagData, topics: Iterable[str], min_messages: int = 1) -
         if n < min_messages:
             missing.append(f'{t} ({"not recorded" if t not in bag.topics else f"{n} messages"})')
     if missing:
-        present = ', '.join(f'{t} ({bag.count(t)})' for t in sorted(bag.topics)) or 'none'
-        note = ' [bag is truncated]' if bag.truncated else ''
+        present = ", ".join(f"{t} ({bag.count(t)})" for t in sorted(bag.topics)) or "none"
+        note = " [bag is truncated]" if bag.truncated else ""
         raise BagError(f'{bag.path}: missing required topics: {", ".join(missing)}; '
                        f'present: {present}{note}')

@@ -1,4 +1,4 @@
-"""Offline scoring and replay of recordings: everything comes from the bag itself.
+"""Offline scoring of recordings: everything comes from the bag itself.
 
 ``pcac-ros score BAG.mcap [BAG ...] [--window SECONDS] [--json | --csv]``
     The scenario parameters come from the bag's metadata record (``pcac_ros.scenario``), the
@@ -7,20 +7,14 @@
     lock-step bag equals ``pcac-ros sim`` of the same scenario because both are computed by
     :func:`pcac_ros.core.metrics.rms_window` on identical numbers and identical time grids.
 
-``pcac-ros replay BAG.mcap [--config CONFIG.yaml] [--param NAME=VALUE ...] [--atol A] [--json]``
-    Feeds the recorded ``y_k`` to a fresh controller built from the bag's own parameters (or from
-    CONFIG) and compares the inputs it computes with the recorded ``u_{k+1}``.
-
-Exit codes (both): 0 ok; 1 a bag cannot be used (one line on stderr naming the file and what is
-missing) or, for ``replay``, the replayed inputs differ from the recorded ones; 2 bad command
-line or CONFIG.
+Exit codes: 0 ok; 1 a bag cannot be used (one line on stderr naming the file and what is
+missing); 2 bad command line. Replay is :mod:`pcac_ros.offline.replay`.
 """
 from __future__ import annotations
 
 import csv
 import io
 import json
-import math
 import sys
 import warnings
 from pathlib import Path
@@ -28,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pcac_ros.core import interfaces
-from pcac_ros.core.interfaces import RUN_METADATA, SCENARIO_FILE_METADATA
+from pcac_ros.core.interfaces import RUN_METADATA
 from pcac_ros.offline.bag import (STATS_METADATA, BagData, BagError, BagWriter, cdr_clock, cdr_float64,
                   read_bag, require_topics)
 from pcac_ros.core import metrics
@@ -65,28 +59,15 @@ def load_bag(path) -> BagData:
         return read_bag(path)
 
 
-def _config_stem(path: str) -> str:
-    """``config/pcac_ts0.25.yaml`` -> ``pcac_ts0.25`` (Path.stem would cut at ``.25``)."""
-    name = Path(path.strip()).name
-    for ext in (".yaml", ".yml"):
-        if name.endswith(ext):
-            return name[:-len(ext)]
-    return name
-
-
-def raw_name(bag: BagData) -> str:
-    """Scenario name of a recording: ``pcac_ros.run`` metadata, else the config named in the
-    resolved scenario file ``pcac-ros run`` stores, else ''."""
+def scenario_name(bag: BagData, params: dict) -> str:
+    """Name of the recorded scenario: its ``scenario_name`` parameter, else the name an
+    in-process bag was written with (``pcac_ros.run``), else ``<label>_ts<T_s>``."""
+    if params.get("scenario_name"):
+        return params["scenario_name"]
     meta = bag.metadata.get(RUN_METADATA, {})
     if isinstance(meta, dict) and meta.get("scenario"):
-        return _config_stem(meta["scenario"])
-    sf = bag.metadata.get(SCENARIO_FILE_METADATA, {})
-    text = sf.get("yaml", "") if isinstance(sf, dict) else ""
-    first = text.splitlines()[0] if text else ""
-    prefix = "# resolved scenario of "
-    if first.startswith(prefix):
-        return _config_stem(first[len(prefix):].split(" for ")[0])
-    return ""
+        return meta["scenario"]
+    return f"{controller_label(params)}_ts{params['sample_interval']:g}"
 
 
 def _bound_shares(params: dict, commands: np.ndarray, steps: int):
@@ -143,8 +124,8 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
     applied = np.concatenate([[0.0], u[:steps - 1]]) if u.size else np.zeros(0)
     at_u, at_du = _bound_shares(params, u, steps) if u.size else (None, None)
     out = {
-        "bag": str(bag.path), "scenario": raw_name(bag) or
-        f"{controller_label(params)}_ts{Ts:g}", "controller": controller_label(params),
+        "bag": str(bag.path), "scenario": scenario_name(bag, params),
+        "controller": controller_label(params),
         "sample_interval": Ts, "clock_mode": params["clock_mode"],
         "rms": rms, "rms_sampled": rms_sampled, "window": [max(0.0, t_end - win), t_end],
         "steps": int(steps), "steps_planned": planned, "complete": bool(bag.complete),
@@ -226,68 +207,6 @@ def write_run_bag(result, params: dict, path, *, scenario: str = "",
         writer._file.close()                 # noqa: SLF001 - no summary: a crashed recording
         writer._closed = True                # noqa: SLF001
     return path
-
-
-# --- replay --------------------------------------------------------------------------------
-def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
-               bag: BagData | None = None) -> dict:
-    """Feed the recorded ``y_k`` to a fresh controller and compare with the recorded ``u``.
-
-    ``params``: the controller's scenario (default: the bag's own). Returns a dict with
-    ``identical`` (bitwise equal over all compared steps), ``match`` (max abs difference
-    ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the step whose
-    ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values.
-    """
-    from pcac_ros.core.registry import build_controller
-    from pcac_ros.core.lqg import LQGDesignError
-    bag = bag or load_bag(path)
-    bag_params = scenario_from_bag(bag)
-    params = bag_params if params is None else params
-    if bag_params["controller"] == "open_loop" and interfaces.U not in bag.topics:
-        raise BagError(f"{bag.path}: open-loop recording has no {interfaces.U}: nothing to replay")
-    require_topics(bag, [interfaces.Y, interfaces.U])
-    y = bag.values(interfaces.Y)
-    u = bag.values(interfaces.U)
-    n = min(y.size, u.size)
-    try:
-        controller = build_controller(params)
-    except LQGDesignError as exc:
-        raise BagError(f"{bag.path}: cannot build the controller to replay: LQG design "
-                       f"failed: {exc}") from None
-    replayed = np.empty(n)
-    for k in range(n):
-        replayed[k] = float(np.asarray(controller.make_step(np.array([y[k]]))).reshape(-1)[0])
-    recorded = u[:n]
-    same = (replayed == recorded) | (np.isnan(replayed) & np.isnan(recorded))
-    with np.errstate(invalid="ignore"):
-        diff = np.abs(replayed - recorded)
-    diff = np.where(same, 0.0, diff)
-    max_diff = float(np.nanmax(np.where(np.isnan(diff), np.inf, diff))) if n else 0.0
-    identical = bool(np.all(same))
-    out = {
-        "bag": str(bag.path), "scenario": raw_name(bag) or
-        f"{controller_label(bag_params)}_ts{bag_params['sample_interval']:g}",
-        "recorded_controller": controller_label(bag_params),
-        "replayed_controller": controller_label(params),
-        "steps_compared": int(n), "steps_recorded_y": int(y.size),
-        "steps_recorded_u": int(u.size), "identical": identical,
-        "max_abs_diff": max_diff, "atol": float(atol),
-        "match": bool(identical or max_diff <= atol),
-        "changed_parameters": {k: [bag_params[k], params[k]] for k in params
-                               if k in bag_params and bag_params[k] != params[k]
-                               and k not in ("bag_path", "wait_for_recorder")},
-    }
-    if not identical:
-        k = int(np.argmin(same))
-        out.update(first_diff_step=k, first_diff_time=k * bag_params["sample_interval"],
-                   first_diff_recorded=float(recorded[k]), first_diff_replayed=float(replayed[k]),
-                   first_diff=float(replayed[k] - recorded[k]),
-                   steps_differing=int(np.count_nonzero(~same)))
-    out["verdict"] = "identical" if identical else ("match" if out["match"] else "differ")
-    if not bag.complete:
-        out["warning"] = f"{bag.path}: bag has no summary (recording was cut off); compared " \
-                         f"the {n} recorded steps"
-    return out
 
 
 # --- command line --------------------------------------------------------------------------
@@ -379,45 +298,6 @@ def cmd_score(args) -> int:
     return EXIT_FAILURE if failed else EXIT_OK
 
 
-def cmd_replay(args) -> int:
-    from pcac_ros.base import EXIT_FAILURE, EXIT_OK, load_params, parse_overrides
-    params = None
-    try:
-        if args.config:
-            params = load_params(args.config, args.param)
-        elif args.param:
-            bag = load_bag(args.bag)
-            params = validate({**scenario_from_bag(bag), **parse_overrides(args.param)})
-        r = replay_bag(args.bag, params, atol=args.atol)
-    except (BagError, ScenarioError) as exc:
-        print(f"pcac-ros replay: error: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
-    if "warning" in r:
-        print(f"pcac-ros replay: warning: {r['warning']}", file=sys.stderr)
-    if args.json:
-        print(json.dumps(r))
-    else:
-        print(f"bag              {r['bag']}")
-        print(f"controller       recorded {r['recorded_controller']}, replayed "
-              f"{r['replayed_controller']}"
-              + (f" (from {args.config})" if args.config else " (the bag's parameters"
-                 + (" with --param overrides)" if args.param else ")")))
-        for k, (a, b) in r["changed_parameters"].items():
-            print(f"changed          {k}: {a!r} -> {b!r}")
-        print(f"steps compared   {r['steps_compared']}")
-        print(f"max abs diff     {r['max_abs_diff']:.6g}")
-        if r["identical"]:
-            print("verdict          identical")
-        else:
-            print(f"first difference step k = {r['first_diff_step']} (t = "
-                  f"{r['first_diff_time']:g} s): recorded u_(k+1) = "
-                  f"{r['first_diff_recorded']!r}, replayed {r['first_diff_replayed']!r}, "
-                  f"difference {r['first_diff']:.6g}; {r['steps_differing']} steps differ")
-            print(f"verdict          {r['verdict']}"
-                  + (f" (max abs diff <= atol {r['atol']:g})" if r["verdict"] == "match" else ""))
-    return EXIT_OK if r["match"] else EXIT_FAILURE
-
-
 def add_score_parser(sub):
     p = sub.add_parser("score", help="score recordings (MCAP bags) from the bag alone",
                        description="Score pcac_ros recordings: RMS of the intersample output "
@@ -432,20 +312,3 @@ def add_score_parser(sub):
     g.add_argument("--json", action="store_true", help="print a JSON list, one object per bag")
     g.add_argument("--csv", action="store_true", help="print CSV, one row per bag")
     p.set_defaults(func=cmd_score)
-
-
-def add_replay_parser(sub):
-    p = sub.add_parser("replay", help="re-run a controller on a bag's recorded outputs",
-                       description="Feed the recorded y_k of BAG to a controller built from "
-                       "the bag's own parameters (or CONFIG, or the bag's with --param "
-                       "overrides) and compare its u_(k+1) with the recorded ones. Exit 0 if "
-                       "identical (or within --atol), 1 if they differ or the bag is unusable.")
-    p.add_argument("bag", metavar="BAG.mcap")
-    p.add_argument("--config", help="scenario file of the controller to replay (default: the "
-                                    "parameters stored in the bag)")
-    p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="override a parameter of the replayed controller (repeatable)")
-    p.add_argument("--atol", type=float, default=0.0,
-                   help="accept differences up to this (default 0: bitwise identical)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_replay)
