@@ -1,14 +1,16 @@
 """``pcac-ros reproduce``: figure files, CSV data against independent recomputation, the
-claims' verdicts against the numbers, and Dask == local processes.
+claims' verdicts against the numbers (also from the CSV files of an earlier call), and
+Dask == local processes.
 
 The sweeps use small grids (Fig. 3 with the quick 61 alphas, Fig. 4 at four sample intervals)
-so the module runs in about a minute on two cores.
+to keep the module short.
 """
 from __future__ import annotations
 
 import filecmp
 import math
 import re
+import shutil
 import sys
 
 import numpy as np
@@ -20,9 +22,10 @@ from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.lqg import LQGController, design_for_paper_plant
 from pcac_ros.core.plant import peak_frequency
 from pcac_ros.core.scenario import validate
-from pcac_ros.offline.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO, PAPER_TS,
-                                SUPPRESS_FRACTION, Grids, ReproduceError, Runner,
-                                open_loop_point, read_csv, reproduce)
+from pcac_ros.offline.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO,
+                                        PAPER_TS, SUPPRESS_FRACTION, Grids, ReproduceError,
+                                        Runner, judge_claims, open_loop_point, read_csv,
+                                        reproduce)
 
 TEST_GRIDS = Grids(fig3_alphas=Grids.quick().fig3_alphas, fig3_ts=PAPER_TS,
                    fig4_ts=(0.05, 0.25, 1.0, 5.0), star_ts=PAPER_TS, fig5_ts=PAPER_TS,
@@ -64,7 +67,7 @@ def _verdicts(out) -> dict:
 
 # --- files ---------------------------------------------------------------------------------
 def test_files_exist(repro):
-    out, data = repro
+    out, _ = repro
     for name in FIGS:
         png = out / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -193,7 +196,7 @@ def test_fig6_csv_matches_recomputed(repro, pcac_runs):
     assert np.allclose(np.sort_complex(by_roots), np.sort_complex(poles), atol=1e-6)
     (d,) = _rows(out, "fig6", kind="disturbance")
     assert d["angle"] == peak_frequency(2 * math.pi, 0.01) * 0.25
-    assert abs(d["angle"] - math.pi / 2) < 1e-3                  # NOTES.md: w_p T_s ~ pi/2
+    assert abs(d["angle"] - math.pi / 2) < 1e-3        # docs/conventions.md: w_p T_s ~ pi/2
 
 
 # --- the claims, recomputed from the CSVs -------------------------------------------------
@@ -245,11 +248,8 @@ def test_claim_verdicts_follow_from_the_numbers(repro):
 
 
 def test_claim_verdicts_of_this_implementation(repro):
-    """What the paper claims and what this reproduction finds (docs/reproduction.md).
-
-    Claim 3 does not reproduce under the 10 % criterion: at T_s = 5 the exact-model LQG is at
-    8.4 % of the (drift-dominated) open-loop RMS and a detuned one reaches 2.7 %.
-    """
+    """What the paper claims and what this reproduction finds: claim 3 does not reproduce
+    under the 10 % criterion (docs/reproduction.md, "What did not reproduce")."""
     out, _ = repro
     v = _verdicts(out)
     assert v[1] == v[2] == v[4] == v[5] == "HOLDS"
@@ -260,6 +260,35 @@ def test_claim_verdicts_of_this_implementation(repro):
     (b,) = [r for r in f3 if r["sample_interval"] == 0.25 and r["grid"] == "alpha1"
             and r["controller"] == "lqg_im"]
     assert b["rms"] < 0.01 * a["rms"]       # the internal model wins by orders of magnitude
+
+
+def test_claims_judged_from_the_csv_files_alone(repro, tmp_path):
+    """The CSVs of an earlier call give the same verdicts and numbers as the call itself;
+    only the open-loop max |y| (not in fig4.csv) is left out of claim 4."""
+    out, data = repro
+    for name in ("fig3.csv", "fig4.csv", "fig6.csv"):
+        shutil.copy(out / name, tmp_path / name)
+    again = {c.number: c for c in judge_claims(tmp_path, (), None)}
+    source = {1: "fig3.csv", 2: "fig3.csv", 3: "fig3.csv", 4: "fig4.csv", 5: "fig6.csv"}
+    for c in data["claims"]:
+        r = again[c.number]
+        assert r.verdict == c.verdict and r.source == source[c.number]
+        if c.number == 4:
+            assert r.numbers == [re.sub(r" \(open loop [^)]*\)$", "", n) for n in c.numbers]
+            assert r.numbers != c.numbers
+        else:
+            assert r.numbers == c.numbers
+    assert [c.source for c in data["claims"]] == [""] * 5        # computed in that call
+
+
+def test_unreadable_earlier_csv_leaves_its_claims_unevaluated(tmp_path):
+    (tmp_path / "fig4.csv").write_text("controller,sample_interval\npcac,zero\n")
+    (tmp_path / "fig6.csv").write_text("")
+    claims = {c.number: c for c in judge_claims(tmp_path, (), None)}
+    assert {n: c.verdict for n, c in claims.items()} == {n: "NOT EVALUATED" for n in range(1, 6)}
+    for n in (4, 5):
+        assert "could not be judged" in claims[n].numbers[0] and not claims[n].source
+    assert not claims[1].numbers
 
 
 # --- Dask and the command line ------------------------------------------------------------
@@ -308,3 +337,31 @@ def test_cli_quick_fig3(capsys, tmp_path):
     assert len([r for r in read_csv(tmp_path / "fig3.csv") if r["grid"] == "sweep"]) == 366
     code = cli.main(["reproduce", "fig3", "--workers", "0", "--out", str(tmp_path)])
     assert code == 2
+
+
+def test_cli_later_figure_keeps_earlier_claims(capsys, tmp_path):
+    """``reproduce fig6`` after ``reproduce fig3`` into the same folder: summary.md still
+    judges claims 1-3 from fig3.csv, with the same verdicts and numbers."""
+    args = ["--quick", "--out", str(tmp_path), "--workers", "1", "--no-progress"]
+    assert cli.main(["reproduce", "fig3", *args]) == 0
+    first = (tmp_path / "summary.md").read_text()
+    v3 = _verdicts(tmp_path)
+    assert v3[4] == v3[5] == "NOT EVALUATED" and "NOT EVALUATED" not in {v3[1], v3[2], v3[3]}
+    capsys.readouterr()
+    assert cli.main(["reproduce", "fig6", *args]) == 0
+    out = capsys.readouterr().out
+    v6 = _verdicts(tmp_path)
+    assert {n: v6[n] for n in (1, 2, 3)} == {n: v3[n] for n in (1, 2, 3)}
+    assert v6[5] == "HOLDS" and v6[4] == "NOT EVALUATED"
+    assert f"claim 1: {v3[1]}" in out and "claim 5: HOLDS" in out
+    second = (tmp_path / "summary.md").read_text()
+
+    def section(text, n):
+        return re.search(rf"^### Claim {n}:.*?(?=^### |^## )", text,
+                         re.MULTILINE | re.DOTALL).group(0)
+    for n in (1, 2, 3):
+        evidence = [ln for ln in section(first, n).splitlines() if ln.startswith("- ")]
+        assert evidence and evidence == [ln for ln in section(second, n).splitlines()
+                                         if ln.startswith("- ")]
+        assert "Judged from `fig3.csv`" in section(second, n)
+    assert (tmp_path / "fig3.png").exists() and (tmp_path / "fig6.png").exists()
