@@ -173,7 +173,10 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
 
 
 #: the profile the recorder subscribes with (reliable, keep all)
-DEFAULT_QOS_PROFILE = qos_profile()
+#: what a run's data publishers offer (:data:`pcac_ros.core.interfaces.DATA_QOS`)
+DEFAULT_QOS_PROFILE = qos_profile(interfaces.DATA_QOS.history, interfaces.DATA_QOS.depth,
+                                  interfaces.DATA_QOS.reliability,
+                                  interfaces.DATA_QOS.durability)
 DEFAULT_QOS_YAML = qos_profiles_yaml([DEFAULT_QOS_PROFILE])
 
 _COMPRESSION = {
