@@ -33,6 +33,8 @@ def _data_files():
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py"))),
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
+        # `pcac-ros` on PATH once the prefix is sourced (a wrapper of lib/pcac_ros/pcac-ros)
+        ("bin", ["scripts/pcac-ros"]),
     ]
 
 

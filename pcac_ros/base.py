@@ -1,14 +1,15 @@
 """What every wing of pcac_ros shares: exit codes, the error a command reports, scenario loading.
 
-A low module (imports only :mod:`pcac_ros.core`), so that :mod:`pcac_ros.graph`,
-:mod:`pcac_ros.offline` and :mod:`pcac_ros.cli` can all use it without importing each other.
+A low module (imports only :mod:`pcac_ros.core`, and that only when a scenario is loaded, so
+that importing it costs nothing: ``pcac-ros`` reports a Ctrl-C during its start as one line), so
+that :mod:`pcac_ros.graph`, :mod:`pcac_ros.offline` and :mod:`pcac_ros.cli` can all use it
+without importing each other.
 """
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from .core.scenario import ScenarioError, load_scenario_file, parse_value
 
 #: Exit codes of ``pcac-ros`` and of every node (docs/DESIGN.md).
 EXIT_OK = 0
@@ -34,6 +35,7 @@ class CommandError(Exception):
 
 def parse_overrides(items: list[str] | None) -> dict:
     """``--param NAME=VALUE`` items as a ``{name: value}`` dict of type-checked values."""
+    from .core.scenario import ScenarioError, parse_value
     out = {}
     for item in items or []:
         if "=" not in item:
@@ -48,6 +50,7 @@ def parse_overrides(items: list[str] | None) -> dict:
 
 def load_params(config: str, overrides: list[str] | None) -> dict:
     """A scenario file with ``--param`` overrides, validated; a bad one is a usage error."""
+    from .core.scenario import ScenarioError, load_scenario_file
     try:
         return load_scenario_file(config, parse_overrides(overrides))
     except ScenarioError as exc:

@@ -1,6 +1,7 @@
 """`pcac-ros` command line: JSON output of `sim`, and bad input refused with a clear one-line
 error and exit code 2 before anything runs (never a traceback)."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -93,3 +94,22 @@ def test_missing_scenario_file(tmp_path):
 def test_help_is_available(sub):
     r = run(sub, "--help")
     assert r.returncode == 0 and "usage" in r.stdout
+
+
+def test_pcac_ros_on_path_after_sourcing_the_prefix():
+    """A clean shell that sources install/setup.bash finds `pcac-ros` (colcon puts
+    <prefix>/bin on PATH; scripts/pcac-ros there runs the console script of lib/pcac_ros)."""
+    import shutil
+    root = Path(__file__).resolve().parent.parent
+    setup = root / "install" / "setup.bash"
+    bash = shutil.which("bash")
+    if not setup.is_file() or bash is None:
+        pytest.skip("no colcon prefix install/ (run scripts/bootstrap.sh)")
+    env = {"HOME": os.environ.get("HOME", "/tmp"), "PATH": "/usr/bin:/bin"}
+    r = subprocess.run([bash, "-c", f"source {setup} && command -v pcac-ros && "
+                        "pcac-ros score --help"], cwd=root, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    first = r.stdout.splitlines()[0]
+    assert first == str(root / "install" / "pcac_ros" / "bin" / "pcac-ros")
+    assert "usage: pcac-ros score" in r.stdout

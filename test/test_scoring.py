@@ -175,6 +175,18 @@ def test_truncated_bag_scored_up_to_its_end(capsys, tmp_path):
     assert not r2["complete"] and "warning" in r2 and r2["steps"] <= res.steps
 
 
+def test_run_that_ended_early_is_not_complete(tmp_path):
+    """A closed bag of a run stopped at step 30 of 80 (e.g. Ctrl-C) scores with
+    ``complete: false`` and says how many steps were recorded and planned."""
+    params = validate({"controller": "lqg", "sample_interval": 5.0, "duration": 400.0})
+    short = engine.run_scenario(validate(dict(params, duration=150.0, score_window=100.0)))
+    bag = write_run_bag(short, params, tmp_path / "early.mcap")
+    r = score_bag(bag)
+    assert r["bag_closed"] and not r["complete"]
+    assert (r["steps"], r["steps_planned"]) == (30, 80)
+    assert "30 of 80 steps" in r["warning"]
+
+
 def _one_line_error(capsys, path, what):
     code, out, err = cli_run(capsys, "score", path)
     assert code == 1, err

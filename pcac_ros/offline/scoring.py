@@ -128,7 +128,9 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None) 
         "controller": controller_label(params),
         "sample_interval": Ts, "clock_mode": params["clock_mode"],
         "rms": rms, "rms_sampled": rms_sampled, "window": [max(0.0, t_end - win), t_end],
-        "steps": int(steps), "steps_planned": planned, "complete": bool(bag.complete),
+        "steps": int(steps), "steps_planned": planned,
+        # a run is complete when every planned step was recorded and the bag was closed
+        "complete": bool(bag.complete and steps == planned), "bag_closed": bool(bag.complete),
         "u_max_abs": float(np.max(np.abs(applied))) if applied.size else 0.0,
         "u_at_bound_share": at_u if at_u is not None else 0.0,
         "du_at_bound_share": at_du,

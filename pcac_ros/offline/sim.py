@@ -1,0 +1,162 @@
+"""``pcac-ros sim``, ``bench`` and ``demo --in-process``: scenarios run in this process, no ROS.
+
+The in-process engine (:mod:`pcac_ros.core.engine`) with the scenario's plant, disturbance,
+sensor noise and controller; the same numbers as a lock-step ROS graph of the scenario.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pcac_ros.base import EXIT_OK, CommandError, config_dir, format_value, load_params
+
+
+# --- helpers -----------------------------------------------------------------------------------
+def progress_bar(total: int, desc: str, enabled: bool):
+    """A tqdm bar on stderr (or a no-op); returns ``(callback, close)``."""
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+    bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr, leave=False,
+               mininterval=0.2, disable=None)
+
+    def update(done, _total):
+        bar.n = done
+        if done == _total or done % 200 == 0:
+            bar.refresh()
+    return update, bar.close
+
+
+def summarize_controller(controller, result) -> dict:
+    """Per-controller diagnostics for the JSON output."""
+    out = {}
+    ms = result.step_seconds * 1e3
+    out["step_ms_median"] = float(np.median(ms)) if ms.size else float("nan")
+    out["step_ms_p99"] = float(np.percentile(ms, 99)) if ms.size else float("nan")
+    if getattr(controller, "name", "") == "pcac":
+        out["qp_status"] = dict(controller.status_counts)
+        out["osqp_status"] = dict(controller.osqp_status_counts)
+        out["nonfinite_measurements"] = int(controller.nonfinite_measurements)
+        out["forgetting_factor_final"] = float(controller.rls.lam)
+    return out
+
+
+def sim_result(params: dict, config: str | None = None, progress: bool = False) -> dict:
+    """Run a validated scenario in-process and return the JSON-able summary."""
+    from pcac_ros.core.engine import build_disturbance, build_plant, simulate
+    from pcac_ros.core.grid import SampleGrid
+    from pcac_ros.core.registry import build_controller
+    from pcac_ros.core.lqg import LQGDesignError
+    from pcac_ros.core.registry import controller_label
+    t0 = time.perf_counter()
+    plant = build_plant(params)
+    try:
+        controller = build_controller(params)
+    except LQGDesignError as exc:
+        raise CommandError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
+    cb, close = progress_bar(SampleGrid.from_params(params).steps,
+                             controller_label(params), progress)
+    try:
+        result = simulate(plant, build_disturbance(params), controller, params["duration"],
+                          params["score_window"], progress=cb)
+    finally:
+        close()
+    wall = time.perf_counter() - t0
+    out = {
+        "scenario": config, "controller": controller_label(params),
+        "sample_interval": params["sample_interval"], "substeps": plant.N,
+        "rms": result.rms, "rms_sampled": result.rms_sampled,
+        "window": [result.t_end - params["score_window"], result.t_end],
+        "steps": result.steps, "wall_s": wall,
+        "u_max_abs": float(np.max(np.abs(result.u_applied))) if result.steps else 0.0,
+    }
+    out.update(summarize_controller(controller, result))
+    if hasattr(controller, "design"):
+        from pcac_ros.core.linear_loop import spectral_radius
+        rho = spectral_radius(plant, controller.design)
+        out["spectral_radius"], out["stable"] = rho, bool(rho < 1.0)
+    out["_result"] = result
+    return out
+
+
+def _json_ready(d: dict) -> dict:
+    return {k: v for k, v in d.items() if not k.startswith("_")}
+
+
+# --- subcommands -------------------------------------------------------------------------------
+def cmd_sim(args) -> int:
+    params = load_params(args.config, args.param)
+    out = sim_result(params, args.config, progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        print(json.dumps(_json_ready(out)))
+    else:
+        keys = ["controller", "sample_interval", "steps", "rms", "rms_sampled", "wall_s",
+                "step_ms_median", "step_ms_p99", "qp_status", "spectral_radius"]
+        for k in keys:
+            if k in out:
+                print(f"{k:16s} {format_value(out[k])}")
+    return EXIT_OK
+
+
+def cmd_bench(args) -> int:
+    from pcac_ros.offline.bench import run_bench
+    report = run_bench(duration=args.duration, sample_interval=args.sample_interval,
+                       repeats=args.repeats, progress=not args.json)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for k, v in report.items():
+            print(f"{k:28s} {format_value(v)}")
+        p99 = report["pcac_step_ms_p99"]
+        if args.sample_interval == 0.05 and args.duration == 400.0:
+            print(f"target: PCAC step p99 < 1 ms (T_s = 0.05, 400 s, 2 cores) -> "
+                  f"{'met' if p99 < 1.0 else 'NOT met'} ({p99:.3f} ms; machine noise moves it, "
+                  f"see pcac_step_ms_p99_each_run)")
+    return EXIT_OK
+
+
+def demo_in_process() -> int:
+    """Every paper scenario of config/ in-process, one RMS table."""
+    from pcac_ros.core.scenario import load_scenario_file
+    root = config_dir()
+    rows = []
+    for ts in ("0.05", "0.25", "5"):
+        for kind in ("open_loop", "lqg", "lqg_im", "pcac"):
+            path = root / f"{kind}_ts{ts}.yaml"
+            params = load_scenario_file(path)
+            print(f"running {path.name} ...", file=sys.stderr, flush=True)
+            out = sim_result(params, str(path), progress=sys.stderr.isatty())
+            rows.append(out)
+    print(f"{'scenario':24s} {'T_s':>6s} {'RMS (intersample)':>18s} {'RMS (samples)':>14s} {'wall s':>7s}")
+    for r in rows:
+        name = Path(r["scenario"]).stem
+        print(f"{name:24s} {r['sample_interval']:6.2f} {r['rms']:18.6g} {r['rms_sampled']:14.6g} "
+              f"{r['wall_s']:7.2f}")
+    return EXIT_OK
+
+
+
+
+def add_sim_parser(sub) -> None:
+    p = sub.add_parser("sim", help="run a scenario in-process (no ROS)")
+    p.add_argument("config", help="scenario file (ROS 2 params YAML), e.g. config/pcac_ts0.25.yaml")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="override a scenario parameter (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_sim)
+
+
+
+def add_bench_parser(sub) -> None:
+    p = sub.add_parser("bench", help="PCAC per-step compute time and engine speed")
+    p.add_argument("--sample-interval", type=float, default=0.05)
+    p.add_argument("--duration", type=float, default=400.0)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="independent runs; median/p99 over all their steps, and p99 of each run "
+                        "(the spread shows the machine's noise) (default: 3)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
