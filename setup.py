@@ -35,6 +35,8 @@ def _data_files():
         ("share/" + package_name + "/config", sorted(glob("config/*.yaml"))),
         # `pcac-ros` on PATH once the prefix is sourced (a wrapper of lib/pcac_ros/pcac-ros)
         ("bin", ["scripts/pcac-ros"]),
+        # Foxglove layout: y_k, u, w and the intersample output of a recorded bag
+        ("share/" + package_name + "/foxglove", sorted(glob("layouts/*.json"))),
     ]
 
 

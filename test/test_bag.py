@@ -97,7 +97,7 @@ PUBLISHER = textwrap.dedent('''
     import rclpy
     from rclpy.duration import Duration
     from pcac_ros.diagnostics import dump_stacks_on_sigusr1
-    from pcac_ros.graph.nodes._common import teardown_guard
+    from pcac_ros.graph.runtime.teardown import teardown_guard
     dump_stacks_on_sigusr1()          # the test's report on a timeout
     from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
     from std_msgs.msg import Float64, String
@@ -648,10 +648,9 @@ def test_recorder_requires_bag_path(tmp_path):
 
 GONE_PUBLISHER = textwrap.dedent('''
     import json, sys, time
-    from pcac_ros.graph.nodes.recorder import Recorder, _Waiter
+    from pcac_ros.graph.nodes.recorder import Recorder
     import rclpy
     from rclpy.duration import Duration
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
     from std_msgs.msg import String
 
@@ -674,13 +673,9 @@ GONE_PUBLISHER = textwrap.dedent('''
     stats_sub = rec._subs['/pcac/stats']
     until(lambda: stats_sub.get_publisher_count() >= 1 and pub.get_subscription_count() >= 1,
           'matched')
-    executor = SingleThreadedExecutor()
-    executor.add_node(rec)
-    waiter = _Waiter(rec, executor)
     for _ in range(10):        # the recorder's loop runs a while (graph looked at every 50 ms)
-        waiter.step(0.02)
+        rec.step(0.02)
         time.sleep(0.03)
-    waiter.close()
     pub.publish(String(data=json.dumps({'samples': 3})))   # no 'node' field: keyed by GID
     until(lambda: pub.wait_for_all_acked(Duration(seconds=1)), 'acknowledged')
     pub_node.destroy_node()                                # leaves before its message is taken
@@ -765,3 +760,33 @@ def test_recorder_remembers_publishers_named_late_or_listed_late(tmp_path):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out == {'named_after_leaving': 'plant_sim', 'late_listed_writer': 'pcac_controller',
                    'qos_profiles': 2}
+
+
+def test_foxglove_layout_names_only_recorded_topics(tmp_path):
+    """Every message path of the shipped Foxglove layout is a field of a topic that a run's bag
+    holds (a bag written in the recorder's layout from an in-process run)."""
+    import json as _json
+    from pathlib import Path as _Path
+
+    from pcac_ros.core import engine
+    from pcac_ros.core.scenario import validate
+    from pcac_ros.offline.scoring import write_run_bag
+    layout = _Path(__file__).resolve().parent.parent / "layouts" / "pcac_ros.foxglove.json"
+    doc = _json.loads(layout.read_text())
+    paths = [p["value"] for cfg in doc["configById"].values() for p in cfg.get("paths", [])]
+    paths += [cfg["topicPath"] for cfg in doc["configById"].values() if "topicPath" in cfg]
+    topics = {p.split(".")[0] for p in paths}
+    assert {interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE} <= topics
+    params = validate({"controller": "lqg", "sample_interval": 1.0, "duration": 20.0,
+                       "score_window": 10.0})
+    bag = B.read_bag(write_run_bag(engine.run_scenario(params), params, tmp_path / "r.mcap"),
+                     warn=False)
+    missing = sorted(t for t in topics if t not in bag.topics and t != interfaces.STATS)
+    assert not missing, f"layout names topics the bag does not have: {missing}"
+    assert interfaces.STATS in interfaces.DEFAULT_TOPICS      # recorded by the recorder
+    for p in paths:                                            # Float64 and String: .data
+        assert p.endswith(".data") or p == interfaces.STATS
+    # the layout tree references exactly the configured panels
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert sorted(leaves(doc["layout"])) == sorted(doc["configById"])
