@@ -185,7 +185,7 @@ FAKE = textwrap.dedent('''
     from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
     from std_msgs.msg import Float64, String
     from pcac_ros.diagnostics import dump_stacks_on_sigusr1
-    from pcac_ros.graph.nodes._common import teardown_guard
+    from pcac_ros.graph.runtime.teardown import teardown_guard
 
     dump_stacks_on_sigusr1()          # the test's report on a timeout
     T0 = time.monotonic()
@@ -208,7 +208,7 @@ FAKE = textwrap.dedent('''
     rclpy.init()
     node = rclpy.create_node("fake_" + role)
     state = {"done": False, "k": 0, "answers": [], "stats": [], "ready": {}}
-    # start handshake (pcac_ros.graph.nodes._common.ReadyAnnouncer): matched counts of both sides
+    # start handshake (pcac_ros.graph.runtime.handshake.ReadyAnnouncer): matched counts of both sides
     ready_pub = node.create_publisher(String, "/pcac/ready", STATS)
     def on_ready(msg):
         info = json.loads(msg.data)
@@ -394,7 +394,9 @@ def test_graph_bags_read_by_both_readers(lockstep_runs):
         assert all(q["durability"] == want for q in qos), ch.topic
     # every scenario parameter, with its value (as the launcher resolved it)
     meta = metadata[B.SCENARIO_METADATA]
-    for name, value in dict(params, wait_for_recorder=True, bag_path=str(bag_path)).items():
+    resolved = dict(params, scenario_name="lqg_im_ts0.25", wait_for_recorder=True,
+                    bag_path=str(bag_path))
+    for name, value in resolved.items():
         assert name in meta, name
         assert scenario.parse_value(name, meta[name]) == value, name
     assert set(json.loads(metadata[B.STATS_METADATA]["plant_sim"])) >= {"steps", "event"}
@@ -790,9 +792,8 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
 ])
 def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, needle):
     code = ("import re, time\n"
-            "import pcac_ros.graph.nodes._common as c\n"
-            "c.TEARDOWN_TIMEOUT_S = 0.5\n"
-            "with c.teardown_guard('probe', lambda: 7 if %r != 'pass' else 0):\n"
+            "from pcac_ros.graph.runtime.teardown import teardown_guard\n"
+            "with teardown_guard('probe', lambda: 7 if %r != 'pass' else 0, timeout_s=0.5):\n"
             "    %s\n" % (hang, hang))
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,

@@ -12,9 +12,12 @@ alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a f
 
 Order: the recorder starts first; the plant (``wait_for_recorder``) starts the run only when the
 recorder, the disturbance and the controller report on ``/pcac/ready`` that both sides of every
-connection are matched, so nothing published is lost (docs/graph.md, "Start and stop"). The plant
-announces the end of the run on ``/pcac/stats``; the other nodes publish their statistics and
-exit; the recorder is then stopped with SIGINT, which finalizes the MCAP file.
+connection are matched, so nothing published is lost (docs/graph.md, "Start and stop"). The
+launcher is a small ROS participant itself: it learns that the run started and how far it is
+from the plant's messages on ``/pcac/progress`` (:mod:`pcac_ros.graph.progress`); the nodes' logs
+serve its error messages only. The plant announces the end of the run on ``/pcac/stats``; the
+other nodes publish their statistics and exit; the recorder is then stopped with SIGINT, which
+finalizes the MCAP file.
 
 Exit codes: 0 done; 1 a node failed to start, died or aborted the run (the node is named with
 its own message -- for a controller or disturbance that dies in lock-step, the plant's
@@ -26,7 +29,6 @@ nodes stopped, bag finalized). The nodes get SIGTERM should the launcher itself 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -35,15 +37,14 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from pcac_ros.graph import ros_env
 from pcac_ros.base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
                            CommandError, format_value, load_params)
 from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.registry import CONTROLLER_NODES, controller_label, nodes_for
 from pcac_ros.core.scenario import dump_scenario_yaml
-from pcac_ros.graph.timing import PLANT_ABORT_FLUSH_S
-
-NODE_STOP_TIMEOUT_S = 15.0   # > the nodes' 10 s bound on their final flush
+from pcac_ros.graph import ros_env
+from pcac_ros.graph.timing import (ABORT_REPORT_MARGIN_S, LAUNCHER_POLL_S, NODE_STOP_TIMEOUT_S,
+                                   PLANT_ABORT_FLUSH_S)
 
 
 def default_bag_path(config: str, mode: str) -> Path:
@@ -82,6 +83,8 @@ class Graph:
         self.params, self.bag, self.log_dir, self.env = params, bag, log_dir, env
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
+        #: the launcher's subscription to the plant's /pcac/progress (set by run_graph)
+        self.progress = None
 
     def command(self, node: str, params_file: Path) -> list[str]:
         exe = ros_env.find_executable(node)
@@ -136,8 +139,25 @@ class Graph:
                 p.kill()
                 p.wait()
 
+    def poll_progress(self) -> None:
+        if self.progress is not None:
+            self.progress.poll()
+
     def run_started(self) -> bool:
-        return "graph connected" in self.log_text("plant_sim")
+        """Whether the plant has said (on /pcac/progress) that the graph is connected and the
+        run started."""
+        self.poll_progress()
+        return self.progress is not None and self.progress.started
+
+    def close_progress(self) -> None:
+        """Destroy the launcher's own participant; a failure there never fails the run."""
+        listener, self.progress = self.progress, None
+        if listener is not None:
+            try:
+                listener.close()
+            except Exception as exc:  # noqa: BLE001
+                print(f"pcac-ros run: warning: closing the progress subscription: {exc}",
+                      file=sys.stderr)
 
 
 class _Terminated(Exception):
@@ -158,10 +178,11 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     bag.parent.mkdir(parents=True, exist_ok=True)
     if bag.exists():
         raise CommandError(f"bag {bag} exists already; choose another --bag", EXIT_USAGE)
-    resolved = dict(params, wait_for_recorder=True, bag_path=str(bag))
+    # the scenario travels as data: its name is a parameter (recorded), not a comment
+    name = params.get("scenario_name") or Path(config).stem
+    resolved = dict(params, scenario_name=name, wait_for_recorder=True, bag_path=str(bag))
     params_file = bag.with_suffix(".yaml")
-    params_file.write_text(f"# resolved scenario of {config} for {bag.name}\n"
-                           + dump_scenario_yaml(resolved))
+    params_file.write_text("# resolved scenario (pcac-ros run)\n" + dump_scenario_yaml(resolved))
     log_dir = Path(tempfile.mkdtemp(prefix=f"pcac_ros_{bag.stem}_"))
     env = ros_env.ros_environ()
     graph = Graph(resolved, bag, log_dir, env)
@@ -174,6 +195,8 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         try:
+            from pcac_ros.graph.progress import ProgressListener
+            graph.progress = ProgressListener(env)      # before the nodes: discovery overlaps
             for node in nodes_for(params):
                 graph.start(node, params_file)
             if progress and sys.stderr.isatty():
@@ -189,7 +212,7 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
                 deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
                 while any(graph.procs[n].poll() is None for n in others) and \
                         time.monotonic() < deadline:
-                    time.sleep(0.05)
+                    time.sleep(LAUNCHER_POLL_S)
                 graph.stop(others)
                 graph.stop(["recorder"])
         except KeyboardInterrupt:
@@ -204,7 +227,9 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
                 graph.stop([n for n in graph.procs if n != "recorder"])
                 graph.stop(["recorder"])
+                graph.close_progress()
                 signal.signal(signal.SIGINT, signal.default_int_handler)
+            graph.close_progress()
     finally:
         signal.signal(signal.SIGTERM, old_term)
     wall = time.monotonic() - t0
@@ -258,7 +283,8 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
                 # the plant waits for this node's messages: let it say what it waited for
                 # (input_timeout), publish that and flush it (up to PLANT_ABORT_FLUSH_S), exit
                 try:
-                    plant.wait(params["input_timeout"] + PLANT_ABORT_FLUSH_S + 5.0)
+                    plant.wait(params["input_timeout"] + PLANT_ABORT_FLUSH_S
+                               + ABORT_REPORT_MARGIN_S)
                 except subprocess.TimeoutExpired:
                     pass
             if plant.poll() not in (None, 0):
@@ -272,28 +298,13 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
                 return "plant_sim", (f"node plant_sim {what} ({describe_exit(code)}): "
                                      f"{graph.error_message('plant_sim')}")
             return None
-        if bar is not None:
-            bar.n = _progress_from_log(graph.logs["plant_sim"], bar.n)
+        graph.poll_progress()
+        if bar is not None and graph.progress is not None and graph.progress.step != bar.n:
+            bar.n = graph.progress.step
             bar.refresh()
         if wall_limit_s and time.monotonic() - t0 > wall_limit_s:
             return "plant_sim", f"wall-clock limit of {wall_limit_s:g} s reached"
-        time.sleep(0.05)
-
-
-def _progress_from_log(log: Path, current: int) -> int:
-    try:
-        with open(log, "rb") as fh:
-            fh.seek(max(0, os.path.getsize(log) - 400))
-            tail = fh.read().decode(errors="replace")
-    except OSError:
-        return current
-    idx = tail.rfind("progress ")
-    if idx < 0:
-        return current
-    try:
-        return int(tail[idx + 9:].split("/")[0])
-    except ValueError:
-        return current
+        time.sleep(LAUNCHER_POLL_S)
 
 
 RESULT_KEYS = ("controller", "clock_mode", "sample_interval", "steps", "rms", "rms_sampled",

@@ -14,14 +14,19 @@ from __future__ import annotations
 import math
 import time
 
-from pcac_ros.core import interfaces
-from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ParameterError, ReadyAnnouncer,
-                      StopRequested, declare_scenario_parameters, flush_publishers,
-                      percentiles_ms, plant_end_event, publish_stats,
-                      use_realtime_priority)
+import numpy as np
+from std_msgs.msg import Float64, String
 
-import numpy as np  # noqa: E402
-from std_msgs.msg import Float64, String  # noqa: E402
+from pcac_ros.core import interfaces
+from pcac_ros.graph import timing
+from pcac_ros.graph.qos import LATCHED_QOS
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.loop import LoopNode
+from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
+from pcac_ros.graph.runtime.realtime import use_realtime_priority
+from pcac_ros.graph.runtime.signals import StopRequested
+from pcac_ros.graph.runtime.stats import (flush_publishers, percentiles_ms, plant_end_event,
+                                          publish_stats)
 
 
 class ControllerNode(LoopNode):
@@ -42,9 +47,9 @@ class ControllerNode(LoopNode):
         self.scheduling = "normal"
         self.end_event = None
         self.pub_u = self.fast_publisher(Float64, interfaces.U)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
         self.SUB_Y = self.subscribe(Float64, interfaces.Y, self.on_y)
-        self.subscribe(String, interfaces.STATS, self.on_stats, STATS_QOS)
+        self.subscribe(String, interfaces.STATS, self.on_stats, LATCHED_QOS)
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "controller", [self.pub_u.publisher],
                                         [self.subscription(self.SUB_Y)])
@@ -59,9 +64,9 @@ class ControllerNode(LoopNode):
 
     def warm_up(self, params) -> float:
         """One step of a throwaway controller built from the same parameters: the first
-        ``make_step`` of a process pays for lazy imports and first-call paths (~70-120 ms for
-        PCAC), which would be a deadline miss in real time. The run's controller is untouched,
-        so lock-step stays bit-identical to the in-process engine."""
+        ``make_step`` of a process pays for lazy imports and first-call paths, which would be
+        a deadline miss in real time (docs/graph.md). The run's controller is untouched, so
+        lock-step stays bit-identical to the in-process engine."""
         t0 = time.perf_counter()
         try:
             self.build(params).make_step(np.array([0.0]))
@@ -105,13 +110,13 @@ class ControllerNode(LoopNode):
         try:
             while not pending and self.end_event is None:      # before the run: handshake
                 self.announcer.poll()
-                if inbox.wait(0.02) == 0:
+                if inbox.wait(timing.HANDSHAKE_POLL_S) == 0:
                     self.service()
             while True:
                 if not pending:
                     if self.end_event is not None:
                         break
-                    if inbox.wait(POLL_S) == 0:
+                    if inbox.wait(timing.POLL_S) == 0:
                         self.service()
                     continue
                 i = 0
@@ -148,4 +153,5 @@ class ControllerNode(LoopNode):
         # the recorder must get everything (it may be seconds behind: back-pressure); after
         # the plant's abort a dead peer may never acknowledge: do not hold the shutdown long
         flush_publishers(self.pub_stats, self.pub_u.publisher,
-                         timeout_s=2.0 if self.end_event == "abort" else 10.0, node=self)
+                         timeout_s=timing.PEER_ABORT_FLUSH_S if self.end_event == "abort"
+                         else timing.FINAL_FLUSH_S, node=self)

@@ -7,24 +7,32 @@ after, so every fine point is published exactly once, in order. The values come 
 :meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`, bit-identical to the
 in-process engine (``w`` does not depend on the loop, so the look-ahead changes no value; it
 takes this node off the plant's critical path). Until the first ``/clock`` it announces its
-matched endpoints on ``/pcac/ready`` (start handshake, see _common.ReadyAnnouncer). The node ends when the plant announces
-the end of the run on ``/pcac/stats`` (or on SIGINT/SIGTERM), after publishing its statistics.
+matched endpoints on ``/pcac/ready`` (start handshake, :mod:`pcac_ros.graph.runtime.handshake`).
+The step index k is the number of ``/clock`` messages received less one (tick k is the (k+1)-th;
+reliable KEEP_ALL and the handshake lose none), never derived again from the float time. The
+node ends when the plant announces the end of the run on ``/pcac/stats`` (or on
+SIGINT/SIGTERM), after publishing its statistics.
 """
 from __future__ import annotations
 
 import math
 import sys
 
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, String
+
 from pcac_ros.core import interfaces
-from pcac_ros.graph.nodes._common import (POLL_S, STATS_QOS, LoopNode, ReadyAnnouncer, StopRequested,
-                      declare_scenario_parameters, flush_publishers, plant_end_event,
-                      publish_stats, run_node, use_realtime_priority)
-
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from std_msgs.msg import Float64, String  # noqa: E402
-
-from pcac_ros.core.engine import build_disturbance  # noqa: E402
-from pcac_ros.core.grid import SampleGrid  # noqa: E402
+from pcac_ros.core.engine import build_disturbance
+from pcac_ros.core.grid import SampleGrid
+from pcac_ros.graph import timing
+from pcac_ros.graph.qos import LATCHED_QOS
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.loop import LoopNode
+from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
+from pcac_ros.graph.runtime.realtime import use_realtime_priority
+from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.signals import StopRequested
+from pcac_ros.graph.runtime.stats import flush_publishers, plant_end_event, publish_stats
 
 
 class DisturbanceNode(LoopNode):
@@ -43,24 +51,25 @@ class DisturbanceNode(LoopNode):
         # this node does not make the plant hold w (w_misses), capped well below the
         # 5000-sample KEEP_ALL history
         if p["clock_mode"] == "realtime":
-            self.ahead = max(1, min(int(math.ceil(0.5 / self.Ts)), 2000 // self.N - 1))
+            self.ahead = max(1, min(int(math.ceil(timing.DISTURBANCE_LEAD_S / self.Ts)),
+                                    2000 // self.N - 1))
         else:
             self.ahead = 1
-        self.clock_ns: list[int] = []
+        self.clocks = 0                         # /clock messages received: tick clocks - 1
         self.end_event = None
         self.scheduling = "normal"
         self.pub_w = self.fast_publisher(Float64, interfaces.W)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
         sub_clock = self.subscribe(Clock, interfaces.CLOCK, self.on_clock)
-        self.subscribe(String, interfaces.STATS, self.on_stats, STATS_QOS)
+        self.subscribe(String, interfaces.STATS, self.on_stats, LATCHED_QOS)
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "disturbance", [self.pub_w.publisher],
                                         [self.subscription(sub_clock)])
         self.get_logger().info(f"disturbance: w(t) = {self.disturbance.amplitude} sin("
                                f"{self.disturbance.frequency} t + {self.disturbance.phase})")
 
-    def on_clock(self, msg: Clock, _info):
-        self.clock_ns.append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+    def on_clock(self, _msg: Clock, _info):
+        self.clocks += 1
 
     def on_stats(self, msg: String, _info):
         event = plant_end_event(msg)
@@ -78,27 +87,27 @@ class DisturbanceNode(LoopNode):
         self.next_index = last + 1
 
     def run(self) -> int:
-        Ts_ns = self.Ts * 1e9
+        served = 0                              # /clock messages acted on
         try:
-            while not self.clock_ns and self.end_event is None:   # before the run: handshake
+            while not self.clocks and self.end_event is None:     # before the run: handshake
                 self.announcer.poll()
-                if self.inbox.wait(0.02) == 0:
+                if self.inbox.wait(timing.HANDSHAKE_POLL_S) == 0:
                     self.service()
             if self.params["clock_mode"] == "realtime":
                 self.scheduling = use_realtime_priority(self)
             while self.end_event is None:
-                if self.clock_ns:
-                    k = int(round(self.clock_ns[-1] / Ts_ns))
-                    self.clock_ns.clear()
-                    self.publish_up_to(k)
-                elif self.inbox.wait(POLL_S) == 0:
+                if self.clocks > served:
+                    served = self.clocks
+                    self.publish_up_to(served - 1)          # the latest tick k
+                elif self.inbox.wait(timing.POLL_S) == 0:
                     self.service()
         except StopRequested:
             pass
         publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index,
                                              "scheduling": self.scheduling})
         flush_publishers(self.pub_stats, self.pub_w.publisher,
-                         timeout_s=2.0 if self.end_event == "abort" else 10.0, node=self)
+                         timeout_s=timing.PEER_ABORT_FLUSH_S if self.end_event == "abort"
+                         else timing.FINAL_FLUSH_S, node=self)
         return self.exit_code
 
 

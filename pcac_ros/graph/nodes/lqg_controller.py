@@ -6,8 +6,8 @@ Wraps :class:`pcac_ros.core.lqg.LQGController`; parameters in section ``lqg_cont
 """
 import sys
 
-from pcac_ros.graph.nodes._common import run_node
 from pcac_ros.graph.nodes._controller_node import ControllerNode
+from pcac_ros.graph.runtime.run import run_node
 
 
 class LQGControllerNode(ControllerNode):

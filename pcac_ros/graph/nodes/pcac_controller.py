@@ -5,8 +5,8 @@ MPC as a QP on OSQP); parameters in section ``pcac_controller``.
 """
 import sys
 
-from pcac_ros.graph.nodes._common import run_node
 from pcac_ros.graph.nodes._controller_node import ControllerNode
+from pcac_ros.graph.runtime.run import run_node
 
 
 class PCACControllerNode(ControllerNode):

@@ -14,7 +14,7 @@ subscribes to every topic -- and until its own publishers are matched (DDS) with
     answer to ``y_{k-1}``; ``u_0 = 0``) and the disturbance samples of interval k; integrate the
     interval with ``u_k`` held; publish ``/clock`` = (k+1) T_s and ``y_{k+1}`` first, then the
     intersample output of interval k. The controller's answer to ``y_k`` is due only at the
-    start of interval k+1 (NOTES.md timing; in real time it is due at tick k+1), so it computes
+    start of interval k+1 (docs/conventions.md, timing; in real time it is due at tick k+1), so it computes
     while the plant integrates and publishes interval k: plant and controller work in parallel.
     At the end the plant waits for the answer to the last sample ``y_{K-1}`` too, so the
     recorded ``u`` sequence is complete. No wall-clock timer decides anything, so the run is
@@ -38,6 +38,10 @@ subscribes to every topic -- and until its own publishers are matched (DDS) with
 Non-finite values on ``u`` or ``w`` never reach the integration: the last finite value is held
 and the event counted (``nonfinite_u``, ``nonfinite_w`` in the statistics).
 
+Progress: ``/pcac/progress`` (:mod:`pcac_ros.graph.progress`) says ``started`` once the graph is
+connected and ``progress`` now and then (at most every 1 % of K and every
+:data:`~pcac_ros.graph.timing.PROGRESS_PERIOD_S`); the launcher reads it, nothing waits for it.
+
 Stop: SIGINT/SIGTERM end the run early: statistics with ``event: stopped`` are published (the
 other nodes end on it), exit 0. The end of a run is announced by the statistics message
 (``event`` ``end``, ``abort`` or ``stopped``) on ``/pcac/stats``.
@@ -47,27 +51,27 @@ from __future__ import annotations
 import json
 import time
 
+import numpy as np
+from builtin_interfaces.msg import Time
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, String
+
+from pcac_ros.base import EXIT_ABORTED
 from pcac_ros.core import interfaces
-from pcac_ros.graph.nodes._common import (EXIT_ABORTED, POLL_S, READY_QOS, READY_TOPIC, STATS_QOS, FinishRun,
-                      LoopNode,
-                      StopRequested, declare_scenario_parameters, use_realtime_priority,
-                      flush_publishers, percentiles_ms, publish_stats, run_node,
-                      steal_ms, stop_requested, stop_signal_name)
+from pcac_ros.core.engine import build_plant
+from pcac_ros.core.grid import SampleGrid
+from pcac_ros.graph import timing
+from pcac_ros.graph.progress import progress_message
+from pcac_ros.graph.qos import LATCHED_QOS
+from pcac_ros.graph.runtime.handshake import READY_QOS, READY_TOPIC
+from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
+from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
+from pcac_ros.graph.runtime.realtime import steal_ms, use_realtime_priority
+from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
+from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publish_stats
 
-import numpy as np  # noqa: E402
-from builtin_interfaces.msg import Time  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from std_msgs.msg import Float64, String  # noqa: E402
-
-from pcac_ros.core.engine import build_plant  # noqa: E402
-from pcac_ros.core.grid import SampleGrid  # noqa: E402
-from pcac_ros.graph.timing import PLANT_ABORT_FLUSH_S  # noqa: E402
-
-#: how long the plant waits for the graph to connect at start at least [s]
-GRAPH_TIMEOUT_S = 30.0
-#: a peer that never announces itself on /pcac/ready (not a pcac_ros node): start this long
-#: after everything else is connected [s]
-SILENT_GRACE_S = 3.0
+#: prefix of a missing peer that does not take part in the handshake (not a pcac_ros node)
 SILENT = "(silent) "
 
 
@@ -92,7 +96,9 @@ class PlantSim(LoopNode):
         self.pub_clock = self.fast_publisher(Clock, interfaces.CLOCK)
         self.pub_y = self.fast_publisher(Float64, interfaces.Y)
         self.pub_yf = self.fast_publisher(Float64, interfaces.Y_INTERSAMPLE)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, STATS_QOS)
+        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
+        # the launcher's view of the run (not recorded; no node waits for it)
+        self.pub_progress = self.create_publisher(String, interfaces.PROGRESS, LATCHED_QOS)
         self.SUB_U = self.subscribe(Float64, interfaces.U, self.on_u)
         self.SUB_W = self.subscribe(Float64, interfaces.W, self.on_w)
         self.ready: dict = {}                        # node name -> its latest announcement
@@ -122,6 +128,9 @@ class PlantSim(LoopNode):
         self._steal_start = self._steal_last = None
         self._last_finite_u = 0.0
         self._last_finite_w = 0.0
+        self._progress_every = max(1, self.K // 100)     # look at the clock every 1 % of K
+        self._next_progress = self._progress_every
+        self._progress_sent = 0.0
         self.get_logger().info(
             f"plant_sim: T_s={self.Ts} s, N={self.N}, K={self.K} steps, mode={p['clock_mode']}")
 
@@ -227,7 +236,7 @@ class PlantSim(LoopNode):
 
     def wait_for_graph(self):
         t0 = time.monotonic()
-        limit = max(self.timeout, GRAPH_TIMEOUT_S)
+        limit = max(self.timeout, timing.GRAPH_TIMEOUT_S)
         silent_since = None
         while True:
             missing = self.missing_peers()
@@ -237,7 +246,7 @@ class PlantSim(LoopNode):
                 # a node that does not take part in the handshake (not a pcac_ros node):
                 # everything else is connected; start on the ROS graph's word after a grace
                 silent_since = silent_since or time.monotonic()
-                if time.monotonic() - silent_since > SILENT_GRACE_S:
+                if time.monotonic() - silent_since > timing.SILENT_GRACE_S:
                     self.get_logger().warning(
                         "starting without the readiness announcement of: "
                         + ", ".join(m[len(SILENT):] for m in missing)
@@ -248,12 +257,13 @@ class PlantSim(LoopNode):
             if time.monotonic() - t0 > limit:
                 self.abort(f"graph not connected after {limit:g} s: waited for "
                            + "; ".join(missing))
-            self.inbox.wait(0.02, only=(self.SUB_READY,))
+            self.inbox.wait(timing.HANDSHAKE_POLL_S, only=(self.SUB_READY,))
             self.service()
         self.started = True
         self.start_wall = time.monotonic()
         self.get_logger().info(f"graph connected after {self.start_wall - t0:.2f} s, "
                                "starting the run")
+        self.publish_progress("started")
 
     # --- run -----------------------------------------------------------------------------
     def run(self) -> int:
@@ -275,11 +285,10 @@ class PlantSim(LoopNode):
         last_progress = time.monotonic()
         while True:
             k = self.k
-            # interval k holds u_k, the answer to y_{k-1}: the controller's answer to y_k is
-            # not needed before interval k+1, so it computes while this interval is integrated
-            # and published (NOTES.md timing) -- as in real time, where u_{k+1} is due at tick
-            # k+1. After the last interval the plant still waits for the answer to y_{K-1}, so
-            # the recorded u sequence is complete.
+            # interval k holds u_k, the answer to y_{k-1}: the controller computes the answer
+            # to y_k while this interval is integrated and published (docs/conventions.md,
+            # timing; in real time u_{k+1} is due at tick k+1). After the last interval the
+            # plant still waits for the answer to y_{K-1}, so the recorded u are complete.
             need_u = k                         # k = K: the answer to y_{K-1}
             need_w = (k + 1) * N + 1 if k < K else 0
             while True:
@@ -287,7 +296,7 @@ class PlantSim(LoopNode):
                 have_w = self.w_count >= need_w
                 if have_u and have_w:
                     break
-                got = inbox.wait(POLL_S, only=only_w if have_u else only_u)
+                got = inbox.wait(timing.POLL_S, only=only_w if have_u else only_u)
                 if got == 0:
                     self.service()
                     if time.monotonic() - last_progress > self.timeout:
@@ -334,7 +343,7 @@ class PlantSim(LoopNode):
                 left = nominal - time.monotonic()
                 if left <= 0:
                     break
-                time.sleep(min(left, POLL_S))
+                time.sleep(min(left, timing.POLL_S))
                 if stop_requested():
                     raise StopRequested()
             now = time.monotonic()
@@ -392,7 +401,17 @@ class PlantSim(LoopNode):
         self.k = k + 1
         if self.K >= 10 and self.k % (self.K // 10) == 0:
             self.get_logger().info(f"progress {self.k}/{self.K}")
+        if self.k >= self._next_progress or self.k == self.K:
+            self._next_progress = self.k + self._progress_every
+            if self.k == self.K or \
+                    time.monotonic() - self._progress_sent >= timing.PROGRESS_PERIOD_S:
+                self.publish_progress("progress")
         return y_fine[:, 0].tolist()
+
+    def publish_progress(self, event: str) -> None:
+        """Tell the launcher how far the run is (reads no state that the numerics use)."""
+        self._progress_sent = time.monotonic()
+        self.pub_progress.publish(String(data=progress_message(event, self.k, self.K)))
 
     def publish_sample(self):
         """``/clock`` = k T_s, then ``y_k``."""
@@ -437,14 +456,13 @@ class PlantSim(LoopNode):
     def _end(self, event: str, **extra):
         self.finished = True
         publish_stats(self, self.pub_stats, {**self.stats(), "event": event, **extra})
-        # the recorder must have everything before we go (a sample the shared-memory transport
-        # dropped is repaired on the writer's next heartbeat: ~10 ms with the package's Fast DDS
-        # profile, up to 3 s with Fast DDS's defaults); a dead peer
-        # (it still counts as matched until its lease expires) must not hold us long: y last,
-        # its reader is the controller
+        # the recorder must have everything before we go (a dropped sample is repaired on the
+        # writer's next heartbeat); a dead peer still counts as matched until its lease expires
+        # and must not hold us long: y last, its reader is the controller
         flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,
                          self.pub_y.publisher,
-                         timeout_s=PLANT_ABORT_FLUSH_S if event == "abort" else 10.0, node=self)
+                         timeout_s=timing.PLANT_ABORT_FLUSH_S if event == "abort"
+                         else timing.FINAL_FLUSH_S, node=self)
 
     def finish(self):
         self._end("end")

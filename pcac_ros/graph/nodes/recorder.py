@@ -39,71 +39,52 @@ naming the topic. Each channel's ``offered_qos_profiles`` are the QoS of every p
 discovered on the topic during the recording, also those gone by the time their first message
 is written (like rosbag2's), falling back to the recorder's own profile.
 
-Signals: rclpy's own signal handlers are disabled (they shut the context down at once, so
-no final stats could be received); SIGINT, SIGTERM and SIGHUP set a stop flag instead, the
-node drains, writes the ``pcac_ros.stats`` metadata record and the MCAP summary, and exits 0.
+Runs on the nodes' runtime (:mod:`pcac_ros.graph.runtime`): SIGINT, SIGTERM and SIGHUP set the
+stop flag, the node drains, writes the ``pcac_ros.stats`` metadata record and the MCAP summary
+(before the bounded teardown, so never cut short), and exits 0; a missing ``bag_path`` or a
+malformed ROS argument exits 2 with one line.
 """
-
 from __future__ import annotations
 
-import contextlib
 import heapq
 import importlib
 import json
 import os
-import signal
 import struct
 import sys
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
 
-def _prepare_env() -> None:
-    """Keep DDS on this host before rclpy is imported (pcac_ros.graph.ros_env if present)."""
-    try:
-        from pcac_ros.graph import ros_env  # type: ignore[attr-defined]
-    except ImportError:
-        ros_env = None
-    if ros_env is not None:
-        try:
-            ros_env.apply()
-        except Exception as e:  # noqa: BLE001 - never fail recording because of this
-            print(f'recorder: pcac_ros.graph.ros_env.apply() failed: {e}', file=sys.stderr)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+from pcac_ros.core import interfaces
+from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA
+from pcac_ros.graph import timing
+from pcac_ros.graph.qos import RECORD_QOS
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.loop import LoopNode
+from pcac_ros.graph.runtime.parameters import ParameterError
+from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.signals import stop_count, stop_requested
+from pcac_ros.offline import schemas as T
+from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter, qos_profile,
+                                  qos_profiles_yaml)
 
-
-_prepare_env()
-
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
-                       ReliabilityPolicy)
-from rclpy.serialization import deserialize_message  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from pcac_ros.offline import schemas as T  # noqa: E402
-from pcac_ros.core import interfaces  # noqa: E402
-from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA  # noqa: E402
-from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagWriter,  # noqa: E402
-                          qos_profile, qos_profiles_yaml)
-
-NODE_NAME = 'recorder'
-READY_TEXT = 'recorder ready'
-
-#: what the recorder subscribes with
-RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+NODE_NAME = "recorder"
+READY_TEXT = "recorder ready"
 
 _INFINITE_NS = 9223372036854775807
-QUIET_S = 0.3  # drain ends after this long without a message
-BATCH_S = float(os.environ.get('PCAC_ROS_RECORDER_BATCH_S', '0.002'))  # see _Waiter.step
+#: sleep between takes while data keeps coming (``PCAC_ROS_RECORDER_BATCH_S``, 0: never)
+BATCH_S = float(os.environ.get("PCAC_ROS_RECORDER_BATCH_S", str(timing.RECORDER_BATCH_S)))
+#: the node name rmw reports for a writer whose node is not known (yet)
+_NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
 
 
-def _duration_ns(d: Any) -> Optional[int]:
+def _duration_ns(d: Any) -> int | None:
     """rclpy Duration -> ns, None for 'infinite' (or unspecified, which DDS treats so)."""
     try:
         ns = int(d.nanoseconds)
@@ -114,10 +95,10 @@ def _duration_ns(d: Any) -> Optional[int]:
     return ns
 
 
-def qos_to_dict(q: QoSProfile) -> Dict[str, Any]:
+def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
     """rclpy QoSProfile -> :func:`pcac_ros.offline.bag.qos_profile` dict (rosbag2 spelling)."""
     def name(policy: Any) -> str:
-        return getattr(policy, 'name', str(policy)).lower()
+        return getattr(policy, "name", str(policy)).lower()
     return qos_profile(
         history=name(q.history), depth=int(q.depth), reliability=name(q.reliability),
         durability=name(q.durability), deadline_ns=_duration_ns(q.deadline),
@@ -130,7 +111,7 @@ def _clock_ns(data: bytes, default: int) -> int:
     """Time (ns) of a serialized rosgraph_msgs/Clock (CDR, either endianness)."""
     if len(data) < 12:
         return default
-    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
     return sec * 1_000_000_000 + nsec
 
 
@@ -139,108 +120,107 @@ def _msg_class(type_name: str) -> Any:
     return getattr(importlib.import_module(module), cls)
 
 
-def _flatten_params(doc: Any) -> Dict[str, Any]:
+def _flatten_params(doc: Any) -> dict[str, Any]:
     """All ``ros__parameters`` of a ROS 2 params YAML document, nested keys joined by '.'."""
-    out: Dict[str, Any] = {}
+    out: dict[str, Any] = {}
 
     def walk(prefix: str, d: Any) -> None:
         if isinstance(d, dict):
             for k, v in d.items():
-                walk(f'{prefix}.{k}' if prefix else str(k), v)
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
         else:
             out[prefix] = d
 
     def find(d: Any) -> None:
         if isinstance(d, dict):
             for k, v in d.items():
-                if k == 'ros__parameters':
-                    walk('', v)
+                if k == "ros__parameters":
+                    walk("", v)
                 else:
                     find(v)
     find(doc)
     return out
 
 
-#: the node name rmw reports for a writer whose node is not known (yet)
-_NODE_NAME_UNKNOWN = '_NODE_NAME_UNKNOWN_'
-
-
-class Recorder(Node):
+class Recorder(LoopNode):
     """Records raw messages of the configured topics into one MCAP file."""
 
+    node_name = NODE_NAME
+    #: an error while finalizing or tearing down is a failed recording: exit 1
+    shutdown_errors_fail = True
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True,
-                         **kwargs)
-        from pcac_ros.graph.nodes._common import under_construction
-        under_construction(self)         # main() destroys it should the rest of __init__ fail
+        super().__init__(automatically_declare_parameters_from_overrides=True, **kwargs)
+        self._bag_closing = False
         self.bag_path = str(self._param(
-            'bag_path', '', 'Output MCAP file (required, non-empty).'))
-        topics = self._param('topics', list(interfaces.DEFAULT_TOPICS),
+            "bag_path", "", "Output MCAP file (required, non-empty)."))
+        topics = self._param("topics", list(interfaces.DEFAULT_TOPICS),
                              'Topics to record ("name" or "name:pkg/msg/Type").')
         if isinstance(topics, str):  # tolerate a single string / comma separated list
-            topics = [t.strip() for t in topics.split(',') if t.strip()]
+            topics = [t.strip() for t in topics.split(",") if t.strip()]
         self.clock_mode = str(self._param(
-            'clock_mode', 'lockstep', 'lockstep: sim time from /clock; else wall time.'))
+            "clock_mode", "lockstep", "lockstep: sim time from /clock; else wall time."))
         self.flush_interval_s = float(self._param(
-            'flush_interval_s', 0.5, 'Max seconds between chunk end + fsync.'))
+            "flush_interval_s", 0.5, "Max seconds between chunk end + fsync."))
         self.drain_s = float(self._param(
-            'drain_s', 1.0, 'Max seconds to keep receiving after a stop request.'))
+            "drain_s", 1.0, "Max seconds to keep receiving after a stop request."))
         scenario_file = str(self._param(
-            'scenario_file', '', 'Optional scenario YAML to store in the bag.'))
+            "scenario_file", "", "Optional scenario YAML to store in the bag."))
         if not self.bag_path:
-            raise ValueError('parameter bag_path is required (e.g. -p bag_path:=bags/run.mcap)')
-        if self.clock_mode == 'lockstep':
-            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+            raise ParameterError("parameter bag_path is required "
+                                 "(e.g. -p bag_path:=bags/run.mcap)")
+        if self.clock_mode == "lockstep":
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
-        metadata: Dict[str, Any] = {}
-        file_md: Optional[Dict[str, str]] = None
+        metadata: dict[str, Any] = {}
+        file_md: dict[str, str] | None = None
         if scenario_file:
             metadata, file_md = self._load_scenario_file(scenario_file)
         metadata.update(self._all_parameters())
         self.writer = BagWriter(self.bag_path, metadata, flush_interval_s=self.flush_interval_s)
         self.writer.add_metadata(RECORDING_METADATA, {
-            'node': self.get_fully_qualified_name(),
-            'start_wall_time_ns': time.time_ns(),
-            'clock_mode': self.clock_mode,
-            'ros_domain_id': os.environ.get('ROS_DOMAIN_ID', ''),
-            'ros_automatic_discovery_range': os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', ''),
-            'rmw_implementation': os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'),
-            'topics': list(topics),
+            "node": self.get_fully_qualified_name(),
+            "start_wall_time_ns": time.time_ns(),
+            "clock_mode": self.clock_mode,
+            "ros_domain_id": os.environ.get("ROS_DOMAIN_ID", ""),
+            "ros_automatic_discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", ""),
+            "rmw_implementation": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"),
+            "topics": list(topics),
         })
         if file_md is not None:
             self.writer.add_metadata(SCENARIO_FILE_METADATA, file_md)
 
-        self._stats_texts: List[Any] = []  # (json text, publishing node name)
-        self._lost: Dict[str, int] = {}
-        self._subs: Dict[str, Any] = {}
-        self._types: Dict[str, str] = {}
-        self._clock_topic: Optional[str] = None  # resolved name of the Clock topic
-        self._stats_topics: set = set()          # resolved names of String */stats topics
+        self._stats_texts: list[tuple[str, str]] = []  # (json text, publishing node name)
+        self._lost: dict[str, int] = {}
+        self._subs: dict[str, Any] = {}          # resolved topic -> subscription
+        self._types: dict[str, str] = {}
+        self._clock_topic: str | None = None     # resolved name of the Clock topic
+        self._stats_topics: set[str] = set()     # resolved names of String */stats topics
         self._sim_now = 0
-        self._registered: set = set()  # topics with a channel in the bag
-        #: every publisher seen per topic: GID -> (node name or '', QoS dict); note_publishers
-        self._seen_publishers: Dict[str, Dict[bytes, Any]] = {}
+        self._registered: set[str] = set()       # topics with a channel in the bag
+        #: every publisher seen per topic: GID -> (node name or "", QoS dict); note_publishers
+        self._seen_publishers: dict[str, dict[bytes, Any]] = {}
         #: per topic, at the last graph lookup: (matched count, publishers found with a name)
-        self._seen_counts: Dict[str, Any] = {}
+        self._seen_counts: dict[str, tuple[int, int]] = {}
         self._started = time.monotonic()
         self.last_message_wall = time.monotonic()
         try:
             for spec in topics:
                 name, type_name = T.parse_topic_spec(spec)
                 self._subscribe(name, type_name)
+            self.open_inbox()
         except Exception:
             self.writer.close()
             raise
         # lockstep: log time = the latest /clock the recorder itself received (what sim time
         # is; exact even when the executor is not spun between messages)
-        self._sim_from_clock = self.clock_mode == 'lockstep' and self._clock_topic is not None
+        self._sim_from_clock = self.clock_mode == "lockstep" and self._clock_topic is not None
         # start handshake: tell the plant which recorded topics have matched publishers
-        from pcac_ros.graph.nodes._common import ReadyAnnouncer
-        self.announcer = ReadyAnnouncer(self, 'recorder', (), list(self._subs.values()))
+        self.announcer = ReadyAnnouncer(self, "recorder", (), list(self._subs.values()))
         self.announcer.poll()
         self.get_logger().info(
-            f'{READY_TEXT}: recording {", ".join(self._subs)} to {self.bag_path} '
-            f'(clock_mode={self.clock_mode})')
+            f"{READY_TEXT}: recording {', '.join(self._subs)} to {self.bag_path} "
+            f"(clock_mode={self.clock_mode})")
 
     # --- parameters ---------------------------------------------------------------------
     def _param(self, name: str, default: Any, description: str) -> Any:
@@ -256,50 +236,50 @@ class Recorder(Node):
             return param.value
         return self.declare_parameter(name, default, desc).value
 
-    def _all_parameters(self) -> Dict[str, Any]:
+    def _all_parameters(self) -> dict[str, Any]:
         names = self.list_parameters([], 0).names
         return {p.name: p.value for p in self.get_parameters(names)}
 
-    def _load_scenario_file(self, path: str):
+    def _load_scenario_file(self, path: str) -> tuple[dict[str, Any], dict[str, str] | None]:
         try:
-            with open(path, encoding='utf-8') as f:
+            with open(path, encoding="utf-8") as f:
                 text = f.read()
         except OSError as e:
-            self.get_logger().warning(f'scenario_file {path}: {e}')
+            self.get_logger().warning(f"scenario_file {path}: {e}")
             return {}, None
-        flat: Dict[str, Any] = {}
+        flat: dict[str, Any] = {}
         try:
             import yaml
             flat = _flatten_params(yaml.safe_load(text))
         except Exception as e:  # noqa: BLE001
-            self.get_logger().warning(f'scenario_file {path}: cannot parse YAML: {e}')
-        return flat, {'path': os.path.abspath(path), 'yaml': text}
+            self.get_logger().warning(f"scenario_file {path}: cannot parse YAML: {e}")
+        return flat, {"path": os.path.abspath(path), "yaml": text}
 
     # --- subscriptions ------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
         from rclpy.event_handler import SubscriptionEventCallbacks
-        cls = _msg_class(type_name)
-        holder: Dict[str, Any] = {}
+        holder: dict[str, str] = {}
 
         def on_incompatible(info: Any, t: str = topic) -> None:
             self.get_logger().warning(
-                f'incompatible QoS on {t} (policy {info.last_policy_kind}): the recorder '
-                f'requests reliable; messages of that publisher are NOT recorded')
+                f"incompatible QoS on {t} (policy {info.last_policy_kind}): the recorder "
+                f"requests reliable; messages of that publisher are NOT recorded")
 
         def on_lost(info: Any, t: str = topic) -> None:
             self._lost[t] = int(info.total_count)
 
         callbacks = SubscriptionEventCallbacks(incompatible_qos=on_incompatible,
                                                message_lost=on_lost)
-        sub = self.create_subscription(
-            cls, topic, lambda data, info: self._on_message(holder['name'], data, info),
-            RECORD_QOS, raw=True, event_callbacks=callbacks)
-        name = holder['name'] = sub.topic_name  # resolved (remapped, expanded) name
+        index = self.subscribe(_msg_class(type_name), topic,
+                               lambda data, info: self._on_message(holder["name"], data, info),
+                               RECORD_QOS, raw=True, event_callbacks=callbacks)
+        sub = self.subscription(index)
+        name = holder["name"] = sub.topic_name  # resolved (remapped, expanded) name
         self._subs[name] = sub
         self._types[name] = type_name
         if type_name == interfaces.CLOCK_TYPE and self._clock_topic is None:
             self._clock_topic = name
-        if type_name == interfaces.STRING and name.rstrip('/').rsplit('/', 1)[-1] == 'stats':
+        if type_name == interfaces.STRING and name.rstrip("/").rsplit("/", 1)[-1] == "stats":
             self._stats_topics.add(name)
 
     def note_publishers(self) -> None:
@@ -322,7 +302,7 @@ class Recorder(Node):
                 named = 0
                 for info in self.get_publishers_info_by_topic(topic):
                     gid = bytes(info.endpoint_gid)
-                    name = info.node_name if info.node_name != _NODE_NAME_UNKNOWN else ''
+                    name = info.node_name if info.node_name != _NODE_NAME_UNKNOWN else ""
                     if name or gid not in known:      # never forget a name once learned
                         known[gid] = (name, qos_to_dict(info.qos_profile))
                     named += bool(name)
@@ -336,12 +316,12 @@ class Recorder(Node):
         profiles = [qos for _node, qos in self._seen_publishers.get(topic, {}).values()]
         return qos_profiles_yaml(profiles or [qos_to_dict(RECORD_QOS)])
 
-    def _on_message(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
+    def _on_message(self, topic: str, data: bytes, info: dict[str, Any] | None) -> None:
         """Executor path (rare: only when the executor gets to a message first)."""
-        self._record(topic, data, info)
+        self._record(topic, data, info or {})
         self.last_message_wall = time.monotonic()
 
-    def _record(self, topic: str, data: bytes, info: Dict[str, Any]) -> None:
+    def _record(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         type_name = self._types[topic]
         if type_name == interfaces.CLOCK_TYPE and topic == self._clock_topic:
             self._sim_now = _clock_ns(data, self._sim_now)
@@ -352,7 +332,7 @@ class Recorder(Node):
         if topic not in self._registered:
             self.writer.add_topic(topic, type_name, self._offered_qos(topic))
             self._registered.add(topic)
-        self.writer.write(topic, data, now, info.get('source_timestamp') or now)
+        self.writer.write(topic, data, now, info.get("source_timestamp") or now)
         if topic in self._stats_topics:
             try:
                 text = deserialize_message(data, String).data
@@ -360,11 +340,11 @@ class Recorder(Node):
                 return
             self._stats_texts.append((text, self._publisher_node(topic, info)))
 
-    def _publisher_node(self, topic: str, info: Dict[str, Any]) -> str:
+    def _publisher_node(self, topic: str, info: dict[str, Any]) -> str:
         """Name of the node whose publisher sent a message (from its GID), or ''."""
-        gid = (info.get('publisher_gid') or {}).get('data')
+        gid = (info.get("publisher_gid") or {}).get("data")
         if not gid:
-            return ''
+            return ""
         gid = bytes(gid)
         for attempt in range(2):          # the remembered publishers, then the graph now
             for ep_gid, (node_name, _qos) in self._seen_publishers.get(topic, {}).items():
@@ -373,7 +353,7 @@ class Recorder(Node):
             if attempt == 0:
                 self._seen_counts.pop(topic, None)
                 self.note_publishers()
-        return ''
+        return ""
 
     def take_all(self) -> int:
         """Take every message waiting in the subscriptions (no executor), write them in
@@ -386,7 +366,7 @@ class Recorder(Node):
                 r = handle.take_message(msg_type, True)
                 if r is None:
                     break
-                items.append((r[1].get('received_timestamp') or 0, topic, r[0], r[1]))
+                items.append((r[1].get("received_timestamp") or 0, topic, r[0], r[1]))
             if items:
                 lists.append(items)
         if not lists:
@@ -399,159 +379,87 @@ class Recorder(Node):
         self.last_message_wall = time.monotonic()
         return n
 
-    # --- shutdown -----------------------------------------------------------------------
-    def final_stats(self) -> Dict[str, str]:
-        """The ``pcac_ros.stats`` record: each node's last stats JSON + the recorder's."""
-        out: Dict[str, str] = {}
-        for i, (text, publisher_node) in enumerate(self._stats_texts):
-            key = publisher_node or f'stats_{i}'
-            try:
-                obj = json.loads(text)
-                if isinstance(obj, dict) and obj.get('node'):
-                    key = str(obj['node'])
-            except ValueError:
-                pass
-            out[key] = text  # a node's last stats message wins
-        out[NODE_NAME] = json.dumps({
-            'node': NODE_NAME,
-            'message_counts': self.writer.message_counts,
-            'messages_lost': self._lost,
-            'flushes': self.writer.flush_count,
-            'wall_duration_s': round(time.monotonic() - self._started, 6),
-        })
-        return out
-
-    def close(self) -> None:
-        """Finalize the bag (idempotent): empty channels, stats record, summary, footer."""
-        if self.writer.closed:
-            return
-        for topic, type_name in self._types.items():
-            if topic not in self.writer.topics:  # topic present, 0 messages
-                self.writer.add_topic(topic, type_name,
-                                      qos_profiles_yaml([qos_to_dict(RECORD_QOS)]))
-        self.writer.close({STATS_METADATA: self.final_stats()})
-        counts = ', '.join(f'{t}={n}' for t, n in self.writer.message_counts.items())
-        self.get_logger().info(f'bag closed: {self.bag_path} ({counts})')
-
-
-_STOP: Dict[str, Any] = {'signum': None, 'count': 0}
-
-
-def _on_signal(signum: int, _frame: Any) -> None:
-    # never raise here: a KeyboardInterrupt inside BagWriter.write could corrupt the chunk
-    _STOP['signum'] = signum
-    _STOP['count'] += 1
-
-
-class _Waiter:
-    """Wait on the recording subscriptions alone (rcl wait set): far cheaper than an executor
-    wake-up (~0.4 ms of Python each), so the recorder keeps up with fine-grid bursts."""
-
-    def __init__(self, node: Recorder, executor: SingleThreadedExecutor):
-        self.node = node
-        self.executor = executor
-        self._stack = contextlib.ExitStack()
-        self.ws = None
-        try:
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-            self.handles = [sub.handle for sub in node._subs.values()]
-            self._stack.enter_context(node.context.handle)
-            for h in self.handles:
-                self._stack.enter_context(h)
-            self.ws = _rclpy.WaitSet(len(self.handles), 0, 0, 0, 0, 0, node.context.handle)
-        except Exception:  # noqa: BLE001 - private API changed: plain executor fallback
-            self._stack.close()
-            self.ws = None
-        self._last_spin = 0.0
-
+    # --- loop -----------------------------------------------------------------------------
     def step(self, timeout_s: float) -> None:
-        node = self.node
-        if self.ws is None:
-            self.executor.spin_once(timeout_sec=timeout_s)
-        elif node.take_all() == 0:
-            self.ws.clear_entities()
-            for h in self.handles:
-                self.ws.add_subscription(h)
-            self.ws.wait(int(timeout_s * 1e9))
-            node.take_all()
+        """Take and write what has arrived (if nothing: wait up to ``timeout_s`` on the wait set
+        first); now and then the executor, the handshake and the publisher lookup; flush."""
+        if self.take_all() == 0:
+            self.inbox.block(timeout_s)
+            self.take_all()
         elif BATCH_S > 0:
             # data keeps coming (fine-grid bursts): let it queue in the DDS reader histories
             # and take it in batches instead of waking for every message; costs the graph
             # nothing (the recorder is on no one's critical path; the histories hold 5000)
             time.sleep(BATCH_S)
-        now = time.monotonic()
-        if now - self._last_spin >= 0.05:
-            # parameter services, time source, QoS events; matched-publisher announcements
-            self._last_spin = now
-            if self.ws is not None:
-                self.executor.spin_once(timeout_sec=0)
-            node.announcer.poll()
-            node.note_publishers()
-        node.writer.maybe_flush()
+        if self.spin_services(period_s=timing.RECORDER_SERVICE_PERIOD_S):
+            self.announcer.poll()
+            self.note_publishers()
+        self.writer.maybe_flush()
+
+    def run(self) -> int:
+        while self.context.ok() and not stop_requested():
+            self.step(timing.POLL_S)
+        if not stop_requested():
+            return self.exit_code
+        # drain: the other nodes publish their final statistics as they shut down
+        end = time.monotonic() + self.drain_s
+        self.last_message_wall = max(self.last_message_wall, time.monotonic())
+        while (self.context.ok() and stop_count() < 2 and time.monotonic() < end
+               and time.monotonic() - self.last_message_wall < timing.RECORDER_QUIET_S):
+            self.step(timing.RECORDER_SERVICE_PERIOD_S)
+        if stop_count() < 2:
+            self.take_all()
+        return self.exit_code
+
+    # --- shutdown -----------------------------------------------------------------------
+    def final_stats(self) -> dict[str, str]:
+        """The ``pcac_ros.stats`` record: each node's last stats JSON + the recorder's."""
+        out: dict[str, str] = {}
+        for i, (text, publisher_node) in enumerate(self._stats_texts):
+            key = publisher_node or f"stats_{i}"
+            try:
+                obj = json.loads(text)
+                if isinstance(obj, dict) and obj.get("node"):
+                    key = str(obj["node"])
+            except ValueError:
+                pass
+            out[key] = text  # a node's last stats message wins
+        out[NODE_NAME] = json.dumps({
+            "node": NODE_NAME,
+            "message_counts": self.writer.message_counts,
+            "messages_lost": self._lost,
+            "flushes": self.writer.flush_count,
+            "wall_duration_s": round(time.monotonic() - self._started, 6),
+        })
+        return out
+
+    def close_bag(self) -> None:
+        """Finalize the bag, once: empty channels, stats record, summary, footer."""
+        writer = getattr(self, "writer", None)
+        if self._bag_closing or writer is None or writer.closed:
+            return
+        self._bag_closing = True
+        for topic, type_name in self._types.items():
+            if topic not in writer.topics:  # topic present, 0 messages
+                writer.add_topic(topic, type_name, qos_profiles_yaml([qos_to_dict(RECORD_QOS)]))
+        writer.close({STATS_METADATA: self.final_stats()})
+        counts = ", ".join(f"{t}={n}" for t, n in writer.message_counts.items())
+        self.get_logger().info(f"bag closed: {self.bag_path} ({counts})")
+
+    def finalize(self) -> None:
+        self.close_bag()
 
     def close(self) -> None:
-        self._stack.close()
+        """Finalize the bag (if not done yet) and release the runtime's handles."""
+        try:
+            self.close_bag()
+        finally:
+            super().close()
 
 
-def spin_until_stopped(node: Recorder, executor: SingleThreadedExecutor) -> None:
-    waiter = _Waiter(node, executor)
-    try:
-        while rclpy.ok() and _STOP['signum'] is None:
-            waiter.step(0.1)
-        if _STOP['signum'] is None:
-            return
-        # drain: the other nodes publish their final stats as they shut down
-        end = time.monotonic() + node.drain_s
-        node.last_message_wall = max(node.last_message_wall, time.monotonic())
-        while (rclpy.ok() and _STOP['count'] < 2 and time.monotonic() < end
-               and time.monotonic() - node.last_message_wall < QUIET_S):
-            waiter.step(0.05)
-        if _STOP['count'] < 2:
-            node.take_all()
-    finally:
-        waiter.close()
+def main(args: list[str] | None = None) -> int:
+    return run_node(Recorder, args)
 
 
-def main(args: Optional[List[str]] = None) -> int:
-    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _on_signal)
-    dump_stacks_on_sigusr1()          # kill -USR1: every thread's stack to the log
-    from pcac_ros.graph.nodes._common import init_or_report, take_partial_node, teardown_guard
-    if not init_or_report(NODE_NAME, args):
-        return 2
-    node: Optional[Recorder] = None
-    rc = 0
-    try:
-        node = Recorder()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_stopped(node, executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as e:  # noqa: BLE001
-        print(f'recorder: error: {e}', file=sys.stderr)
-        rc = 1
-    finally:
-        partial = take_partial_node()
-        if node is not None:
-            try:
-                node.close()                # finalizes the bag: never cut short
-            except Exception as e:  # noqa: BLE001 - say so and exit non-zero, still shut down
-                print(f'recorder: shutdown error: {e}', file=sys.stderr)
-                rc = rc or 1
-        # a Recorder whose __init__ failed is destroyed too, before the context (run_node)
-        built = node if node is not None else partial
-        with teardown_guard(NODE_NAME, lambda: rc):
-            if built is not None:
-                try:
-                    built.destroy_node()
-                except Exception as e:  # noqa: BLE001
-                    print(f'recorder: shutdown error: {e}', file=sys.stderr)
-                    rc = rc or 1
-            rclpy.try_shutdown()
-    return rc
-
-
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

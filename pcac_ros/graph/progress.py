@@ -1,0 +1,91 @@
+"""The run's status on ``/pcac/progress`` (std_msgs/String JSON, latched): the plant says when the
+run starts and how far it is; the launcher reads it (readiness, progress bar) instead of the
+plant's log.
+
+Messages: ``{"node": "plant_sim", "event": "started", "step": 0, "steps": K}`` once the graph is
+connected, then ``{"node": "plant_sim", "event": "progress", "step": k, "steps": K}`` now and
+then (:data:`pcac_ros.graph.timing.PROGRESS_PERIOD_S`). Not recorded; no node waits for it.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from pcac_ros.core import interfaces
+from pcac_ros.graph import ros_env
+
+STARTED, PROGRESS = "started", "progress"
+
+
+def progress_message(event: str, step: int, steps: int) -> str:
+    return json.dumps({"node": "plant_sim", "event": event, "step": step, "steps": steps})
+
+
+class ProgressListener:
+    """The launcher's own small ROS participant: one subscription to ``/pcac/progress``.
+
+    Built with the run's environment (``env``: its ``ROS_DOMAIN_ID``) and without rclpy's
+    signal handlers (the launcher handles SIGINT/SIGTERM itself); :meth:`poll` spins it without
+    blocking; :meth:`close` destroys it.
+    """
+
+    def __init__(self, env: dict, topic: str = interfaces.PROGRESS):
+        if "rclpy" not in sys.modules:
+            ros_env.apply()                     # the policy before rclpy is imported
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import String
+
+        from pcac_ros.graph.qos import for_topic
+        self.started = False
+        self.step = 0
+        self.steps: int | None = None
+        self._received = 0
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = self.executor = None
+        try:
+            self.node = rclpy.create_node("pcac_ros_launcher", context=self.context,
+                                          start_parameter_services=False, enable_rosout=False)
+            self.node.create_subscription(String, topic, self._on_message,
+                                          for_topic(interfaces.PROGRESS))
+            self.executor = SingleThreadedExecutor(context=self.context)
+            self.executor.add_node(self.node)
+        except BaseException:
+            self.close()
+            raise
+
+    def _on_message(self, msg) -> None:
+        self._received += 1
+        try:
+            info = json.loads(msg.data)
+        except ValueError:
+            return
+        if not isinstance(info, dict) or info.get("event") not in (STARTED, PROGRESS):
+            return
+        self.started = True
+        if isinstance(info.get("step"), int):
+            self.step = max(self.step, info["step"])
+        if isinstance(info.get("steps"), int):
+            self.steps = info["steps"]
+
+    def poll(self, max_messages: int = 16) -> None:
+        """Take what has arrived, without blocking."""
+        for _ in range(max_messages):
+            before = self._received
+            self.executor.spin_once(timeout_sec=0)
+            if self._received == before:
+                break
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down (idempotent)."""
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=0)
+            self.executor = None
+        if self.node is not None:
+            self.node.destroy_node()
+            self.node = None
+        self.context.try_shutdown()
