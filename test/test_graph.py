@@ -705,6 +705,71 @@ def test_nonfinite_y_never_reaches_rls_or_qp(tmp_path, env, procs):
     assert answers == [float(core.make_step(np.array([y]))[0]) for y in values]
 
 
+# --------------------------------------------------------------------------- 4b. progress topic
+
+PROGRESS_LISTENER = textwrap.dedent('''
+    import json, os, sys, time
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
+    from pcac_ros.graph.progress import ProgressListener
+
+    dump_stacks_on_sigusr1()
+    out_path, steps = sys.argv[1], int(sys.argv[2])
+    messages = []
+
+    class Listener(ProgressListener):
+        def _on_message(self, msg):
+            messages.append(json.loads(msg.data))
+            super()._on_message(msg)
+
+    listener = Listener(dict(os.environ))
+    print("listening", flush=True)
+    matched = False
+    end = time.monotonic() + 90
+    while listener.step < steps and time.monotonic() < end:
+        listener.poll()
+        if not matched and listener.sub.get_publisher_count() > 0:
+            matched = True
+            print("matched", flush=True)
+        time.sleep(0.02)
+    json.dump(messages, open(out_path, "w"))
+    listener.close()
+''')
+
+
+def test_plant_reports_start_and_progress_on_the_progress_topic(tmp_path, env, procs):
+    """The plant says on /pcac/progress when the run starts and how far it is (what the
+    launcher reads instead of its log); a subscriber there changes nothing in the handshake,
+    and the topic is not recorded."""
+    K = 400
+    pfile, _ = params_file(tmp_path, "open_loop_ts0.25", duration=K * 0.25,
+                           score_window=K * 0.25, wait_for_recorder=True)
+    script = tmp_path / "progress_listener.py"
+    script.write_text(PROGRESS_LISTENER)
+    out = tmp_path / "progress.json"
+    log = tmp_path / "listener.log"
+    listener = start(procs, [PY, script, out, K], env, log)
+    wait_until(lambda: "listening" in log.read_text(), 60, "listener up", listener)
+    start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
+    # the plant waits for the recorder: start it once the listener matched the plant
+    wait_until(lambda: "matched" in log.read_text(), 60, "listener matched the plant", listener)
+    bag = tmp_path / "progress.mcap"
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag)
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    assert exit_code(procs, listener, 60) == 0, logs(procs)
+    stop_recorder(procs, rec)
+    messages = json.loads(out.read_text())
+    assert messages[0] == {"node": "plant_sim", "event": "started", "step": 0, "steps": K}
+    rest = messages[1:]
+    assert rest and all(m["event"] == "progress" and m["steps"] == K for m in rest)
+    steps = [m["step"] for m in rest]
+    assert steps == sorted(set(steps)) and steps[-1] == K
+    assert len(steps) <= 101          # at most every 1 % of the run
+    data = B.read_bag(bag)
+    assert data.stats["plant_sim"]["steps"] == K
+    assert interfaces.PROGRESS not in data.topics
+
+
 # --------------------------------------------------------------------------- 5. ros2 run layout
 
 def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):

@@ -145,9 +145,16 @@ class Graph:
 
     def run_started(self) -> bool:
         """Whether the plant has said (on /pcac/progress) that the graph is connected and the
-        run started."""
-        self.poll_progress()
-        return self.progress is not None and self.progress.started
+        run started. While the plant lives, an answer waits for the launcher's subscription to
+        match the plant's publisher (its latched messages then arrive; at most
+        PROGRESS_SETTLE_S)."""
+        if self.progress is None:
+            return False
+        plant = self.procs.get("plant_sim")
+        if plant is not None and plant.poll() is None:
+            return self.progress.settle()
+        self.progress.poll()
+        return self.progress.started
 
     def close_progress(self) -> None:
         """Destroy the launcher's own participant; a failure there never fails the run."""
@@ -195,10 +202,11 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         try:
-            from pcac_ros.graph.progress import ProgressListener
-            graph.progress = ProgressListener(env)      # before the nodes: discovery overlaps
             for node in nodes_for(params):
                 graph.start(node, params_file)
+            # after the nodes: they are forked with a preexec_fn, unsafe once DDS threads run here
+            from pcac_ros.graph.progress import ProgressListener
+            graph.progress = ProgressListener(env)
             if progress and sys.stderr.isatty():
                 from tqdm import tqdm
                 steps = SampleGrid.from_params(params).steps

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 from pcac_ros.core import interfaces
-from pcac_ros.graph import ros_env
+from pcac_ros.graph import ros_env, timing
 
 STARTED, PROGRESS = "started", "progress"
 
@@ -46,12 +47,12 @@ class ProgressListener:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]),
                    signal_handler_options=SignalHandlerOptions.NO)
-        self.node = self.executor = None
+        self.node = self.executor = self.sub = None
         try:
             self.node = rclpy.create_node("pcac_ros_launcher", context=self.context,
                                           start_parameter_services=False, enable_rosout=False)
-            self.node.create_subscription(String, topic, self._on_message,
-                                          for_topic(interfaces.PROGRESS))
+            self.sub = self.node.create_subscription(String, topic, self._on_message,
+                                                     for_topic(interfaces.PROGRESS))
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)
         except BaseException:
@@ -79,6 +80,22 @@ class ProgressListener:
             self.executor.spin_once(timeout_sec=0)
             if self._received == before:
                 break
+
+    def settle(self, timeout_s: float = timing.PROGRESS_SETTLE_S) -> bool:
+        """Whether the run started, once the plant's progress publisher has matched (its
+        latched messages then arrive): asked when a node failed, so discovery that is still
+        under way cannot turn "died" into "failed to start". Waits at most ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        matched_at = None
+        while not self.started and time.monotonic() < end:
+            self.poll()
+            if matched_at is None and self.sub.get_publisher_count() > 0:
+                matched_at = time.monotonic()
+            if matched_at is not None and \
+                    time.monotonic() - matched_at > timing.PROGRESS_DELIVERY_S:
+                break
+            time.sleep(timing.HANDSHAKE_POLL_S)
+        return self.started
 
     def close(self) -> None:
         """Destroy the node and shut the context down (idempotent)."""

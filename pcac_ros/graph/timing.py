@@ -51,6 +51,11 @@ RECORDER_BATCH_S = 0.002
 # --- the launcher --------------------------------------------------------------------------------
 #: how often the launcher looks at its nodes and its progress subscription [s]
 LAUNCHER_POLL_S = 0.05
+#: after a node failed, the launcher waits at most this long for the plant's progress publisher
+#: to match (discovery may still be under way) and then PROGRESS_DELIVERY_S for its latched
+#: messages, to tell "died" from "failed to start" [s]
+PROGRESS_SETTLE_S = 5.0
+PROGRESS_DELIVERY_S = 0.5
 #: the launcher waits this long for a node to stop after SIGINT, then kills it (> FINAL_FLUSH_S)
 NODE_STOP_TIMEOUT_S = 15.0
 #: after a node died mid-run: the plant's input_timeout + PLANT_ABORT_FLUSH_S + this, for the
