@@ -65,7 +65,7 @@ def summarize_controller(controller, result) -> dict:
 
 def sim_result(params: dict, config: str | None = None, progress: bool = False) -> dict:
     """Run a validated scenario in-process and return the JSON-able summary."""
-    from .core.engine import build_disturbance, build_plant, simulate
+    from .core.engine import build_disturbance, build_noise, build_plant, simulate
     from .core.grid import SampleGrid
     from .core.registry import build_controller
     from .core.lqg import LQGDesignError
@@ -80,7 +80,7 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
                              controller_label(params), progress)
     try:
         result = simulate(plant, build_disturbance(params), controller, params["duration"],
-                          params["score_window"], progress=cb)
+                          params["score_window"], progress=cb, noise=build_noise(params))
     finally:
         close()
     wall = time.perf_counter() - t0

@@ -47,4 +47,5 @@ class OpenLoop:
 
 def open_loop_from_params(params: dict, **_options) -> OpenLoop:
     """The ``open_loop`` entry of :mod:`pcac_ros.core.registry`."""
-    return OpenLoop()
+    from .scenario import plant_input_count, plant_output_count
+    return OpenLoop(plant_output_count(params), plant_input_count(params))

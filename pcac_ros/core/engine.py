@@ -16,9 +16,11 @@ import numpy as np
 
 from . import metrics
 from .controller import Controller
-from .disturbance import HarmonicDisturbance
+from .disturbance import HarmonicDisturbance, disturbance_from_params
 from .grid import SampleGrid
-from .plant import SampledPlant
+from .noise import SensorNoise, noise_from_params
+from .plant import SampledPlant, plant_from_params
+from .scenario import plant_disturbance_count, plant_output_count
 from .registry import build_controller
 
 
@@ -27,7 +29,8 @@ class RunResult:
     """Time series and scores of one run.
 
     ``t_fine``/``y_fine``/``w_fine`` hold every fine point ``i h``, ``i = 0 .. K N``;
-    ``t``/``y`` the samples ``y_k``, ``k = 0 .. K-1``; ``u_applied[k] = u_k`` (held over interval k)
+    ``t``/``y`` the samples ``y(k T_s)``, ``k = 0 .. K-1``, and ``y_measured`` what the
+    controller saw, ``y(k T_s) + v_k`` (the same array as ``y`` without sensor noise); ``u_applied[k] = u_k`` (held over interval k)
     and ``u_command[k] = u_{k+1}`` (what the controller returned at step k).
     """
 
@@ -43,6 +46,7 @@ class RunResult:
     substeps: int
     score_window: float
     info: dict = field(default_factory=dict)
+    y_measured: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -55,23 +59,26 @@ class RunResult:
     @property
     def rms(self) -> float:
         """Intersample RMS of ``y(t)`` over the score window (the paper's score)."""
-        return metrics.rms_window(self.t_fine, self.y_fine[:, 0], self.score_window)
+        return metrics.rms_window(self.t_fine, self.y_fine, self.score_window)
 
     @property
     def rms_sampled(self) -> float:
         """RMS of the samples ``y_k`` with ``k T_s`` in the score window."""
-        return metrics.rms_window(self.t, self.y[:, 0], self.score_window, t_end=self.t_end)
+        return metrics.rms_window(self.t, self.y, self.score_window, t_end=self.t_end)
 
 
 def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: Controller,
-             duration: float, score_window: float = 100.0, progress=None) -> RunResult:
-    """Run the closed loop for ``floor(duration / T_s)`` sample intervals."""
+             duration: float, score_window: float = 100.0, progress=None,
+             noise: SensorNoise | None = None) -> RunResult:
+    """Run the closed loop for ``floor(duration / T_s)`` sample intervals; ``noise``: the
+    sensor noise ``v_k`` added to what the controller sees (default none)."""
     grid = SampleGrid.from_values(plant.sample_interval, duration, plant.N)
     N, h, K = grid.substeps, grid.h, grid.steps
     p, m = plant.plant.p, plant.plant.m
     w_fine = disturbance.fine_samples(0, K * N + 1, h).reshape(-1, plant.plant.lw)
     y_fine = np.empty((K * N + 1, p))
     y = np.empty((K, p))
+    y_measured = np.empty((K, p)) if noise is not None and noise.enabled else y
     u_applied = np.empty((K, m))
     u_command = np.empty((K, m))
     step_seconds = np.empty(K)
@@ -82,6 +89,9 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
     for k in range(K):
         y_k = plant.output(x)
         y[k] = y_k
+        if y_measured is not y:
+            y_k = noise.measure(k, y_k)
+            y_measured[k] = y_k
         t0 = clock()
         u_next = np.asarray(controller.make_step(y_k), dtype=float).reshape(m)
         step_seconds[k] = clock() - t0
@@ -95,18 +105,24 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
     return RunResult(t=grid.sample_times(), y=y, u_applied=u_applied,
                      u_command=u_command, t_fine=grid.fine_times(), y_fine=y_fine, w_fine=w_fine,
                      step_seconds=step_seconds, sample_interval=plant.sample_interval,
-                     substeps=N, score_window=score_window)
+                     substeps=N, score_window=score_window, y_measured=y_measured)
 
 
 # --- building a scenario's objects from its (validated, flat) parameters -------------------------
 def build_plant(params: dict) -> SampledPlant:
-    from .plant import paper_plant
-    return SampledPlant(paper_plant(params["natural_frequency"], params["damping_ratio"]),
-                        params["sample_interval"], params["substeps"])
+    """The sampled plant of a validated scenario (``plant_model``, T_s, fine grid)."""
+    return SampledPlant(plant_from_params(params), params["sample_interval"], params["substeps"])
 
 
 def build_disturbance(params: dict) -> HarmonicDisturbance:
-    return HarmonicDisturbance(params["amplitude"], params["frequency"], params["phase"])
+    """The disturbance of a validated scenario, one signal per disturbance channel."""
+    return disturbance_from_params(params, plant_disturbance_count(params))
+
+
+def build_noise(params: dict) -> SensorNoise:
+    """The sensor noise of a validated scenario, drawn for its whole run."""
+    return noise_from_params(params, SampleGrid.from_params(params).steps,
+                             plant_output_count(params))
 
 
 def run_scenario(params: dict, progress=None, timing: bool = False) -> RunResult:
@@ -114,6 +130,6 @@ def run_scenario(params: dict, progress=None, timing: bool = False) -> RunResult
     plant = build_plant(params)
     controller = build_controller(params, timing=timing)
     result = simulate(plant, build_disturbance(params), controller, params["duration"],
-                      params["score_window"], progress=progress)
+                      params["score_window"], progress=progress, noise=build_noise(params))
     result.info["controller_object"] = controller
     return result

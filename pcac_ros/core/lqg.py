@@ -101,9 +101,12 @@ def design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval, *, contro
     ``V1 = diag(D1 D1^T, eps_im I)`` (docs/conventions.md).
     """
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
-    if m != 1:
-        raise ValueError("the internal model of (12)-(15) is single-input")
     A_im, B_im, C_im = internal_model_matrices(omega_dis, sample_interval)
+    if m > 1:
+        # one copy of (13)-(15) per input channel (the disturbance is matched or enters
+        # through every input)
+        eye = np.eye(m)
+        A_im, B_im, C_im = np.kron(eye, A_im), np.kron(eye, B_im), np.kron(eye, C_im)
     nim = A_im.shape[0]
     A_aug = np.block([[A, B @ C_im], [np.zeros((nim, n)), A_im]])               # (16)
     B_aug = np.vstack([np.zeros((n, m)), B_im])                                  # (17)
@@ -169,18 +172,49 @@ class LQGController:
         return d.Cc @ self.xi
 
 
+def design_for_plant(plant, sample_interval, *, internal_model, internal_model_frequency=None,
+                     model_frequency_factor=1.0, control_weight=1.0, measurement_noise=1e-8,
+                     internal_model_noise=1.0) -> LQGDesign:
+    """Design (with or without internal model) from a given plant, exactly as it is.
+
+    ``alpha = model_frequency_factor`` scales only the internal model's frequency:
+    ``alpha * internal_model_frequency`` (docs/conventions.md).
+    """
+    A, B, D1, C = plant.discretize(sample_interval)
+    if internal_model:
+        if internal_model_frequency is None:
+            raise ValueError("an internal model needs internal_model_frequency")
+        return design_lqg_internal_model(A, B, D1, C,
+                                         model_frequency_factor * internal_model_frequency,
+                                         sample_interval, control_weight=control_weight,
+                                         measurement_noise=measurement_noise,
+                                         internal_model_noise=internal_model_noise)
+    return design_lqg(A, B, D1, C, control_weight=control_weight,
+                      measurement_noise=measurement_noise)
+
+
 def from_params(params: dict, **_options) -> LQGController:
     """LQG or LQG + internal model of a validated scenario (the ``lqg`` registry entry).
+
+    For ``plant_model = paper`` the design model is the paper plant detuned by ``alpha``
+    (:func:`design_for_paper_plant`); for the other plant models it is the scenario's plant
+    and ``alpha`` scales the internal model's frequency (:func:`design_for_plant`).
 
     Raises
     ------
     LQGDesignError
         when a Riccati equation of the design has no stabilizing solution.
     """
-    return LQGController(design_for_paper_plant(
-        params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
-        internal_model=params["internal_model"],
-        model_frequency_factor=params["model_frequency_factor"],
-        control_weight=params["control_weight"],
-        measurement_noise=params["measurement_noise"],
-        internal_model_noise=params["internal_model_noise"]))
+    weights = dict(internal_model=params["internal_model"],
+                   model_frequency_factor=params["model_frequency_factor"],
+                   control_weight=params["control_weight"],
+                   measurement_noise=params["measurement_noise"],
+                   internal_model_noise=params["internal_model_noise"])
+    if params["plant_model"] == "paper":
+        return LQGController(design_for_paper_plant(
+            params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
+            **weights))
+    from .plant import plant_from_params
+    return LQGController(design_for_plant(
+        plant_from_params(params), params["sample_interval"],
+        internal_model_frequency=params["internal_model_frequency"], **weights))

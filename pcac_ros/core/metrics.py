@@ -15,10 +15,15 @@ def window_mask(t: np.ndarray, t_end: float, window: float) -> np.ndarray:
 
 
 def rms(values: np.ndarray) -> float:
+    """RMS of a signal; for a vector signal (one row per time) the RMS of its Euclidean norm."""
     v = np.asarray(values, dtype=float)
+    if v.ndim == 2 and v.shape[1] == 1:
+        v = v[:, 0]
     if v.size == 0:
         return float("nan")
     with np.errstate(over="ignore", invalid="ignore"):
+        if v.ndim == 2:
+            return float(np.sqrt(np.mean(np.sum(np.square(v), axis=1))))
         return float(np.sqrt(np.mean(np.square(v))))
 
 

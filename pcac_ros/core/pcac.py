@@ -25,7 +25,7 @@ from .mpc import MPCQP
 from .realization import (block_observable_realization, prediction_matrices,
                           siso_free_response_and_markov, siso_one_step_state, state_estimate,
                           toeplitz_from_markov)
-from .rls import RecursiveLeastSquares, VariableRateForgetting
+from .rls import ConstantForgetting, RecursiveLeastSquares, VariableRateForgetting
 
 
 class PCAC:
@@ -43,11 +43,19 @@ class PCAC:
                  output_weight: float = 1000.0, move_weight: float = 1e-4, u_max=10.0,
                  du_max=5.0, p0: float = 1.0, theta0=1e-10, forgetting_eta: float = 0.1,
                  tau_n: int = 40, tau_d: int = 200, significance: float = 0.001,
+                 forgetting: str = "vrf", forgetting_factor: float = 1.0,
                  osqp_settings: dict | None = None, timing: bool = False):
         self.p, self.m, self.n = int(p), int(m), int(model_order)
         self.horizon = int(horizon)
-        vrf = VariableRateForgetting(p=self.p, eta=forgetting_eta, tau_n=tau_n, tau_d=tau_d,
-                                     significance=significance)
+        if forgetting == "vrf":
+            vrf = VariableRateForgetting(p=self.p, eta=forgetting_eta, tau_n=tau_n,
+                                         tau_d=tau_d, significance=significance)
+        elif forgetting == "constant":
+            vrf = ConstantForgetting(forgetting_factor)
+        elif forgetting == "none":
+            vrf = None
+        else:
+            raise ValueError(f"forgetting must be vrf, constant or none, got {forgetting!r}")
         self.rls = RecursiveLeastSquares(self.n, p=self.p, m=self.m, p0=p0, theta0=theta0,
                                          forgetting=vrf)
         u_max = np.broadcast_to(np.asarray(u_max, float), (self.m,))
@@ -121,9 +129,12 @@ class PCAC:
 def from_params(params: dict, timing: bool = False) -> PCAC:
     """PCAC of a validated scenario (the ``pcac`` registry entry); ``timing`` records the time
     of each stage of a step."""
-    return PCAC(model_order=params["model_order"], horizon=params["horizon"],
+    from .scenario import plant_input_count, plant_output_count
+    return PCAC(p=plant_output_count(params), m=plant_input_count(params),
+                model_order=params["model_order"], horizon=params["horizon"],
                 output_weight=params["output_weight"], move_weight=params["move_weight"],
                 u_max=params["u_max"], du_max=params["du_max"], p0=params["p0"],
                 theta0=params["theta0"], forgetting_eta=params["forgetting_eta"],
                 tau_n=params["tau_n"], tau_d=params["tau_d"],
-                significance=params["significance"], timing=timing)
+                significance=params["significance"], forgetting=params["forgetting"],
+                forgetting_factor=params["forgetting_factor"], timing=timing)

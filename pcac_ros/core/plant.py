@@ -177,3 +177,32 @@ class SampledPlant:
         y_fine = (self.out_x @ x + self.out_u @ u + self.out_w @ wv).reshape(self.N, -1)
         y_fine[-1] = self.plant.C @ x_next
         return x_next, y_fine
+
+
+def plant_from_params(params: dict) -> ContinuousPlant:
+    """The continuous-time plant of a validated scenario (``plant_model``).
+
+    ``paper``: (51)-(53) from ``natural_frequency`` and ``damping_ratio``. ``state_space``: the
+    row-major matrices ``plant_A`` (n*n), ``plant_B`` (n*m), ``plant_C`` (p*n) and ``plant_D1``
+    (n*l_w; empty: ``D1 = B``). ``transfer_function``: the controllable canonical realization of
+    ``plant_num / plant_den`` (:func:`scipy.signal.tf2ss`) with ``D1 = B`` (docs/plants.md).
+    """
+    model = params["plant_model"]
+    if model == "paper":
+        return paper_plant(params["natural_frequency"], params["damping_ratio"])
+    if model == "state_space":
+        n, m, p = params["state_dim"], params["input_count"], params["output_count"]
+        A = np.asarray(params["plant_A"], dtype=float).reshape(n, n)
+        B = np.asarray(params["plant_B"], dtype=float).reshape(n, m)
+        C = np.asarray(params["plant_C"], dtype=float).reshape(p, n)
+        D1 = (np.asarray(params["plant_D1"], dtype=float).reshape(n, params["disturbance_count"])
+              if params["plant_D1"] else B.copy())
+        return ContinuousPlant(A=A, B=B, D1=D1, C=C)
+    if model == "transfer_function":
+        from scipy.signal import tf2ss
+        A, B, C, D = tf2ss(params["plant_num"], params["plant_den"])
+        if np.any(D != 0.0):
+            raise ValueError("transfer function is not strictly proper")
+        return ContinuousPlant(A=np.asarray(A, float), B=np.asarray(B, float),
+                               D1=np.asarray(B, float).copy(), C=np.asarray(C, float))
+    raise ValueError(f"unknown plant_model {model!r}")

@@ -90,6 +90,23 @@ class VariableRateForgetting:
         return 1.0 / (1.0 + self.eta * g) if g > 0.0 else 1.0
 
 
+class ConstantForgetting:
+    """A constant forgetting factor ``lambda_k = lambda`` (the usual exponential forgetting,
+    for comparison with VRF); ``lambda = 1`` is ordinary RLS."""
+
+    def __init__(self, factor: float):
+        if not 0.0 < factor <= 1.0:
+            raise ValueError(f"forgetting factor must be in (0, 1], got {factor}")
+        self.factor = float(factor)
+        self.last_g = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, z: np.ndarray) -> float:
+        return self.factor
+
+
 class RecursiveLeastSquares:
     """RLS (30)-(32) for ``theta`` of (27) with an optional forgetting-factor source.
 
@@ -103,12 +120,13 @@ class RecursiveLeastSquares:
         ``P_0 = p0 * I``.
     theta0 : float or array
         Initial estimate ``theta_0`` (scalar broadcast to every entry).
-    forgetting : VariableRateForgetting or None
+    forgetting : VariableRateForgetting, ConstantForgetting or None
         None gives ``lambda = 1`` (ordinary RLS).
     """
 
     def __init__(self, model_order: int, p: int = 1, m: int = 1, p0: float = 1.0,
-                 theta0=1e-10, forgetting: VariableRateForgetting | None = None):
+                 theta0=1e-10,
+                 forgetting: VariableRateForgetting | ConstantForgetting | None = None):
         self.n, self.p, self.m = int(model_order), int(p), int(m)
         self.n_theta = self.n * self.p * (self.p + self.m)
         self.p0 = p0

@@ -29,6 +29,9 @@ import yaml
 from .plant import peak_frequency
 from .registry import CONTROLLERS
 
+#: values of ``plant_model``
+PLANT_MODELS = ("paper", "state_space", "transfer_function")
+
 
 class ScenarioError(ValueError):
     """A scenario file or parameter is invalid; the message says which and why."""
@@ -81,7 +84,7 @@ class Param:
     """
 
     name: str
-    type: type            # float, int, bool or str
+    type: type            # float, int, bool, str, or list (of floats)
     default: Any          # None: computed from other parameters (see ``validate``)
     description: str
     section: str          # '/**' or a node name
@@ -89,6 +92,9 @@ class Param:
     note: str = ""
     read_only: bool = True
     choices: tuple = ()
+    #: list parameters: a single number is accepted as a list of one (e.g. one noise level
+    #: for every output)
+    scalar_ok: bool = False
 
     @property
     def valid(self) -> str:
@@ -98,6 +104,9 @@ class Param:
                 else " or ".join(self.choices)
         elif self.type is bool:
             base = "true or false"
+        elif self.type is list:
+            item = f"each {self.range.text()}" if self.range is not None else "each finite"
+            base = f"a list of numbers ({item})" + (" or one number" if self.scalar_ok else "")
         elif self.range is not None:
             base = self.range.text()
         else:
@@ -108,6 +117,9 @@ class Param:
         """Whether ``value`` (of the right type) is valid on its own."""
         if self.choices:
             return value in self.choices
+        if self.type is list:
+            rng = self.range or FINITE
+            return all(rng.contains(v) for v in value)
         if self.range is not None:
             return self.range.contains(value)
         return True
@@ -138,6 +150,33 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     Param("clock_mode", str, "lockstep", "lockstep: plant is the time authority; realtime: "
           "wall-clock sampling with deadline misses", SHARED,
           choices=("lockstep", "realtime")),
+    # --- the plant (docs/plants.md) ------------------------------------------------------
+    Param("plant_model", str, "paper", "paper: (51)-(53) from natural_frequency and "
+          "damping_ratio; state_space: plant_A, plant_B, plant_C, plant_D1; transfer_function: "
+          "plant_num / plant_den (SISO, matched disturbance)", SHARED,
+          choices=PLANT_MODELS),
+    Param("state_dim", int, 0, "state_space: n, the number of states", SHARED, Range(0)),
+    Param("input_count", int, 1, "state_space: m, the number of control inputs", SHARED,
+          Range(1)),
+    Param("output_count", int, 1, "state_space: p, the number of measured outputs", SHARED,
+          Range(1)),
+    Param("disturbance_count", int, 1, "state_space: l_w, the number of disturbance channels",
+          SHARED, Range(1)),
+    Param("plant_A", list, [], "state_space: A of x' = A x + B u + D1 w, row-major (n*n)",
+          SHARED),
+    Param("plant_B", list, [], "state_space: B, row-major (n*m)", SHARED),
+    Param("plant_C", list, [], "state_space: C of y = C x, row-major (p*n)", SHARED),
+    Param("plant_D1", list, [], "state_space: D1, row-major (n*l_w); empty: D1 = B (matched, "
+          "needs l_w = m)", SHARED),
+    Param("plant_num", list, [], "transfer_function: numerator, descending powers of s",
+          SHARED),
+    Param("plant_den", list, [], "transfer_function: denominator, descending powers of s "
+          "(degree > numerator degree: strictly proper)", SHARED),
+    Param("sensor_noise_std", list, [0.0], "standard deviation of the sensor noise v_k of "
+          "each output (one number: every output); the controller sees y(k T_s) + v_k", SHARED,
+          NON_NEGATIVE, scalar_ok=True),
+    Param("noise_seed", int, 0, "seed of the sensor noise (the same seed gives the same run)",
+          SHARED, Range(0)),
     # --- plant_sim -----------------------------------------------------------------------
     Param("input_timeout", float, 10.0, "lockstep: seconds the plant waits for u and w before "
           "it aborts the run", PLANT, POSITIVE),
@@ -148,11 +187,30 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     Param("frequency", float, None, "disturbance frequency [rad/s]; default: the plant's "
           "peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)", DIST, NON_NEGATIVE),
     Param("phase", float, 0.0, "disturbance phase [rad]", DIST, FINITE),
+    Param("extra_amplitudes", list, [], "amplitudes of harmonics added to the first", DIST),
+    Param("extra_frequencies", list, [], "their frequencies [rad/s] (as many as "
+          "extra_amplitudes)", DIST, NON_NEGATIVE),
+    Param("extra_phases", list, [], "their phases [rad] (as many as extra_amplitudes; empty: "
+          "all 0)", DIST),
+    Param("change_time", float, 0.0, "from this time [s] on the first harmonic has "
+          "change_frequency and change_amplitude, phase-continuous", DIST, NON_NEGATIVE),
+    Param("change_frequency", float, None, "the first harmonic's frequency after change_time "
+          "[rad/s]; default: frequency (no change)", DIST, NON_NEGATIVE),
+    Param("change_amplitude", float, None, "the first harmonic's amplitude after change_time; "
+          "default: amplitude", DIST, FINITE),
+    Param("channel_gains", list, [], "l_w > 1: channel j's disturbance is channel_gains[j] "
+          "times the signal (with its phases shifted by channel_phases[j]); empty: all 1", DIST),
+    Param("channel_phases", list, [], "l_w > 1: phase shift of channel j [rad]; empty: all 0",
+          DIST),
     # --- lqg_controller ------------------------------------------------------------------
     Param("internal_model", bool, False, "LQG with internal model of the disturbance (12)-(23)",
           LQG),
-    Param("model_frequency_factor", float, 1.0, "alpha: design model's peak frequency is "
-          "alpha * w_p (docs/conventions.md)", LQG, POSITIVE),
+    Param("model_frequency_factor", float, 1.0, "alpha: paper plant: the design model's peak "
+          "frequency is alpha * w_p; other plants: the internal model's frequency is alpha * "
+          "internal_model_frequency (docs/conventions.md)", LQG, POSITIVE),
+    Param("internal_model_frequency", float, None, "frequency [rad/s] the internal model is "
+          "designed for (times alpha); default: the paper plant's w_p (needed for other "
+          "plant models)", LQG, POSITIVE),
     Param("control_weight", float, 1.0, "R2 of (5)", LQG, POSITIVE),
     Param("measurement_noise", float, 1e-8, "V2 of (8)-(9)", LQG, POSITIVE),
     Param("internal_model_noise", float, 1.0, "eps_im: observer process noise on the "
@@ -173,6 +231,11 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
           "and > tau_n"),
     Param("significance", float, 0.001, "alpha_F, VRF significance level (36)", PCAC,
           Range(0.0, 1.0, False, False)),
+    Param("forgetting", str, "vrf", "vrf: variable-rate forgetting (34)-(36); constant: "
+          "lambda_k = forgetting_factor; none: ordinary RLS (lambda_k = 1)", PCAC,
+          choices=("vrf", "constant", "none")),
+    Param("forgetting_factor", float, 0.99, "forgetting = constant: lambda", PCAC,
+          Range(0.0, 1.0, min_inclusive=False)),
     # --- recorder ------------------------------------------------------------------------
     Param("bag_path", str, "", "MCAP file to write (recorder)", RECORDER),
 ]}
@@ -184,7 +247,9 @@ def parameters_for_node(node: str) -> list[Param]:
 
 
 def defaults() -> dict[str, Any]:
-    return {k: p.default for k, p in PARAMETERS.items()}
+    """Every parameter's default (lists are fresh copies)."""
+    return {k: list(p.default) if isinstance(p.default, list) else p.default
+            for k, p in PARAMETERS.items()}
 
 
 def coerce(name: str, value: Any) -> Any:
@@ -193,6 +258,8 @@ def coerce(name: str, value: Any) -> Any:
         raise ScenarioError(f"unknown parameter '{name}' (known: {', '.join(sorted(PARAMETERS))})")
     spec = PARAMETERS[name]
     t = spec.type
+    if t is list:
+        return _coerce_list(spec, value)
     ok = (isinstance(value, bool) if t is bool
           else isinstance(value, int) and not isinstance(value, bool) if t is int
           else isinstance(value, (int, float)) and not isinstance(value, bool) if t is float
@@ -201,6 +268,19 @@ def coerce(name: str, value: Any) -> Any:
         raise ScenarioError(f"parameter '{name}' = {value!r} has type {type(value).__name__}, "
                             f"expected {t.__name__} ({spec.valid})")
     return float(value) if t is float else value
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _coerce_list(spec: Param, value: Any) -> list[float]:
+    if spec.scalar_ok and _is_number(value):
+        return [float(value)]
+    if isinstance(value, (list, tuple)) and all(_is_number(v) for v in value):
+        return [float(v) for v in value]
+    raise ScenarioError(f"parameter '{spec.name}' = {value!r} has type "
+                        f"{type(value).__name__}, expected {spec.valid}")
 
 
 def parse_value(name: str, text: str) -> Any:
@@ -227,8 +307,12 @@ def _text_value(name: str, value: Any, text: str) -> Any:
     return value
 
 
-def validate(params: dict[str, Any]) -> dict[str, Any]:
+def validate(params: dict[str, Any], node: str | None = None) -> dict[str, Any]:
     """Complete ``params`` with defaults, check every value, return the full flat dict.
+
+    ``node``: validate for that node only (the shared parameters and its own section): a
+    parameter it does not declare is not required (e.g. the disturbance's ``frequency`` for a
+    controller node).
 
     Raises
     ------
@@ -253,9 +337,106 @@ def validate(params: dict[str, Any]) -> dict[str, Any]:
     if full["sample_interval"] > full["duration"]:
         raise ScenarioError(f"parameter 'sample_interval' = {full['sample_interval']!r} is out of "
                             f"range: valid is > 0 and <= duration ({full['duration']!r})")
-    if full["frequency"] is None:
+    check_plant(full)
+    check_disturbance(full)
+    visible = set(PARAMETERS) if node is None else {p.name for p in parameters_for_node(node)}
+    if full["frequency"] is None and "frequency" in visible:
+        if full["plant_model"] != "paper":
+            raise ScenarioError(f"parameter 'frequency' is required with plant_model = "
+                                f"{full['plant_model']!r} (the default, the peak-amplification "
+                                "frequency w_p, is defined for the paper plant only)")
         full["frequency"] = peak_frequency(full["natural_frequency"], full["damping_ratio"])
+    if full["change_frequency"] is None:
+        full["change_frequency"] = full["frequency"]       # None outside the disturbance
+    if full["change_amplitude"] is None:
+        full["change_amplitude"] = full["amplitude"]
+    if full["internal_model_frequency"] is None and full["plant_model"] == "paper":
+        full["internal_model_frequency"] = peak_frequency(full["natural_frequency"],
+                                                          full["damping_ratio"])
+    if (full["controller"] == "lqg" and full["internal_model"]
+            and full["internal_model_frequency"] is None and "internal_model" in visible):
+        raise ScenarioError("parameter 'internal_model_frequency' is required for LQG with an "
+                            f"internal model of a {full['plant_model']} plant")
     return full
+
+
+def _sized(params: dict[str, Any], name: str, expected: int, what: str) -> None:
+    given = len(params[name])
+    if given != expected:
+        raise ScenarioError(f"parameter '{name}' has {given} entries, expected {expected} "
+                            f"({what})")
+
+
+def check_plant(params: dict[str, Any]) -> None:
+    """Sizes and consistency of the plant parameters of ``plant_model`` (raises
+    :class:`ScenarioError` naming the parameter, the expected size and what was given)."""
+    model = params["plant_model"]
+    if model == "state_space":
+        n, m, p, lw = (params[k] for k in ("state_dim", "input_count", "output_count",
+                                            "disturbance_count"))
+        if n < 1:
+            raise ScenarioError(f"parameter 'state_dim' = {n!r} is out of range: valid is >= 1 "
+                                "with plant_model = 'state_space'")
+        _sized(params, "plant_A", n * n, f"state_dim * state_dim = {n}*{n}, row-major")
+        _sized(params, "plant_B", n * m, f"state_dim * input_count = {n}*{m}, row-major")
+        _sized(params, "plant_C", p * n, f"output_count * state_dim = {p}*{n}, row-major")
+        if params["plant_D1"]:
+            _sized(params, "plant_D1", n * lw,
+                   f"state_dim * disturbance_count = {n}*{lw}, row-major")
+        elif lw != m:
+            raise ScenarioError(f"parameter 'plant_D1' is empty (D1 = B, matched) but "
+                                f"disturbance_count = {lw} differs from input_count = {m}: "
+                                f"give plant_D1 ({n}*{lw} entries)")
+    elif model == "transfer_function":
+        num = list(params["plant_num"])
+        den = list(params["plant_den"])
+        if not den or not any(den):
+            raise ScenarioError(f"parameter 'plant_den' = {den!r} must have a non-zero entry "
+                                "(descending powers of s)")
+        if not num or not any(num):
+            raise ScenarioError(f"parameter 'plant_num' = {num!r} must have a non-zero entry "
+                                "(descending powers of s)")
+        while num and num[0] == 0.0:
+            num.pop(0)
+        while den and den[0] == 0.0:
+            den.pop(0)
+        if len(num) >= len(den):
+            raise ScenarioError(f"parameters 'plant_num' = {params['plant_num']!r} and "
+                                f"'plant_den' = {params['plant_den']!r}: the transfer function "
+                                f"must be strictly proper (numerator degree {len(num) - 1} < "
+                                f"denominator degree {len(den) - 1})")
+    noise = params["sensor_noise_std"]
+    p = plant_output_count(params)
+    if len(noise) not in (1, p):
+        raise ScenarioError(f"parameter 'sensor_noise_std' has {len(noise)} entries, expected "
+                            f"1 or output_count = {p}")
+
+
+def check_disturbance(params: dict[str, Any]) -> None:
+    """Lengths of the extra harmonics and of the per-channel gains and phases."""
+    k = len(params["extra_amplitudes"])
+    _sized(params, "extra_frequencies", k, "one per extra_amplitudes entry")
+    if params["extra_phases"]:
+        _sized(params, "extra_phases", k, "one per extra_amplitudes entry, or none")
+    lw = plant_disturbance_count(params)
+    for name in ("channel_gains", "channel_phases"):
+        if params[name]:
+            _sized(params, name, lw, "one per disturbance channel (disturbance_count), or none")
+
+
+def plant_output_count(params: dict[str, Any]) -> int:
+    """p of the scenario's plant."""
+    return params["output_count"] if params["plant_model"] == "state_space" else 1
+
+
+def plant_input_count(params: dict[str, Any]) -> int:
+    """m of the scenario's plant."""
+    return params["input_count"] if params["plant_model"] == "state_space" else 1
+
+
+def plant_disturbance_count(params: dict[str, Any]) -> int:
+    """l_w of the scenario's plant."""
+    return params["disturbance_count"] if params["plant_model"] == "state_space" else 1
 
 
 def read_yaml_sections(path: str | Path) -> dict[str, dict[str, Any]]:
