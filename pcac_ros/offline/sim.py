@@ -47,7 +47,7 @@ def summarize_controller(controller, result) -> dict:
 
 def sim_result(params: dict, config: str | None = None, progress: bool = False) -> dict:
     """Run a validated scenario in-process and return the JSON-able summary."""
-    from pcac_ros.core.engine import build_disturbance, build_plant, simulate
+    from pcac_ros.core.engine import build_disturbance, build_noise, build_plant, simulate
     from pcac_ros.core.grid import SampleGrid
     from pcac_ros.core.registry import build_controller
     from pcac_ros.core.lqg import LQGDesignError
@@ -62,7 +62,7 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
                              controller_label(params), progress)
     try:
         result = simulate(plant, build_disturbance(params), controller, params["duration"],
-                          params["score_window"], progress=cb)
+                          params["score_window"], progress=cb, noise=build_noise(params))
     finally:
         close()
     wall = time.perf_counter() - t0
