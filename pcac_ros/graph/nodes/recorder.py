@@ -150,7 +150,12 @@ class Recorder(LoopNode):
     shutdown_errors_fail = True
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(automatically_declare_parameters_from_overrides=True, **kwargs)
+        super().__init__(**kwargs)
+        # every parameter of the params file is kept (stored in the bag); an empty list in the
+        # file has no ROS type (NOT_SET) and cannot be declared: it is the schema's default
+        for name, given in self._parameter_overrides.items():   # noqa: SLF001
+            if given.type_ != given.Type.NOT_SET and not self.has_parameter(name):
+                self.declare_parameter(name, given.value)
         self._bag_closing = False
         self.bag_path = str(self._param(
             "bag_path", "", "Output MCAP file (required, non-empty)."))

@@ -18,7 +18,11 @@ from rclpy.node import Node
 from pcac_ros.core import scenario
 
 _ROS_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
-              bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING}
+              bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
+              list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+#: the rclpy type a parameter is declared with when it has no value of its own
+_PARAMETER_TYPES = {float: "DOUBLE", int: "INTEGER", bool: "BOOL", str: "STRING",
+                    list: "DOUBLE_ARRAY"}
 #: the widest ranges a descriptor can hold (int64 of IntegerRange, finite float64)
 INT64_MIN, INT64_MAX = -2 ** 63, 2 ** 63 - 1
 FLOAT_MAX = sys.float_info.max
@@ -31,7 +35,7 @@ class ParameterError(Exception):
 def ranges(spec: scenario.Param) -> dict:
     """The ``floating_point_range`` / ``integer_range`` of a descriptor for ``spec.range``."""
     r = spec.range
-    if r is None:
+    if r is None or spec.type is list:          # ROS ranges are for scalars
         return {}
     if spec.type is float:
         lo = -FLOAT_MAX if r.min is None else float(r.min)
@@ -45,8 +49,11 @@ def ranges(spec: scenario.Param) -> dict:
 
 
 def descriptor(spec: scenario.Param, read_only: bool | None = None) -> ParameterDescriptor:
+    # a list that also takes one number (scalar_ok) is dynamically typed: double or double[]
+    dynamic = spec.type is list and spec.scalar_ok
     return ParameterDescriptor(
-        name=spec.name, type=_ROS_TYPES[spec.type],
+        name=spec.name, type=ParameterType.PARAMETER_NOT_SET if dynamic else _ROS_TYPES[spec.type],
+        dynamic_typing=dynamic,
         description=f"{spec.description} (valid: {spec.valid})",
         additional_constraints=spec.valid,
         read_only=spec.read_only if read_only is None else read_only, **ranges(spec))
@@ -62,17 +69,11 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict:
     specs = scenario.parameters_for_node(node_name)
     params = {}
     for spec in specs:
-        if spec.default is None and spec.name == "frequency":
-            continue                               # declared below, default depends on others
-        params[spec.name] = _declare(node, spec, spec.default, descriptor(spec))
-    if any(s.name == "frequency" for s in specs):
-        spec = scenario.PARAMETERS["frequency"]
-        from pcac_ros.core.plant import peak_frequency
-        try:
-            wp = peak_frequency(params["natural_frequency"], params["damping_ratio"])
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'damping_ratio' = {params['damping_ratio']!r}: {exc}")
-        params["frequency"] = _declare(node, spec, wp, descriptor(spec, read_only=True))
+        value = _declare(node, spec, spec.default, descriptor(spec))
+        if value is not None:
+            params[spec.name] = value
+        # a parameter without a value (no default of its own, e.g. frequency = the plant's
+        # w_p, or an empty list) gets it from scenario.validate below
     declared = {s.name for s in specs} | {"use_sim_time", "start_type_description_service"}
     unknown = sorted(set(node._parameter_overrides) - declared)   # noqa: SLF001
     if unknown:
@@ -80,23 +81,34 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict:
             f"unknown parameter(s) for node '{node_name}': {', '.join(unknown)} "
             f"(valid: {', '.join(sorted(s.name for s in specs))})")
     try:
-        checked = scenario.validate(params)
+        checked = scenario.validate(params, node=node_name)
     except scenario.ScenarioError as exc:
         raise ParameterError(str(exc)) from None
-    return {k: checked[k] for k in params}
+    return {s.name: checked[s.name] for s in specs}
 
 
 def _declare(node: Node, spec: scenario.Param, default, desc: ParameterDescriptor):
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   ParameterException)
+    Type = rclpy.parameter.Parameter.Type
     override = node._parameter_overrides.get(spec.name)                # noqa: SLF001
-    if override is not None and spec.type is float and \
-            override.type_ == override.Type.INTEGER:
+    converted = None
+    if override is not None and spec.type is float and override.type_ == Type.INTEGER:
         # an integer literal in the YAML for a float parameter: accept it, as the CLI does
-        override = rclpy.parameter.Parameter(
-            spec.name, rclpy.parameter.Parameter.Type.DOUBLE, float(override.value))
-        node._parameter_overrides[spec.name] = override                # noqa: SLF001
+        converted = rclpy.parameter.Parameter(spec.name, Type.DOUBLE, float(override.value))
+    elif override is not None and spec.type is list and override.type_ == Type.INTEGER_ARRAY:
+        converted = rclpy.parameter.Parameter(spec.name, Type.DOUBLE_ARRAY,
+                                              [float(v) for v in override.value])
+    elif override is not None and spec.type is list and spec.scalar_ok and \
+            override.type_ == Type.INTEGER:
+        converted = rclpy.parameter.Parameter(spec.name, Type.DOUBLE, float(override.value))
+    if converted is not None:
+        override = node._parameter_overrides[spec.name] = converted     # noqa: SLF001
     given = override.value if override is not None else default
+    if default is None or (spec.type is list and not spec.scalar_ok):
+        # declared by type: rclpy cannot infer one from None or [] (it would be a byte array);
+        # not given, it has no value and validate() fills in the schema's default
+        default = getattr(Type, _PARAMETER_TYPES[spec.type])
     try:
         value = node.declare_parameter(spec.name, default, desc).value
     except InvalidParameterTypeException:
@@ -109,6 +121,8 @@ def _declare(node: Node, spec: scenario.Param, default, desc: ParameterDescripto
                              f"valid is {spec.valid}") from None
     except ParameterException as exc:
         raise ParameterError(f"parameter '{spec.name}': {exc} (valid: {spec.valid})") from None
+    if value is None:
+        return None
     try:
         return scenario.coerce(spec.name, value)
     except scenario.ScenarioError as exc:
