@@ -24,14 +24,44 @@ Y_INTERSAMPLE = "/pcac/y_intersample"
 STATS = "/pcac/stats"
 #: start handshake: each node's matched endpoints (JSON), not recorded
 READY = "/pcac/ready"
-#: the plant's run status (JSON ``{"event": "started" | "progress", "step", "steps"}``),
-#: read by the launcher; not recorded
+#: the plant's run status (JSON ``{"node": "plant_sim", "event": "started" | "progress",
+#: "step", "steps"}``), read by the launcher; not recorded
 PROGRESS = "/pcac/progress"
+#: the resolved scenario of the run (YAML text of every parameter, with its name), latched,
+#: published by the plant; the recorder stores it as the bag's scenario
+SCENARIO = "/pcac/scenario"
+
+#: topics that stay global whatever a node's namespace (ROS requires ``/clock`` there)
+GLOBAL_TOPICS: tuple[str, ...] = (CLOCK,)
 
 #: the topics a run records, in a stable order (what the recorder records by default)
 DEFAULT_TOPICS: tuple[str, ...] = (CLOCK, Y, U, W, Y_INTERSAMPLE, STATS)
 #: the Float64 data topics of a run
 DATA_TOPICS: tuple[str, ...] = (Y, U, W, Y_INTERSAMPLE)
+
+
+
+def node_relative(topic: str) -> str:
+    """The name a node creates an endpoint with: relative (``pcac/y``), so that the node's
+    namespace (``-r __ns:=/robot1``) moves it (``/robot1/pcac/y``); global topics stay absolute."""
+    return topic if topic in GLOBAL_TOPICS else topic.lstrip("/")
+
+
+def in_namespace(topic: str, namespace: str) -> str:
+    """The resolved name of a run topic for nodes in ``namespace`` (``/`` is the root)."""
+    if topic in GLOBAL_TOPICS:
+        return topic
+    ns = namespace.rstrip("/")
+    return f"{ns}/{topic.lstrip('/')}"
+
+
+def channel_topics(topic: str, count: int) -> list[str]:
+    """One topic per channel of a vector signal: ``[topic]`` for one channel (SISO names
+    unchanged), else ``topic_1 .. topic_count`` (e.g. ``/pcac/y_1``, ``/pcac/y_2``)."""
+    if count == 1:
+        return [topic]
+    return [f"{topic}_{j + 1}" for j in range(count)]
+
 
 # --- message types -----------------------------------------------------------------------------
 FLOAT64 = "std_msgs/msg/Float64"
@@ -42,7 +72,7 @@ TIME_TYPE = "builtin_interfaces/msg/Time"
 #: default topic -> message type name
 TOPIC_TYPES: dict[str, str] = {
     CLOCK: CLOCK_TYPE, Y: FLOAT64, U: FLOAT64, W: FLOAT64, Y_INTERSAMPLE: FLOAT64,
-    STATS: STRING, READY: STRING, PROGRESS: STRING,
+    STATS: STRING, READY: STRING, PROGRESS: STRING, SCENARIO: STRING,
 }
 
 
@@ -68,7 +98,7 @@ RECORD_QOS = QosSpec("keep_all", 1, "reliable", "volatile")
 #: default topic -> QoS its publisher offers
 TOPIC_QOS: dict[str, QosSpec] = {
     CLOCK: DATA_QOS, Y: DATA_QOS, U: DATA_QOS, W: DATA_QOS, Y_INTERSAMPLE: DATA_QOS,
-    STATS: LATCHED_QOS, READY: LATCHED_QOS, PROGRESS: LATCHED_QOS,
+    STATS: LATCHED_QOS, READY: LATCHED_QOS, PROGRESS: LATCHED_QOS, SCENARIO: LATCHED_QOS,
 }
 
 # --- bag metadata records ----------------------------------------------------------------------
