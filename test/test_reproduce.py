@@ -22,10 +22,11 @@ from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.lqg import LQGController, design_for_paper_plant
 from pcac_ros.core.plant import peak_frequency
 from pcac_ros.core.scenario import validate
-from pcac_ros.offline.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO,
-                                        PAPER_TS, SUPPRESS_FRACTION, Grids, ReproduceError,
-                                        Runner, judge_claims, open_loop_point, read_csv,
-                                        reproduce)
+from pcac_ros.offline.reproduce import (DEFAULT_ENSEMBLE, FIGURES, NEAR_ALPHA, NEAR_ANGLE,
+                                        NEAR_CIRCLE, NEAR_ZERO, PAPER_TS, SUPPRESS_FRACTION,
+                                        Grids, ReproduceError, Runner, claim4, judge_claims,
+                                        open_loop_point, read_csv, reproduce)
+from pcac_ros.offline.reproduce import command as reproduce_command
 
 TEST_GRIDS = Grids(fig3_alphas=Grids.quick().fig3_alphas, fig3_ts=PAPER_TS,
                    fig4_ts=(0.05, 0.25, 1.0, 5.0), star_ts=PAPER_TS, fig5_ts=PAPER_TS,
@@ -153,7 +154,7 @@ def test_open_loop_point_equals_engine():
 def test_fig4_csv_matches_recomputed(repro, pcac_runs):
     out, _ = repro
     for ts in (1.0, 5.0):
-        (r,) = _rows(out, "fig4", controller="pcac", sample_interval=ts)
+        (r,) = _rows(out, "fig4", controller="pcac", sample_interval=ts, n_hat_rule="paper")
         res = pcac_runs(ts)
         assert r["rms"] == res.rms and r["rms_sampled"] == res.rms_sampled     # bit for bit
         assert r["u_max_abs"] == float(np.max(np.abs(res.u_applied)))
@@ -164,8 +165,12 @@ def test_fig4_csv_matches_recomputed(repro, pcac_runs):
         params = _lqg_params(r["sample_interval"], 1.0, True)
         res = engine.run_scenario(params)
         assert res.rms == pytest.approx(r["rms"], rel=1e-8, abs=1e-12)
-    pc = _rows(out, "fig4", controller="pcac")
+    pc = _rows(out, "fig4", controller="pcac", n_hat_rule="paper")
     assert [r["sample_interval"] for r in pc] == sorted(TEST_GRIDS.pcac_ts_grid())
+    # the window rule changes no n_hat on this grid (T_s >= 0.05): the same runs
+    win = _rows(out, "fig4", controller="pcac", n_hat_rule="window")
+    assert [(r["rms"], r["model_order"]) for r in win] == [(r["rms"], 20.0) for r in pc]
+    assert {r["member"] for r in pc + win} == {0.0}
     assert {r["sample_interval"] for r in pc if r["star"] == "true"} == set(PAPER_TS)
 
 
@@ -222,7 +227,8 @@ def _independent_verdicts(out) -> dict:
     v[2] = ok
     v[3] = all(min(r["rms"] for r in rows(5.0, c) if r["status"] == "stable")
                >= SUPPRESS_FRACTION * ol[5.0] for c in ("lqg", "lqg_im"))
-    f4 = [r for r in read_csv(out / "fig4.csv") if r["controller"] == "pcac"]
+    f4 = [r for r in read_csv(out / "fig4.csv") if r["controller"] == "pcac"
+          and r["n_hat_rule"] == "paper"]
     sup = {r["sample_interval"]: r["rms"] < SUPPRESS_FRACTION * r["rms_open_loop"] for r in f4}
     bounded = all(math.isfinite(r["rms"]) and math.isfinite(r["max_abs_y"])
                   and r["rms"] < r["rms_open_loop"] for r in f4)
@@ -365,3 +371,82 @@ def test_cli_later_figure_keeps_earlier_claims(capsys, tmp_path):
                                          if ln.startswith("- ")]
         assert "Judged from `fig3.csv`" in section(second, n)
     assert (tmp_path / "fig3.png").exists() and (tmp_path / "fig6.png").exists()
+
+
+# --- the Fig. 4 ensemble and the window rule ----------------------------------------------
+ENSEMBLE_GRIDS = Grids(fig3_alphas=(1.0,), fig4_ts=(0.0125, 1.0), star_ts=(5.0,), duration=6.0,
+                       score_window=3.0, ensemble=3, name="ensemble")
+
+
+def test_fig4_ensemble_and_window_rule(tmp_path):
+    """Every member in the CSV (member j: theta_0 (1 + 1e-6 j)), the band of the plot holds the
+    members with the median as its curve, the window rule's n_hat where it differs from 20."""
+    data = reproduce(["fig4"], tmp_path, ENSEMBLE_GRIDS, workers=2, progress=False)
+    rows = _rows(tmp_path, "fig4", controller="pcac")
+    tss = ENSEMBLE_GRIDS.pcac_ts_grid()
+    keys = sorted((r["n_hat_rule"], r["sample_interval"], r["member"]) for r in rows)
+    assert keys == sorted((rule, ts, float(j)) for rule in ("paper", "window") for ts in tss
+                          for j in range(3))
+    for r in rows:
+        assert r["theta0"] == 1e-10 * (1.0 + 1e-6 * r["member"])
+        window = r["n_hat_rule"] == "window" and r["sample_interval"] == 0.0125
+        assert r["model_order"] == (26.0 if window else 20.0)      # ceil(0.32 / 0.0125) = 26
+        assert r["steps"] == int(6.0 / r["sample_interval"] + 1e-9)
+    # where the rule keeps n_hat = 20 it is the paper's run, not a new one
+    for ts in (1.0, 5.0):
+        p = sorted(_rows(tmp_path, "fig4", sample_interval=ts, n_hat_rule="paper"),
+                   key=lambda r: r["member"])
+        w = sorted(_rows(tmp_path, "fig4", sample_interval=ts, n_hat_rule="window"),
+                   key=lambda r: r["member"])
+        assert [r["rms"] for r in p] == [r["rms"] for r in w]
+    for (rule, ts), (med, lo, hi) in data["fig4_bands"].items():
+        v = [r["rms"] for r in rows if r["n_hat_rule"] == rule and r["sample_interval"] == ts]
+        assert len(v) == 3 and lo == min(v) and hi == max(v) and med == float(np.median(v))
+        assert all(lo <= x <= hi for x in v)
+    # 3 x 3 paper runs + 3 window-rule runs at T_s = 0.0125, nothing duplicated
+    assert len(data["pcac"]) == 12
+
+
+def _fig4_row(ts, rms, member=0, rule="paper", n=20):
+    return {"controller": "pcac", "sample_interval": ts, "n_hat_rule": rule, "member": member,
+            "model_order": n, "rms": rms, "rms_open_loop": 55.9, "max_abs_y": 1.0,
+            "star": ts in PAPER_TS}
+
+
+def test_claim4_needs_every_member():
+    """One member above the bar at one T_s fails claim 4 although the median passes; the
+    window rule is judged beside it, and a file from before the ensemble still reads."""
+    rows = [_fig4_row(ts, 0.01 * (1 + j), j) for ts in (0.01, 0.05, 0.25, 1.0, 5.0)
+            for j in range(3)]
+    assert claim4(rows).verdict == "HOLDS"
+    rows[0] = _fig4_row(0.01, 80.0, 0)        # member 0 at T_s = 0.01: above the open loop
+    c = claim4(rows)
+    assert c.verdict == "DOES NOT HOLD"
+    assert any("by the median member it would be HOLDS" in n for n in c.numbers)
+    assert any("not suppressed at T_s = 0.01" in n for n in c.numbers)
+    assert any("all finite and below open loop: False" in n for n in c.numbers)
+    assert any("from T_s = 0.05 to 5" in n for n in c.numbers)
+    rows += [_fig4_row(ts, 0.01, j, "window", 32 if ts == 0.01 else 20)
+             for ts in (0.01, 0.05, 0.25, 1.0, 5.0) for j in range(3)]
+    (w,) = [n for n in claim4(rows).numbers if n.startswith("window rule")]
+    assert "HOLDS" in w and "T_s = 0.01 (n_hat 32" in w
+    old = [{k: v for k, v in r.items() if k not in ("n_hat_rule", "member")}
+           for r in rows if r["member"] == 0 and r["n_hat_rule"] == "paper"]
+    assert claim4(old).verdict == "DOES NOT HOLD"
+
+
+def test_cli_ensemble_and_figure_names(monkeypatch, tmp_path):
+    assert "identification" in FIGURES
+    seen = {}
+
+    def fake(figures, out, grids, **kw):
+        seen.update(figures=figures, grids=grids)
+        return {"files": [], "claims": [], "timing": {"total_s": 0.0}}
+    monkeypatch.setattr(reproduce_command, "reproduce", fake)
+    assert cli.main(["reproduce", "fig4", "identification", "--ensemble", "5", "--out",
+                     str(tmp_path)]) == 0
+    assert seen["figures"] == ["fig4", "identification"] and seen["grids"].ensemble == 5
+    assert cli.main(["reproduce", "fig4", "--quick", "--out", str(tmp_path)]) == 0
+    assert seen["grids"].ensemble == DEFAULT_ENSEMBLE and seen["grids"].name == "quick"
+    assert Grids.full().ensemble == DEFAULT_ENSEMBLE
+    assert cli.main(["reproduce", "fig4", "--ensemble", "0", "--out", str(tmp_path)]) == 2

@@ -172,53 +172,144 @@ def claims_from_lqg(rows: list[dict]) -> list[Claim]:
     return [c1, c2, c3]
 
 
+def _rule(r: dict) -> str:
+    """The n_hat rule of a fig4.csv row (a file from before the window rule: ``paper``)."""
+    v = r.get("n_hat_rule")
+    return v if isinstance(v, str) and v else "paper"
+
+
+def fig4_members(rows: list[dict], rule: str = "paper") -> dict[float, list[dict]]:
+    """The PCAC rows of ``fig4.csv`` with n_hat ``rule``, grouped by T_s (sorted), every
+    ensemble member (a file from before the ensemble has one member per T_s)."""
+    out: dict[float, list[dict]] = {}
+    for r in rows:
+        if r["controller"] == "pcac" and _rule(r) == rule:
+            out.setdefault(r["sample_interval"], []).append(r)
+    return dict(sorted(out.items()))
+
+
+def _rms(r: dict) -> float:
+    return r["rms"] if math.isfinite(r["rms"]) else math.inf
+
+
+def _judge4(members: dict[float, list[dict]], by: str) -> dict:
+    """Claim 4's criterion on grouped rows; ``by`` = ``every`` (every member must meet it) or
+    ``median`` (the median member's RMS and max |y| are judged)."""
+    sup, bnd = {}, {}
+    for ts, ms in members.items():
+        ol = ms[0]["rms_open_loop"]
+        if by == "every":
+            sup[ts] = all(_rms(r) < SUPPRESS_FRACTION * ol for r in ms)
+            bnd[ts] = all(math.isfinite(r["rms"]) and math.isfinite(r["max_abs_y"])
+                          and r["rms"] < ol for r in ms)
+        else:
+            med = float(np.median([_rms(r) for r in ms]))
+            my = float(np.median([r["max_abs_y"] for r in ms]))
+            sup[ts] = med < SUPPRESS_FRACTION * ol
+            bnd[ts] = math.isfinite(med) and math.isfinite(my) and med < ol
+    below = [t for t in sup if t < NYQUIST_TS]
+    above = [t for t in sup if t > NYQUIST_TS]
+    paper = [t for t in PAPER_TS if t in sup]
+    ok = (all(sup[t] for t in paper) and any(sup[t] for t in below)
+          and any(sup[t] for t in above) and all(bnd.values()))
+    return {"ok": ok, "sup": sup, "bounded": bnd, "below": below, "above": above,
+            "paper": paper}
+
+
+def _stats(ms: list[dict]) -> tuple[float, float, float]:
+    v = [_rms(r) for r in ms]
+    return float(np.median(v)), min(v), max(v)
+
+
+def _holds_from(j: dict) -> float | None:
+    """Smallest grid T_s from which on every T_s is suppressed and bounded (None: not even at
+    the largest)."""
+    good = None
+    for ts in sorted(j["sup"], reverse=True):
+        if not (j["sup"][ts] and j["bounded"][ts]):
+            break
+        good = ts
+    return good
+
+
 def claim4(rows: list[dict], open_loop_max_abs_y: dict | None = None) -> Claim:
     """Claim 4 from the rows of ``fig4.csv``.
 
     Parameters
     ----------
     rows : list of dict
-        The PCAC rows (``controller = pcac``) are judged, one per grid sample interval.
+        The PCAC rows with the paper's n_hat (``n_hat_rule = paper``) are judged: every ensemble
+        member of every grid sample interval must meet the criterion (the members differ only by
+        a 1e-6 relative change of theta_0, so a claim about the controller must not depend on
+        which of them ran). The median's verdict and the window rule's are reported beside it.
     open_loop_max_abs_y : dict, optional
         ``T_s -> max |y(t)|`` of the open loop, quoted next to PCAC's when known (fig4.csv
         does not hold it).
     """
     c = new_claim(4)
-    pcac = [r for r in rows if r["controller"] == "pcac"]
-    table = [(r["sample_interval"], r["rms"], r["rms_open_loop"], r["max_abs_y"]) for r in pcac]
-    by_ts = {r["sample_interval"]: r for r in pcac}
-    sup = {ts: rms < SUPPRESS_FRACTION * ol for ts, rms, ol, _ in table}
-    below = [ts for ts, *_ in table if ts < NYQUIST_TS]
-    above = [ts for ts, *_ in table if ts > NYQUIST_TS]
-    paper = [ts for ts in PAPER_TS if ts in sup]
-    bounded = all(math.isfinite(rms) and math.isfinite(my) and rms < ol
-                  for _, rms, ol, my in table)
-    ok = (all(sup[ts] for ts in paper) and any(sup[t] for t in below) and
-          any(sup[t] for t in above) and bounded)
-    c.verdict = _verdict(ok)
-    ratio = [(ts, rms / ol) for ts, rms, ol, _ in table]
-    for ts in paper:
-        r = by_ts[ts]
+    members = fig4_members(rows, "paper")
+    K = max(len(ms) for ms in members.values())
+    j = _judge4(members, "every")
+    c.verdict = _verdict(j["ok"])
+    for ts in j["paper"]:
+        ms = members[ts]
+        med, lo, hi = _stats(ms)
+        ol = ms[0]["rms_open_loop"]
+        spread = "" if len(ms) == 1 else f" (members {lo:.4g} .. {hi:.4g})"
         ol_y = ("" if open_loop_max_abs_y is None else
                 f" (open loop {open_loop_max_abs_y[ts]:.4g})")
-        c.numbers.append(f"T_s = {ts:g}: RMS {r['rms']:.4g} = "
-                         f"{_pct(r['rms'] / r['rms_open_loop'])} of open loop "
-                         f"{r['rms_open_loop']:.4g} "
-                         f"({'suppressed' if sup[ts] else 'NOT suppressed'}); "
-                         f"max |y(t)| over the whole run {r['max_abs_y']:.4g}{ol_y}")
-    c.numbers.append(f"grid: {len(table)} sample intervals in [{table[0][0]:g}, "
-                     f"{table[-1][0]:g}] s"
-                     + ("" if table[0][0] <= 0.01 and table[-1][0] >= 5.0 else
+        c.numbers.append(f"T_s = {ts:g}: RMS {'median ' if len(ms) > 1 else ''}{med:.4g}{spread}"
+                         f" = {_pct(med / ol)} of open loop {ol:.4g} "
+                         f"({'suppressed' if j['sup'][ts] else 'NOT suppressed'}); "
+                         f"max |y(t)| over the whole run "
+                         f"{max(r['max_abs_y'] for r in ms):.4g}{ol_y}")
+    tss = list(members)
+    c.numbers.append(f"grid: {len(tss)} sample intervals in [{tss[0]:g}, {tss[-1]:g}] s"
+                     + ("" if tss[0] <= 0.01 and tss[-1] >= 5.0 else
                         " (narrower than the paper's [0.01, 5]: the verdict covers this range "
                         "only)"))
-    c.numbers.append(f"suppressed at {sum(sup[t] for t in below)} of {len(below)} grid T_s < 0.5"
-                     f" and {sum(sup[t] for t in above)} of {len(above)} grid T_s > 0.5")
+    if K > 1:
+        jm = _judge4(members, "median")
+        c.numbers.append(f"ensemble: {K} runs per T_s, theta_0 scaled by 1 + 1e-6 j (j = 0 .. "
+                         f"{K - 1}); the verdict needs every member to meet the criterion; by "
+                         f"the median member it would be {_verdict(jm['ok'])}")
+        wide = max(members.items(), key=lambda kv: _stats(kv[1])[2] / _stats(kv[1])[1]
+                   if _stats(kv[1])[1] > 0 else math.inf)
+        _, lo, hi = _stats(wide[1])
+        c.numbers.append(f"largest member spread: RMS {lo:.4g} .. {hi:.4g} (x {hi / lo:.3g}) at "
+                         f"T_s = {wide[0]:g}")
+    sup = j["sup"]
+    c.numbers.append(f"suppressed at {sum(sup[t] for t in j['below'])} of {len(j['below'])} grid "
+                     f"T_s < 0.5 and {sum(sup[t] for t in j['above'])} of {len(j['above'])} grid "
+                     f"T_s > 0.5")
+    ratio = [(ts, max(_rms(r) / r["rms_open_loop"] for r in ms)) for ts, ms in members.items()]
     worst = max(ratio, key=lambda t: t[1])
-    c.numbers.append(f"largest RMS / open loop on the grid: {_pct(worst[1])} at T_s = {worst[0]:g}"
-                     f"; all finite and below open loop: {bounded}")
-    notsup = [f"{ts:g}" for ts, _ in ratio if not sup[ts]]
+    c.numbers.append(f"largest RMS / open loop on the grid: {_pct(worst[1])} at T_s = "
+                     f"{worst[0]:g}; all finite and below open loop: {all(j['bounded'].values())}")
+    notsup = [f"{ts:g}" for ts in sup if not sup[ts]]
     if notsup:
         c.numbers.append("not suppressed at T_s = " + ", ".join(notsup))
+    start = _holds_from(j)
+    if start is not None and start > tss[0]:
+        c.numbers.append(f"with the paper's n_hat every member is suppressed and bounded from "
+                         f"T_s = {start:g} to {tss[-1]:g}")
+    window = fig4_members(rows, "window")
+    if window:
+        jw = _judge4(window, "every")
+        changed = [(ts, int(ms[0]["model_order"])) for ts, ms in window.items()
+                   if int(ms[0]["model_order"]) != int(members[ts][0]["model_order"])]
+        txt = ", ".join(f"{ts:g} (n_hat {n}: RMS {_stats(window[ts])[0]:.4g}"
+                        + (f", members {_stats(window[ts])[1]:.4g} .. {_stats(window[ts])[2]:.4g}"
+                           if len(window[ts]) > 1 else "") + ")" for ts, n in changed)
+        notw = [f"{ts:g}" for ts in jw["sup"] if not (jw["sup"][ts] and jw["bounded"][ts])]
+        c.numbers.append(
+            "window rule (fig4.csv n_hat_rule = window, n_hat = max(20, ceil(W / T_s))), "
+            "the same criterion: "
+            f"{_verdict(jw['ok'])}"
+            + (f"; it changes n_hat at T_s = {txt}" if changed else
+               "; it changes n_hat at no grid T_s (all runs are the paper's)")
+            + ("; not suppressed or not bounded at T_s = " + ", ".join(notw) if notw else
+               "; every member suppressed and bounded at every grid T_s"))
     return c
 
 
@@ -291,6 +382,7 @@ def write_summary(out: Path, figures, data: dict, wn0: float, wp: float) -> Path
             L.append("- not evaluated: this folder has no data for it (its figure was not "
                      "requested, or not on a grid with the sample intervals it needs)")
         L.append("")
+    L += mechanism_section(out)
     L += ["## Key numbers", ""]
     base_ts = sorted({k[0] for k in ol if k[1] == wn0})
     shown = [ts for ts in base_ts if ts in PAPER_TS]
@@ -314,19 +406,37 @@ def write_summary(out: Path, figures, data: dict, wn0: float, wp: float) -> Path
         L.append("")
     rows = data.get("fig4_rows")
     if rows:
-        p = [r for r in rows if r["controller"] == "pcac"]
+        paper, window = fig4_members(rows, "paper"), fig4_members(rows, "window")
+        K = max(len(ms) for ms in paper.values())
         L += ["| T_s | PCAC RMS | PCAC / open loop | LQG+IM RMS (alpha=1) | max abs u | "
               "share at abs u bound |", "| --- | --- | --- | --- | --- | --- |"]
         lq = {r["sample_interval"]: r["rms"] for r in rows if r["controller"] == "lqg_im"}
-        for r in p:
-            if r["star"]:
-                L.append(f"| {r['sample_interval']:g} | {r['rms']:.4g} | "
+        for ts, ms in paper.items():
+            r = ms[0]
+            if r["star"] in (True, "true"):
+                L.append(f"| {ts:g} | {r['rms']:.4g} | "
                          f"{_pct(r['rms'] / r['rms_open_loop'])} | "
-                         f"{lq.get(r['sample_interval'], float('nan')):.4g} | "
+                         f"{lq.get(ts, float('nan')):.4g} | "
                          f"{r['u_max_abs']:.3g} | {_pct(r['u_at_bound_share'])} |")
-        L += ["", f"Fig. 4 grid: {len(p)} sample intervals in [{p[0]['sample_interval']:g}, "
-              f"{p[-1]['sample_interval']:g}] s; PCAC RMS from {min(r['rms'] for r in p):.4g} "
-              f"to {max(r['rms'] for r in p):.4g}.", ""]
+        allr = [_rms(r) for ms in paper.values() for r in ms]
+        L += ["", f"Member 0 (the unperturbed run) above. Fig. 4 grid: {len(paper)} sample "
+              f"intervals in [{min(paper):g}, {max(paper):g}] s; PCAC RMS from {min(allr):.4g} to "
+              f"{max(allr):.4g}.", ""]
+        L += ["### Fig. 4 per T_s: ensemble and window rule", "",
+              f"{K} run(s) per T_s and rule (member j: theta_0 scaled by 1 + 1e-6 j); median "
+              f"[min, max] of the RMS. Window rule: n_hat = max(20, ceil(W / T_s)), "
+              f"W = {g.window_seconds:g} s.", "",
+              "| T_s | open loop | paper n_hat | paper RMS median [min, max] | window n_hat | "
+              "window RMS median [min, max] |", "| --- | --- | --- | --- | --- | --- |"]
+        for ts, ms in paper.items():
+            med, lo, hi = _stats(ms)
+            w = window.get(ts)
+            wtxt = "| | " if not w else (f"| {int(w[0]['model_order'])} | "
+                                         f"{_stats(w)[0]:.4g} [{_stats(w)[1]:.4g}, "
+                                         f"{_stats(w)[2]:.4g}] |")
+            L.append(f"| {ts:g} | {ms[0]['rms_open_loop']:.4g} | {int(ms[0]['model_order'])} | "
+                     f"{med:.4g} [{lo:.4g}, {hi:.4g}] {wtxt}")
+        L.append("")
     prow = data.get("fig3_pcac")
     if prow:
         L += ["## Beyond the paper: fig3-pcac", "",
@@ -354,3 +464,45 @@ def write_summary(out: Path, figures, data: dict, wn0: float, wp: float) -> Path
     path = out / "summary.md"
     path.write_text("\n".join(L))
     return path
+
+
+def mechanism_section(out: Path) -> list[str]:
+    """Markdown lines on claim 4 below T_s = 0.016, from ``identification.csv`` in ``out``
+    (none if the file is absent; a line with the error if it cannot be read)."""
+    from pcac_ros.offline.identification import mechanism
+
+    from .figures import identification_points, read_csv
+    path = out / "identification.csv"
+    if not path.is_file():
+        return []
+    L = ["## Claim 4 below T_s = 0.016: the mechanism (`identification.csv`)", ""]
+    try:
+        points = identification_points(read_csv(path))
+        found = {k: mechanism(p) for k, p in points.items()}
+    except (OSError, KeyError, IndexError, ValueError, TypeError) as exc:
+        return L + [f"- `identification.csv` could not be read: {type(exc).__name__}: {exc}", ""]
+    L += ["Instrumented PCAC runs (the first seconds of the Fig. 4 run of the same T_s and "
+          "n_hat). The model's step response over the horizon comes from theta at evenly "
+          "spaced snapshots, through the block observable realization; the true one is the "
+          "ZOH-sampled plant's. Forgetting acts only while the F-test statistic g_k > 0.", "",
+          "| T_s | n_hat (window n_hat T_s) | run | true step response at horizon end | model's "
+          "median | snapshots with the wrong sign at the horizon end / summed over the horizon "
+          "| u held at its bound from | share of steps at the bound | first forgetting (g > 0) "
+          "| median abs z / abs y (second half) |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for (ts, rule), m in found.items():
+        p = points[(ts, rule)]
+        n = p["model_order"]
+        tb = m["t_bound_from"]
+        ff = m["first_forgetting_t"]
+        L.append(f"| {ts:g} | {n} ({rule}, {n * ts:.3g} s) | {p['t'][-1] + ts:g} s | "
+                 f"{m['true_end']:.4g} | {m['end_median']:.4g} | {m['end_negative']} / "
+                 f"{m['sum_negative']} of {m['snapshots']} | "
+                 f"{f'{tb:.4g} s' if math.isfinite(tb) else 'not held at the end'} | "
+                 f"{_pct(m['bound_share'])} | {f'{ff:.4g} s' if math.isfinite(ff) else 'never'} | "
+                 f"{m['residual_ratio']:.3g} |")
+    L += ["", "Where the model's step response over the horizon has the opposite sign to the "
+          "plant's, the MPC pushes u the wrong way; the residuals stay small (the model "
+          "predicts one step ahead), so the F-test does not trigger forgetting and nothing "
+          "corrects the model. docs/reproduction.md discusses the numbers.", ""]
+    return L

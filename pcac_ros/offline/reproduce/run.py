@@ -16,7 +16,7 @@ from pathlib import Path
 from . import claims as cl
 from . import figures as fg
 from .claims import Claim, new_claim, write_summary
-from .sweeps import Grids, Runner, SweepPlan, SweepResults
+from .sweeps import N_HAT_RULES, Grids, Runner, SweepPlan, SweepResults
 
 #: What a plot returns: the files it wrote and entries for the data :func:`reproduce` returns.
 Plotted = tuple[list[Path], dict]
@@ -68,14 +68,18 @@ def _judge_fig3(rows: list[dict], res: SweepResults | None) -> list[Claim]:
 # --- fig4 ----------------------------------------------------------------------------------
 def _plan_fig4(plan: SweepPlan, grids: Grids) -> None:
     for ts in grids.pcac_ts_grid():
-        plan.pcac(ts)
+        for rule in N_HAT_RULES:
+            n = grids.model_order(rule, ts, plan.base_order)
+            for j in range(grids.ensemble):
+                plan.pcac(ts, model_order=n, member=j)       # the paper's runs dedupe
         plan.open_loop([(ts, plan.wn0)])
     plan.lqg_stars()
 
 
 def _plot_fig4(out: Path, grids: Grids, res: SweepResults) -> Plotted:
-    f = fg.figure4(out, grids, res.pcac, res.open_loop, res.stars, res.wn0)
-    return [f["png"], f["csv"]], {"fig4_rows": f["rows"], "lqg_stars": res.stars}
+    f = fg.figure4(out, grids, res)
+    return [f["png"], f["csv"]], {"fig4_rows": f["rows"], "fig4_bands": f["bands"],
+                                  "lqg_stars": res.stars}
 
 
 def _judge_fig4(rows: list[dict], res: SweepResults | None) -> list[Claim]:
@@ -125,6 +129,17 @@ def _plot_fig3_pcac(out: Path, grids: Grids, res: SweepResults) -> Plotted:
     return [f["png"], f["csv"], f["lqg_csv"]], {"fig3_pcac": f["rows"]}
 
 
+# --- identification (claim 4 below T_s = 0.016) ----------------------------------------------
+def _plan_identification(plan: SweepPlan, grids: Grids) -> None:
+    for ts, rule, duration in grids.identification:
+        plan.identification(ts, rule, duration)
+
+
+def _plot_identification(out: Path, grids: Grids, res: SweepResults) -> Plotted:
+    f = fg.figure_identification(out, grids, res.identification)
+    return [f["png"], f["csv"]], {}
+
+
 #: The figures, in the order they are computed, written and listed.
 FIGURE_SPECS = (
     FigureSpec("fig3", _plan_fig3, _plot_fig3, "fig3.csv", _judge_fig3, (1, 2, 3)),
@@ -132,6 +147,8 @@ FIGURE_SPECS = (
     FigureSpec("fig5", _plan_fig5, _plot_fig5),
     FigureSpec("fig6", _plan_fig6, _plot_fig6, "fig6.csv", _judge_fig6, (5,)),
     FigureSpec("fig3-pcac", _plan_fig3_pcac, _plot_fig3_pcac),
+    FigureSpec("identification", _plan_identification, _plot_identification,
+               "identification.csv"),
 )
 FIGURES = tuple(s.name for s in FIGURE_SPECS)
 

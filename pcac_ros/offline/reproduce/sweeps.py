@@ -49,6 +49,14 @@ class Grids:
     duration: float = 400.0
     score_window: float = 100.0
     name: str = "custom"
+    #: Fig. 4 runs per T_s and n_hat rule: member j has theta_0 scaled by 1 + 1e-6 j (j = 0 is
+    #: the unperturbed run; docs/reproduction.md, "Ensemble")
+    ensemble: int = 1
+    #: Fig. 4's second curve: n_hat = max(n_hat of the paper, ceil(window_seconds / T_s))
+    window_seconds: float = 0.32
+    #: identification diagnostic: (T_s, n_hat rule "paper" or "window", run length [s])
+    identification: tuple = ((0.01, "paper", 60.0), (0.01, "window", 60.0),
+                             (0.25, "paper", 400.0))
 
     @staticmethod
     def full() -> Grids:
@@ -57,7 +65,7 @@ class Grids:
             fig3_alphas=tuple(np.round(np.linspace(0.5, 1.5, 600), 12)),
             fig4_ts=tuple(_round_sig(np.geomspace(0.01, 5.0, 40))),
             pcac_alphas=tuple(np.round(np.linspace(0.5, 1.5, 41), 12)),
-            pcac_alpha_ts=PAPER_TS, name="full")
+            pcac_alpha_ts=PAPER_TS, name="full", ensemble=DEFAULT_ENSEMBLE)
 
     @staticmethod
     def quick() -> Grids:
@@ -66,11 +74,32 @@ class Grids:
             fig3_alphas=tuple(np.round(np.linspace(0.5, 1.5, 61), 12)),
             fig4_ts=tuple(_round_sig(np.geomspace(0.05, 5.0, 8))),
             pcac_alphas=tuple(np.round(np.linspace(0.5, 1.5, 11), 12)),
-            pcac_alpha_ts=(0.25,), name="quick")
+            pcac_alpha_ts=(0.25,), name="quick", ensemble=DEFAULT_ENSEMBLE,
+            identification=((0.01, "paper", 40.0), (0.01, "window", 40.0),
+                            (0.25, "paper", 400.0)))
 
     def pcac_ts_grid(self) -> list[float]:
         """Fig. 4 sample intervals: the sweep grid plus the star intervals, sorted."""
         return sorted(set(map(float, self.fig4_ts)) | set(map(float, self.star_ts)))
+
+    def model_order(self, rule: str, sample_interval: float, base: int) -> int:
+        """``n_hat`` of an n_hat rule: ``paper`` (``base``, fixed) or ``window``
+        (:func:`pcac_ros.offline.identification.window_model_order` with
+        :attr:`window_seconds`)."""
+        from pcac_ros.offline.identification import window_model_order
+        if rule == "paper":
+            return int(base)
+        if rule == "window":
+            return window_model_order(sample_interval, base, self.window_seconds)
+        raise ValueError(f"unknown n_hat rule {rule!r} (paper or window)")
+
+
+#: The n_hat rules of Fig. 4, in plotting order.
+N_HAT_RULES = ("paper", "window")
+#: Relative step of the theta_0 perturbation of ensemble member j: theta_0 (1 + ENSEMBLE_STEP j).
+ENSEMBLE_STEP = 1e-6
+#: Default ``--ensemble`` (docs/reproduction.md, "Timing": what keeps ``all`` under 5 minutes).
+DEFAULT_ENSEMBLE = 3
 
 
 def base_params(grids: Grids, **overrides) -> dict:
@@ -211,6 +240,7 @@ def pcac_point(task: dict) -> dict:
         "sample_interval": params["sample_interval"],
         "natural_frequency": params["natural_frequency"],
         "disturbance_frequency": params["frequency"],
+        "model_order": params["model_order"], "theta0": params["theta0"],
         "rms": result.rms, "rms_sampled": result.rms_sampled,
         "max_abs_y": float(np.max(y_abs)) if np.all(np.isfinite(y_abs)) else math.inf,
         "finite": bool(np.all(np.isfinite(y_abs)) and np.all(np.isfinite(applied))),
@@ -455,8 +485,28 @@ class SweepResults:
     open_loop: dict = field(default_factory=dict)    # (T_s, w_n) -> open_loop_point
     lqg: list = field(default_factory=list)          # lqg_chunk records (+ grid)
     stars: list = field(default_factory=list)        # LQG + IM at alpha = 1, Fig. 4's stars
-    pcac: dict = field(default_factory=dict)         # (T_s, w_n) -> pcac_point
+    pcac: dict = field(default_factory=dict)         # pcac_key(...) -> pcac_point
+    identification: dict = field(default_factory=dict)   # (T_s, rule) -> identification_point
     timing: dict = field(default_factory=dict)
+    base_order: int = 20                             # the paper's n_hat (scenario default)
+
+    def pcac_run(self, ts: float, wn: float | None = None, model_order: int | None = None,
+                 member: int = 0) -> dict:
+        """The :func:`pcac_point` result of a planned run (see :func:`pcac_key`)."""
+        return self.pcac[pcac_key(ts, self.wn0 if wn is None else wn, model_order, member,
+                                  self.base_order)]
+
+
+def pcac_key(ts: float, wn: float, model_order: int | None = None, member: int = 0,
+             base_order: int = 20) -> tuple:
+    """Key of a PCAC run: ``(T_s, w_n)`` for the paper's parameters (member 0, ``n_hat`` =
+    ``base_order``), so that figures sharing that run compute it once; ``(T_s, w_n, n_hat,
+    member)`` otherwise. A window-rule run whose ``n_hat`` equals the paper's is the paper's run.
+    """
+    n = int(base_order if model_order is None else model_order)
+    if n == int(base_order) and member == 0:
+        return (float(ts), float(wn))
+    return (float(ts), float(wn), n, int(member))
 
 
 class SweepPlan:
@@ -475,7 +525,9 @@ class SweepPlan:
         self._lqg_ts: list[float] = []
         self._stars = False
         self._pcac: dict = {}
+        self._ident: dict = {}
         self._pcac_base = {k: v for k, v in _shared(self.base).items() if k != "frequency"}
+        self.base_order = int(self.base["model_order"])
 
     def open_loop(self, points) -> None:
         """Open-loop references at ``points`` = [(T_s, w_n)]."""
@@ -492,20 +544,40 @@ class SweepPlan:
         self._stars = True
 
     def pcac(self, ts: float, wn: float | None = None, series: bool = False,
-             model: bool = False) -> None:
-        """One PCAC run at (``ts``, ``wn``; default the nominal plant)."""
-        key = (float(ts), float(self.wn0 if wn is None else wn))
-        t = self._pcac.setdefault(key, {"params": {**self._pcac_base, "sample_interval": key[0],
-                                                   "natural_frequency": key[1]},
-                                        "series": False, "model": False})
+             model: bool = False, model_order: int | None = None, member: int = 0) -> None:
+        """One PCAC run at (``ts``, ``wn``; default the nominal plant).
+
+        ``model_order`` (default the paper's ``n_hat``) sizes ``theta_0`` and ``P_0`` with it
+        (:class:`~pcac_ros.core.rls.RecursiveLeastSquares` does); ensemble ``member`` j scales
+        every entry of ``theta_0`` by ``1 + ENSEMBLE_STEP * j``.
+        """
+        wn = float(self.wn0 if wn is None else wn)
+        key = pcac_key(ts, wn, model_order, member, self.base_order)
+        params = {**self._pcac_base, "sample_interval": float(ts), "natural_frequency": wn}
+        if len(key) > 2:
+            params["model_order"] = key[2]
+            params["theta0"] = self.base["theta0"] * (1.0 + ENSEMBLE_STEP * key[3])
+        t = self._pcac.setdefault(key, {"params": params, "series": False, "model": False})
         t["series"] |= series
         t["model"] |= model
+
+    def identification(self, ts: float, rule: str, duration: float,
+                       snapshots: int = 40) -> None:
+        """One instrumented PCAC run (:func:`pcac_ros.offline.identification.identification_point`)
+        of ``duration`` seconds at ``ts`` with the n_hat ``rule``."""
+        n = self.grids.model_order(rule, ts, self.base_order)
+        self._ident[(float(ts), rule)] = {
+            "params": {**self._pcac_base, "sample_interval": float(ts), "model_order": n,
+                       "duration": float(duration),
+                       "score_window": min(float(duration), self.base["score_window"])},
+            "snapshots": int(snapshots)}
 
     def run(self, runner: Runner) -> SweepResults:
         """Run the planned sweeps on ``runner``."""
         from pcac_ros.core.plant import peak_frequency
         g = self.grids
-        res = SweepResults(self.wn0, peak_frequency(self.wn0, self.base["damping_ratio"]))
+        res = SweepResults(self.wn0, peak_frequency(self.wn0, self.base["damping_ratio"]),
+                           base_order=self.base_order)
         if self._open_loop:
             res.open_loop = sweep_open_loop(runner, g, list(self._open_loop))
         if self._lqg_ts:
@@ -519,4 +591,14 @@ class SweepPlan:
             t0 = time.perf_counter()
             res.pcac = sweep_pcac(runner, self._pcac)
             res.timing["pcac_sweep_s"] = time.perf_counter() - t0
+        if self._ident:
+            from pcac_ros.offline.identification import identification_point
+            from pcac_ros.core.scenario import validate
+            keys = list(self._ident)
+            costs = [_pcac_cost(validate(self._ident[k]["params"])) for k in keys]
+            t0 = time.perf_counter()
+            out = runner.map(identification_point, [self._ident[k] for k in keys],
+                             "identification runs", costs=costs)
+            res.identification = dict(zip(keys, out))
+            res.timing["identification_s"] = time.perf_counter() - t0
         return res
