@@ -501,23 +501,27 @@ def test_qp_matches_brute_force_enumeration():
     assert active > 0
 
 
-def test_kkt_satisfied_accepts_closed_form_and_rejects_wrong_points():
-    """H = I, wide move bounds: U* = clip(c, -1, 1), multipliers lam = c - U* (closed form)."""
+def test_lsq_kkt_accepts_closed_form_and_rejects_wrong_points():
+    """M = I, b = c, wide move bounds: U* = clip(c, -1, 1), working set where c is clipped."""
     ell = 6
     qp = MPCQP(ell, 1, 1, 1.0, 1.0, -1.0, 1.0, -1e3, 1e3)
     c = np.array([2.0, -3.0, 0.5, 0.0, 1.5, -0.2])
-    H, g = np.eye(ell), -c
+    M, b = np.eye(ell), c.copy()
     lo, hi = qp._bounds(np.zeros(1))
     U = np.clip(c, -1.0, 1.0)
-    lam = np.concatenate([c - U, np.zeros(ell)])
-    assert qp.kkt_satisfied(H, g, lo, hi, U, lam)
-    assert not qp.kkt_satisfied(H, g, lo, hi, U, -lam)                 # wrong signs
-    assert not qp.kkt_satisfied(H, g, lo, hi, U + 1e-6, lam)           # not stationary
-    bad = lam.copy()
-    bad[2] = 0.1                                                       # multiplier off-bound
-    assert not qp.kkt_satisfied(H, g - np.eye(ell)[2] * 0.1, lo, hi, U, bad)
-    assert not qp.kkt_satisfied(H, g, lo, hi, np.full(ell, np.nan), lam)
-    res = qp.solve_qp(H, g, np.zeros(1))
+    side = np.concatenate([np.sign(c - U), np.zeros(ell)]).astype(np.int8)
+    check = qp.lsq.kkt
+    assert check(M, b, lo, hi, U, side)
+    assert not check(M, b, lo, hi, U, -side)                           # not on those bounds
+    assert not check(M, b, lo, hi, U + 1e-6, side)                     # not stationary
+    wrong = side.copy()
+    wrong[2] = 1                                                       # c_2 = 0.5 is inside
+    assert not check(M, b, lo, hi, np.where(wrong[:ell] > 0, 1.0, U), wrong)
+    loose = side.copy()
+    loose[0] = 0                                                       # drops an active bound
+    assert not check(M, b, lo, hi, U, loose)
+    assert not check(M, b, lo, hi, np.full(ell, np.nan), side)
+    res = qp.solve_qp(np.eye(ell), -c, np.zeros(1))
     assert res.status == "exact"
     np.testing.assert_allclose(res.U, U, atol=1e-12)
 

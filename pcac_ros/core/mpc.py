@@ -38,6 +38,9 @@ import numpy as np
 import daqp
 import osqp
 import scipy.sparse as sp
+from scipy.linalg import solve_triangular
+
+from .lsq import LeastSquaresQP
 
 STATUSES = ("exact", "active_set", "osqp", "fallback")
 
@@ -91,7 +94,7 @@ class MPCQP:
 
     def __init__(self, horizon: int, p: int, m: int, output_weight: float, move_weight: float,
                  u_min, u_max, du_min, du_max, osqp_settings: dict | None = None,
-                 max_refine_iterations: int = 5):
+                 max_refine_iterations: int | None = None):
         self.ell, self.p, self.m = int(horizon), int(p), int(m)
         nU = self.ell * self.m
         self.nU = nU
@@ -107,7 +110,9 @@ class MPCQP:
         self.rDtE = self.r * D.T[:, :m]                       # r D^T E
         self.A_con = np.vstack([np.eye(nU), D])
         self._D_rows = np.ascontiguousarray(D)
-        self.max_refine_iterations = int(max_refine_iterations)
+        self.sqrt_q, self.sqrt_r = np.sqrt(self.q), np.sqrt(self.r)
+        self.sqrt_r_D = self.sqrt_r * D
+        self.lsq = LeastSquaresQP(self.ell, self.m, max_refine_iterations)
         # full upper triangle as the sparsity pattern, so every entry of H can be updated
         rows, cols = np.triu_indices(nU)
         order = np.lexsort((rows, cols))                      # CSC order: by column, then row
@@ -140,12 +145,25 @@ class MPCQP:
 
     def hessian_gradient(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
                          reference: np.ndarray | None = None):
-        """``H`` and ``g`` of the cost; ``free_response = Gamma x_{1|k}``."""
+        """``H`` and ``g`` of the cost (48); ``free_response = Gamma x_{1|k}``."""
         e = free_response if reference is None else free_response - reference
         qTt = self.q * T.T
         H = qTt @ T + self.rDtD
         g = qTt @ e - self.rDtE @ u_k
         return H, g
+
+    def least_squares_data(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
+                           reference: np.ndarray | None = None):
+        """``M, b`` with (48) ``= |M U - b|^2`` + const; ``free_response = Gamma x_{1|k}``.
+
+        ``M = [sqrt(q) T; sqrt(r) D]``, ``b = [sqrt(q) (R_ref - Gamma x_{1|k}); sqrt(r) E u_k]``,
+        so ``M^T M = H`` and ``M^T b = -g`` of :meth:`hessian_gradient`.
+        """
+        e = -free_response if reference is None else reference - free_response
+        M = np.vstack([self.sqrt_q * T, self.sqrt_r_D])
+        b = np.concatenate([self.sqrt_q * e, np.zeros(self.nU)])
+        b[T.shape[0]:T.shape[0] + self.m] = self.sqrt_r * u_k
+        return M, b
 
     def project_first_move(self, u1, u_k):
         """Nearest first move that satisfies (49)-(50) given ``u_k``."""
@@ -166,15 +184,39 @@ class MPCQP:
 
     def solve(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
               reference: np.ndarray | None = None) -> QPResult:
+        """Solve (47)-(50) for the prediction (43) ``Y = free_response + T U``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
-        H, g = self.hessian_gradient(free_response, T, u_k, reference)
-        return self.solve_qp(H, g, u_k)
+        M, b = self.least_squares_data(free_response, T, u_k, reference)
+        return self.solve_lsq(M, b, u_k)
+
+    def solve_lsq(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray) -> QPResult:
+        """Solve ``min |M U - b|^2`` s.t. (49)-(50) for the current ``u_k``."""
+        u_k = np.asarray(u_k, float).reshape(self.m)
+        if not (np.isfinite(M).all() and np.isfinite(b).all()):
+            return self._fallback(u_k, "non-finite problem data")
+        # the squared form only feeds the fast guess (OSQP, DAQP); the answer is M's
+        Mt = M.T
+        return self._solve(Mt @ M, -(Mt @ b), u_k, M, b)
 
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
-        """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50) for the current ``u_k``."""
+        """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50): the Hessian form, for callers that have
+        only ``H, g``. A positive definite ``H`` is brought to least-squares form by Cholesky
+        (``H = R^T R``, ``M = R``, ``b = -R^{-T} g``), which inherits cond(H); otherwise the plan
+        is at best DAQP's unverified point (``active_set``)."""
         u_k = np.asarray(u_k, float).reshape(self.m)
         if not (np.isfinite(H).all() and np.isfinite(g).all()):
             return self._fallback(u_k, "non-finite problem data")
+        M = b = None
+        try:
+            R = np.linalg.cholesky(H).T
+            b = solve_triangular(R, -g, trans="T")
+            if np.isfinite(b).all():
+                M = R
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+        return self._solve(H, g, u_k, M, b)
+
+    def _solve(self, H, g, u_k, M, b) -> QPResult:
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
         # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
         cost_scale = float(H.diagonal().max())
@@ -182,36 +224,51 @@ class MPCQP:
             H, g = H / cost_scale, g / cost_scale
         lo, hi = self._bounds(u_k)
         self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
+        shifted = None
         if self.last_U is not None:
             # warm start with the previous plan shifted by one step (receding horizon)
-            xs = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
-            self.solver.warm_start(x=xs, y=self.last_y)
+            shifted = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
+            self.solver.warm_start(x=shifted, y=self.last_y)
         res = self.solver.solve(raise_error=False)
         osqp_status = str(res.info.status)
         iters = int(res.info.iter)
         x, y = res.x, res.y
         usable = (x is not None and int(res.info.status_val) in self._usable_status
                   and np.isfinite(x).all())
+        U_daqp = lam_daqp = None
         if usable:
-            U_daqp, verified = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
-            if verified:
-                return self._accept(U_daqp, y, u_k, "exact", osqp_status, iters, 0)
-            U, n_ref = self.active_set_refine(H, g, lo, hi, x, y)
-            if U is not None:
-                return self._accept(U, y, u_k, "exact", osqp_status, iters, n_ref)
-            if U_daqp is not None:
-                return self._accept(U_daqp, y, u_k, "active_set", osqp_status, iters, n_ref)
+            U_daqp, lam_daqp = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
+        if M is not None:
+            # the guess: DAQP's final working set, else OSQP's multipliers' signs
+            guess = None
+            if lam_daqp is not None:
+                guess = np.sign(lam_daqp)
+            elif usable and y is not None and np.isfinite(y).all():
+                guess = np.where(abs(y) > 1e-9 * max(float(abs(y).max()), 1e-300), np.sign(y), 0)
+            starts = [self.project_plan(v, u_k) for v in (U_daqp, x if usable else None, shifted)
+                      if v is not None]
+            starts.append(self.project_plan(np.tile(u_k, self.ell), u_k))
+            sol = self.lsq.solve(M, b, lo, hi, guess, starts)
+            if sol is not None:
+                status = "exact" if sol.verified else "active_set"
+                return self._accept(sol.U, y if usable else None, u_k, status, osqp_status,
+                                    iters, sol.iterations)
+        if U_daqp is not None:
+            return self._accept(U_daqp, y, u_k, "active_set", osqp_status, iters, 0)
+        if usable:
             return self._accept(self.project_plan(np.asarray(x, float), u_k), y, u_k, "osqp",
-                                osqp_status, iters, n_ref)
+                                osqp_status, iters, 0)
         return self._fallback(u_k, osqp_status, iters)
 
     def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref) -> QPResult:
-        # the KKT/feasibility checks allow ~1e-9 relative slack; the move actually applied must
+        # the feasibility checks allow ~1e-10 relative slack; the move actually applied must
         # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
         U = np.array(U, dtype=float)
         if not np.isfinite(U).all():       # never reached in tests; the last line of defence
             return self._fallback(u_k, f"non-finite {status} solution", iters)
         U[:self.m] = self.project_first_move(U[:self.m], u_k)
+        if y is None:
+            y = np.zeros(self.A_con.shape[0])
         self.last_U, self.last_y = U, y
         return QPResult(U, status, osqp_status, iters, n_ref)
 
@@ -227,11 +284,13 @@ class MPCQP:
         return QPResult(U, "fallback", str(osqp_status), iters, 0)
 
     def dense_active_set_solve(self, H, g, lo, hi, dual_start=None):
-        """Solve the QP with DAQP; returns ``(U, verified)``.
+        """DAQP's solution of the Hessian form: ``(U, lam)``, or ``(None, None)``.
 
-        ``U`` is None unless DAQP reports success and ``U`` is primal feasible (1e-8 relative);
-        ``verified`` says whether it also passes :meth:`kkt_satisfied`. ``dual_start`` (OSQP's
-        multipliers, same sign convention) sets DAQP's initial active set.
+        Only a guess for the least-squares finish (its Hessian is squared, so its point is not
+        trusted): returned when DAQP reports success and ``U`` is primal feasible (1e-8
+        relative). ``lam`` is DAQP's final working set's multipliers, in the order of the rows
+        of ``[I; D]``, ``> 0`` on upper and ``< 0`` on lower bounds (as OSQP's). ``dual_start``
+        (OSQP's multipliers) sets DAQP's initial active set.
         """
         nU = self.nU
         # a failed warm start is retried cold, and then with regularization
@@ -242,8 +301,7 @@ class MPCQP:
             try:
                 # DAQP writes its final working set into ``sense``: pass a fresh one
                 # bounds on U as DAQP's simple bounds (the first nU entries of lo/hi), only
-                # D U as general rows: a quarter less work than the dense [I; D]; the
-                # multipliers come in the same order as the rows of [I; D]
+                # D U as general rows: a quarter less work than the dense [I; D]
                 U, _, flag, info = daqp.solve(H, g, self._D_rows, hi, lo,
                                               np.zeros(2 * nU, dtype=np.int32), **kw)
             except Exception:  # noqa: BLE001 - any solver failure falls through to the next stage
@@ -252,115 +310,15 @@ class MPCQP:
             if flag == 1 and np.isfinite(U).all():
                 break
         else:
-            return None, False
-        if self.kkt_satisfied(H, g, lo, hi, U, np.asarray(info["lam"], float)):
-            return U, True
+            return None, None
         AU = self._apply_A(U)
         feas_tol = 1e-8 * (1.0 + np.abs(lo) + np.abs(hi))
         if (AU < lo - feas_tol).any() or (AU > hi + feas_tol).any():
-            return None, False
-        return U, False
+            return None, None
+        return U, np.asarray(info["lam"], float)
 
     def _apply_A(self, U):
         """``[I; D] U`` without the dense product: ``D U`` is the move sequence."""
         dU = U.copy()
         dU[self.m:] -= U[:-self.m]
         return np.concatenate([U, dU])
-
-    def _apply_AT(self, lam):
-        """``[I; D]^T lam`` with the structure of ``D``."""
-        n, m = self.nU, self.m
-        out = lam[:n] + lam[n:]
-        out[:-m] -= lam[n + m:]
-        return out
-
-    def kkt_satisfied(self, H, g, lo, hi, U, lam) -> bool:
-        """KKT conditions of ``min 1/2 U^T H U + g^T U`` s.t. ``lo <= A U <= hi``, to round-off.
-
-        Stationarity ``H U + g + A^T lam = 0`` to 1e-10 relative to the size of its terms, primal
-        feasibility to 1e-9 relative, and ``lam > 0`` only on upper, ``lam < 0`` only on lower
-        bounds that hold with equality to the same tolerance (sign and complementarity). Non-finite
-        ``U`` or ``lam`` fail (every comparison with NaN is false).
-        """
-        AU, ATlam = self._apply_A(U), self._apply_AT(lam)
-        residual = H @ U
-        residual += g
-        residual += ATlam
-        # the largest |H_ij| of a positive semidefinite H is on its diagonal (|H_ij| <= sqrt(H_ii
-        # H_jj)): no pass over all of H. Were H indefinite the size would only come out smaller,
-        # i.e. the test stricter
-        size = (abs(H.diagonal()).max() * abs(U).max() + abs(g).max() + abs(ATlam).max())
-        if not abs(residual).max() <= 1e-10 * size:
-            return False
-        feas_tol = 1e-9 * (1.0 + abs(lo) + abs(hi))
-        above_lo, below_hi = AU - lo, hi - AU
-        # feasible: both gaps >= -tol; complementary: a positive multiplier sits on its upper
-        # bound, a negative one on its lower bound (gap <= tol)
-        gap = np.where(lam > 0, below_hi, np.where(lam < 0, above_lo, 0.0))
-        bad = (np.minimum(above_lo, below_hi) < -feas_tol) | (gap > feas_tol)
-        return not bad.any()
-
-    def active_set_refine(self, H, g, lo, hi, x0, y0):
-        """Primal active-set iterations on the KKT system, started from OSQP's point.
-
-        Returns ``(U, iterations)``; ``U`` is None when the KKT conditions could not be met within
-        ``max_refine_iterations``. Convention as in OSQP: ``H U + g + A_W^T nu = 0`` with
-        ``nu <= 0`` on active lower bounds and ``nu >= 0`` on active upper bounds.
-        """
-        A = self.A_con
-        ncon = A.shape[0]
-        Ax = A @ x0
-        span = hi - lo
-        tol_active = 1e-6 * (1.0 + span)
-        ydual = np.zeros(ncon) if y0 is None else np.asarray(y0, float)
-        scale_h = max(1.0, float(np.max(np.abs(np.diag(H)))))
-        ytol = 1e-9 * scale_h
-        # side: -1 lower active, +1 upper active, 0 inactive
-        side = np.zeros(ncon, dtype=int)
-        side[(ydual < -ytol) | (Ax - lo < tol_active)] = -1
-        side[((ydual > ytol) | (hi - Ax < tol_active)) & (side == 0)] = 1
-        feas_tol = 1e-9 * (1.0 + np.abs(lo) + np.abs(hi))
-        for it in range(self.max_refine_iterations + 1):
-            W = np.flatnonzero(side)
-            U, nu = self._kkt_solve(H, g, A[W], np.where(side[W] < 0, lo[W], hi[W]), scale_h)
-            if U is None:
-                return None, it
-            AU = A @ U
-            viol = np.maximum(lo - AU, AU - hi)
-            viol[W] = 0.0
-            wrong = side[W] * nu                      # must be >= 0
-            worst_dual = int(np.argmin(wrong)) if W.size else -1
-            dual_bad = W.size > 0 and wrong[worst_dual] < -ytol
-            worst_primal = int(np.argmax(viol - feas_tol))
-            primal_bad = viol[worst_primal] > feas_tol[worst_primal]
-            if not dual_bad and not primal_bad:
-                return U, it
-            if primal_bad:
-                side[worst_primal] = -1 if AU[worst_primal] < lo[worst_primal] else 1
-            else:
-                side[W[worst_dual]] = 0
-        return None, self.max_refine_iterations
-
-    @staticmethod
-    def _kkt_solve(H, g, A_w, b_w, scale):
-        n = H.shape[0]
-        k = A_w.shape[0]
-        if k == 0:
-            try:
-                sol = np.linalg.solve(H, -g)
-            except np.linalg.LinAlgError:
-                return None, None
-            return (sol, np.zeros(0)) if np.isfinite(sol).all() else (None, None)
-        # constraint rows scaled by ||H|| to balance the KKT matrix
-        K = np.zeros((n + k, n + k))
-        K[:n, :n] = H
-        K[:n, n:] = scale * A_w.T
-        K[n:, :n] = scale * A_w
-        rhs = np.concatenate([-g, scale * b_w])
-        try:
-            sol = np.linalg.solve(K, rhs)
-        except np.linalg.LinAlgError:
-            return None, None
-        if not np.all(np.isfinite(sol)):
-            return None, None
-        return sol[:n], scale * sol[n:]

@@ -1,0 +1,331 @@
+"""The QP (47)-(50) in least-squares form, solved and verified by a primal active-set method.
+
+The cost (48) is ``|M U - b|^2`` with ``M = [sqrt(q) T; sqrt(r) D]`` and
+``b = [sqrt(q) (R_ref - Gamma x_{1|k}); sqrt(r) E u_k]`` (see :mod:`pcac_ros.core.mpc`), subject to
+(49) ``U_min <= U <= U_max`` and (50) ``dU_min <= D U - E u_k <= dU_max``. Forming the Hessian
+``M^T M`` squares cond(M) (1e6-1e7 at T_s = 0.5 becomes 1e12-1e14); this module never does: every
+equality-constrained subproblem is solved by Householder QR (LAPACK ``dgels``) of ``M Z``, and the
+optimality check is the one of that least-squares problem.
+
+Structure used throughout: every row of ``[I; D]`` couples at most two consecutive inputs of one
+channel. Per channel, an active move bound ``u_{i} - u_{i-1} = d`` (i >= 1) *links* input i to
+input i-1; linked runs of inputs are *blocks*. An active level bound on an input, or an active
+bound on the first move ``u_1 - u_k`` (row 0 of (50)), *anchors* its block. A working set is
+linearly independent iff no block has more than one anchor, and then its null-space basis ``Z`` is
+exact: one 0/1 column per free (unanchored) block, so ``M Z`` is a sum of columns of ``M`` and the
+inputs of a block are ``s + cumulative sum of its moves``. The multipliers follow from the
+stationarity ``M^T (M U - b) + A_W^T nu = 0`` by prefix/suffix sums within each block, exactly.
+
+Internally inputs are ordered channel by channel (for m = 1 the original order).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dgels
+
+EPS = float(np.finfo(float).eps)
+
+#: reduced gradient ``Z^T M^T (M U - b)`` and wrong-signed multipliers allowed, in units of
+#: ``eps * (sum of |M_j| over the block's columns j) * (|M U - b| + sum_j |M_j| |U_j| + |b|)``:
+#: the round-off of forming ``M^T (M U - b)`` and the columnwise backward error of a QR solution
+#: have this form; the factor is the margin over what QR solutions of the PCAC QPs show
+STATIONARITY_TOL = 1e3
+#: primal feasibility of the plan, relative to ``1 + |bound|``
+FEASIBILITY_TOL = 1e-10
+
+
+@dataclass
+class LSQSolution:
+    U: np.ndarray            # plan, original order
+    verified: bool           # KKT conditions of the least-squares QP hold (see LeastSquaresQP.kkt)
+    iterations: int          # primal active-set iterations after the first subproblem
+    side: np.ndarray         # (2 nU,) working set per row of [I; D]: -1 lower, +1 upper, 0 free
+    lam: np.ndarray          # (2 nU,) multipliers: M^T (M U - b) + [I; D]^T lam = 0
+    reason: str = ""
+
+
+class LeastSquaresQP:
+    """``min |M U - b|^2`` s.t. (49)-(50) by a primal active-set method in least-squares form.
+
+    Set up once per controller (horizon ``ell``, ``m`` inputs, the bounds of (49)-(50) tiled over
+    the horizon); :meth:`solve` takes each step's ``M``, ``b`` and the bounds ``lo, hi`` of the
+    rows ``[I; D]`` (with ``u_k`` folded into the first move's row, as in
+    :meth:`pcac_ros.core.mpc.MPCQP._bounds`).
+    """
+
+    def __init__(self, ell: int, m: int, max_iterations: int | None = None):
+        self.ell, self.m = int(ell), int(m)
+        nU = self.nU = self.ell * self.m
+        # perm[k] = original index of internal position k (channel-major)
+        self.perm = np.arange(nU).reshape(self.ell, self.m).T.ravel()
+        self.first = np.zeros(nU, dtype=bool)
+        self.first[::self.ell] = True                   # i = 0 of each channel: u_1 - u_k row
+        self.not_first = ~self.first
+        self.max_iterations = 3 * nU if max_iterations is None else int(max_iterations)
+
+    # --- data of one step -----------------------------------------------------------------------
+    def _set(self, M, b, lo, hi):
+        nU, perm = self.nU, self.perm
+        self.M = M if self.m == 1 else np.ascontiguousarray(M[:, perm])
+        self.b = b
+        self.loL, self.hiL = lo[:nU][perm], hi[:nU][perm]
+        self.loD, self.hiD = lo[nU:][perm], hi[nU:][perm]
+        self.ftL = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loL), abs(self.hiL)))
+        self.ftD = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loD), abs(self.hiD)))
+        self.colnorm = np.sqrt(np.einsum("ij,ij->j", self.M, self.M))
+
+    def _moves(self, U):
+        """Rows (50) of ``D U`` in internal order (the first move of a channel is ``u_1``)."""
+        d = U.copy()
+        d[1:] -= U[:-1]
+        d[self.first] = U[self.first]
+        return d
+
+    def cost(self, U_internal) -> float:
+        r = self.M @ U_internal - self.b
+        return float(r @ r)
+
+    # --- working sets ---------------------------------------------------------------------------
+    def _blocks(self, sL, sD):
+        link = (sD != 0) & self.not_first
+        start = ~link
+        bid = np.cumsum(start) - 1
+        starts = np.flatnonzero(start)
+        ends = np.append(starts[1:] - 1, self.nU - 1)
+        anc = np.flatnonzero((sL != 0) | ((sD != 0) & self.first))
+        apos = np.full(starts.size, -1)
+        apos[bid[anc]] = anc
+        return link, bid, starts, ends, anc, apos
+
+    def _independent(self, sL, sD):
+        """Drop constraints until every block has at most one anchor (the leftmost is kept)."""
+        both = self.first & (sL != 0) & (sD != 0)
+        sD[both] = 0                                   # level and first move at one input
+        link, bid, _, _, anc, _ = self._blocks(sL, sD)
+        if anc.size > 1:
+            ab = bid[anc]
+            extra = anc[1:][ab[1:] == ab[:-1]]
+            sL[extra] = 0
+            sD[extra[self.first[extra]]] = 0
+        return sL, sD
+
+    def _active_at(self, U):
+        """Working set of the bounds that hold with equality at ``U`` (made independent)."""
+        dU = self._moves(U)
+        sL = np.zeros(self.nU, dtype=np.int8)
+        sD = np.zeros(self.nU, dtype=np.int8)
+        sL[U - self.loL <= self.ftL] = -1
+        sL[self.hiL - U <= self.ftL] = 1
+        sD[dU - self.loD <= self.ftD] = -1
+        sD[self.hiD - dU <= self.ftD] = 1
+        return self._independent(sL, sD)
+
+    # --- subproblem and optimality check --------------------------------------------------------
+    def _eqp(self, sL, sD):
+        """Minimizer of ``|M U - b|`` on the working set: QR of ``M Z``; None if it fails."""
+        link, bid, starts, ends, anc, apos = self._blocks(sL, sD)
+        dval = np.where(link, np.where(sD < 0, self.loD, self.hiD), 0.0)
+        cmv = np.cumsum(dval)
+        fixed = apos >= 0
+        base = -cmv[starts]
+        if anc.size:
+            va = np.where(sL[anc] != 0, np.where(sL[anc] < 0, self.loL[anc], self.hiL[anc]),
+                          np.where(sD[anc] < 0, self.loD[anc], self.hiD[anc]))
+            base[bid[anc]] = va - cmv[anc]
+        U = base[bid] + cmv
+        free = np.flatnonzero(~fixed)
+        if free.size:
+            MZ = np.add.reduceat(self.M, starts, axis=1)[:, free]
+            rhs = self.b - self.M @ U
+            _, x, info = dgels(MZ, rhs)
+            s = x[:free.size]
+            if info != 0 or not np.isfinite(s).all():
+                # numerically rank-deficient M Z (cond(M) beyond 1/eps): minimum-norm solution
+                try:
+                    s = np.linalg.lstsq(MZ, rhs, rcond=None)[0]
+                except np.linalg.LinAlgError:
+                    return None
+                if not np.isfinite(s).all():
+                    return None
+            sb = np.zeros(starts.size)
+            sb[free] = s
+            U += sb[bid]
+        return U
+
+    def _kkt(self, U, sL, sD):
+        """Check the KKT conditions of the least-squares QP at ``U`` with working set ``sL, sD``.
+
+        Returns ``(ok, stationary, lamL, lamD, worst)``: ``stationary`` when the reduced gradient
+        ``Z^T M^T (M U - b)`` is round-off; ``ok`` when also every multiplier has the sign of its
+        bound and ``U`` is feasible; ``worst`` = (kind, index) of the most wrong-signed multiplier.
+        """
+        link, bid, starts, ends, anc, apos = self._blocks(sL, sD)
+        MU = self.M @ U
+        r = MU - self.b
+        g = self.M.T @ r                                  # half the gradient of |M U - b|^2
+        C = np.cumsum(g)
+        Cm1 = np.concatenate(([0.0], C[:-1]))
+        bsum = C[ends] - Cm1[starts]
+        # per block: eps * (sum of its column norms) * (the size of what r = M U - b is made of)
+        scale = EPS * (np.linalg.norm(r) + self.colnorm @ abs(U) + np.linalg.norm(self.b))
+        T = np.cumsum(self.colnorm)
+        unit = (T[ends] - np.concatenate(([0.0], T[:-1]))[starts]) * scale + 1e-300
+        fixed = apos >= 0
+        red = abs(bsum[~fixed]) / unit[~fixed]
+        self.last_stationarity = float(red.max()) if red.size else 0.0
+        stationary = self.last_stationarity <= STATIONARITY_TOL
+        lamL = np.zeros(self.nU)
+        lamD = np.zeros(self.nU)
+        if anc.size:
+            na = -bsum[bid[anc]]
+            lvl = sL[anc] != 0
+            lamL[anc[lvl]] = na[lvl]
+            lamD[anc[~lvl]] = na[~lvl]
+        lk = np.flatnonzero(link)
+        if lk.size:
+            bk = bid[lk]
+            before_anchor = apos[bk] >= lk
+            lamD[lk] = np.where(before_anchor, Cm1[lk] - Cm1[starts[bk]], Cm1[lk] - C[ends[bk]])
+        # wrong-signed multipliers, in units of their block's round-off
+        wL, wD = sL * lamL / unit[bid], sD * lamD / unit[bid]
+        iL, iD = int(np.argmin(wL)), int(np.argmin(wD))
+        worst = ("L", iL) if wL[iL] <= wD[iD] else ("D", iD)
+        self.last_sign = float(min(wL[iL], wD[iD]))
+        signs = self.last_sign >= -STATIONARITY_TOL
+        dU = self._moves(U)
+        feasible = bool((U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
+                        and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
+        return stationary and signs and feasible, stationary, lamL, lamD, worst
+
+    def _ratio_test(self, x, p, sL, sD):
+        """Longest step ``alpha <= 1`` along ``p`` that stays feasible; the blocking bound."""
+        _, bid, _, _, _, apos = self._blocks(sL, sD)
+        fixed = (apos >= 0)[bid]
+        fixed_prev = np.concatenate(([True], fixed[:-1]))
+        # bounds that depend on the working set are constant along p (exactly, not by round-off)
+        candL = (sL == 0) & ~fixed
+        candD = (sD == 0) & np.where(self.first, ~fixed, ~(fixed & fixed_prev))
+        thr = 1e-13 * max(float(abs(p).max()), 1e-300)
+        alpha, block = 1.0, None
+        for kind, Ax, Ap, lo, hi, cand in (
+                ("L", x, p, self.loL, self.hiL, candL),
+                ("D", self._moves(x), self._moves(p), self.loD, self.hiD, candD)):
+            up = cand & (Ap > thr)
+            dn = cand & (Ap < -thr)
+            if not (up.any() or dn.any()):
+                continue
+            t = np.full(self.nU, np.inf)
+            t[up] = (hi[up] - Ax[up]) / Ap[up]
+            t[dn] = (lo[dn] - Ax[dn]) / Ap[dn]
+            j = int(np.argmin(t))
+            if t[j] < alpha:
+                alpha, block = max(float(t[j]), 0.0), (kind, j, 1 if Ap[j] > 0 else -1)
+        return alpha, block
+
+    # --- the method -----------------------------------------------------------------------------
+    def solve(self, M, b, lo, hi, guess_side=None, starts=()) -> LSQSolution | None:
+        """Solve, starting from the working set ``guess_side`` (per row of ``[I; D]``).
+
+        ``starts``: feasible plans (original order) to start the primal iteration from when the
+        guessed working set's subproblem minimizer is infeasible; the cheapest is used. Returns
+        None if no subproblem could be solved or no start is feasible.
+        """
+        self._set(M, b, lo, hi)
+        nU, perm = self.nU, self.perm
+        if guess_side is None:
+            sL = np.zeros(nU, dtype=np.int8)
+            sD = np.zeros(nU, dtype=np.int8)
+        else:
+            gs = np.asarray(guess_side)
+            sL, sD = gs[:nU][perm].astype(np.int8), gs[nU:][perm].astype(np.int8)
+        sL, sD = self._independent(sL, sD)
+        U = self._eqp(sL, sD)
+        if U is None:
+            return None
+        ok, stationary, lamL, lamD, worst = self._kkt(U, sL, sD)
+        if ok:
+            return self._result(U, True, 0, sL, sD, lamL, lamD)
+        if self._feasible(U):
+            # U is the working set's minimizer: the next change is to drop a bound
+            if not stationary:
+                return self._result(U, False, 0, sL, sD, lamL, lamD, "not stationary")
+            x = U
+            kind, j = worst
+            (sL if kind == "L" else sD)[j] = 0
+        else:
+            best = None
+            for s in starts:
+                xs = np.asarray(s, float)[perm]
+                if self._feasible(xs):
+                    c = self.cost(xs)
+                    if best is None or c < best[0]:
+                        best = (c, xs)
+            if best is None:
+                return None
+            x = best[1]
+            sL, sD = self._active_at(x)
+        xW = None
+        for it in range(1, self.max_iterations + 1):
+            xW = self._eqp(sL, sD)
+            if xW is None:
+                break
+            alpha, block = self._ratio_test(x, xW - x, sL, sD)
+            if block is None:
+                x = xW
+                ok, stationary, lamL, lamD, worst = self._kkt(x, sL, sD)
+                if ok:
+                    return self._result(x, True, it, sL, sD, lamL, lamD)
+                if not stationary:
+                    # the subproblem itself is not solved to round-off: no correction helps
+                    return self._result(x, False, it, sL, sD, lamL, lamD, "not stationary")
+                kind, j = worst
+                (sL if kind == "L" else sD)[j] = 0
+            else:
+                x = x + alpha * (xW - x)
+                kind, j, side = block
+                (sL if kind == "L" else sD)[j] = side
+        _, _, lamL, lamD, _ = self._kkt(x, sL, sD)
+        return self._result(x, False, self.max_iterations, sL, sD, lamL, lamD,
+                            "iteration limit" if xW is not None else "subproblem failed")
+
+    def _feasible(self, U) -> bool:
+        dU = self._moves(U)
+        return bool(np.isfinite(U).all()
+                    and (U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
+                    and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
+
+    def _result(self, U, verified, it, sL, sD, lamL, lamD, reason="") -> LSQSolution:
+        nU, perm = self.nU, self.perm
+        Uo = np.empty(nU)
+        Uo[perm] = U
+        side = np.empty(2 * nU, dtype=np.int8)
+        side[perm], side[nU + perm] = sL, sD
+        lam = np.empty(2 * nU)
+        lam[perm], lam[nU + perm] = lamL, lamD
+        return LSQSolution(Uo, verified, it, side, lam, reason)
+
+    def kkt(self, M, b, lo, hi, U, side) -> bool:
+        """Independent check of a plan ``U`` (original order) with its working set ``side``.
+
+        The working set's bounds must hold with equality (to the feasibility tolerance), the
+        working set must be independent, and the KKT conditions of ``min |M U - b|^2`` must hold
+        (:meth:`_kkt`: reduced gradient, multiplier signs, feasibility).
+        """
+        self._set(M, b, lo, hi)
+        nU, perm = self.nU, self.perm
+        Ui = np.asarray(U, float)[perm]
+        if not np.isfinite(Ui).all():
+            return False
+        side = np.asarray(side)
+        sL, sD = side[:nU][perm].astype(np.int8), side[nU:][perm].astype(np.int8)
+        chk_L, chk_D = sL.copy(), sD.copy()
+        if not (np.array_equal(self._independent(chk_L, chk_D)[0], sL) and
+                np.array_equal(chk_D, sD)):
+            return False
+        dU = self._moves(Ui)
+        on = lambda s, v, lo_, hi_, ft: (abs(np.where(s < 0, v - lo_, hi_ - v))[s != 0] <= ft[s != 0]).all()
+        if not (on(sL, Ui, self.loL, self.hiL, self.ftL) and on(sD, dU, self.loD, self.hiD, self.ftD)):
+            return False
+        return self._kkt(Ui, sL, sD)[0]
