@@ -1,90 +1,172 @@
-"""How accurate is the applied PCAC input? First-move error of the QP pipeline vs references.
+"""How good is the applied PCAC plan? Its cost against an independent, verified optimum.
 
-For PCAC runs of the paper's scenario at several T_s, every QP (47)-(50) that the controller
-solves is captured (H, g, bounds) and solved again by
-  * OSQP alone at its default tolerances (eps 1e-3, polishing on)   -- why we do not stop there
-  * OSQP alone at tight tolerances (eps 1e-9, max_iter 20000)
-  * DAQP (dual active-set, dense), an independent high-accuracy solver
-and the first move u_{1|k} of our pipeline (OSQP + active-set KKT verification) is compared with
-them. Also printed: the KKT residual of our solution (stationarity, with the multipliers of its
-active set) and its bound violation. Run: ``.venv/bin/python bench/qp_accuracy.py [--duration S]``.
+For PCAC runs of the paper's scenario (``config/pcac_ts0.25.yaml`` defaults, ``sample_interval``
+overridden) every QP (47)-(50) the controller solves is captured (the prediction ``Gamma x``,
+``T``, ``u_k``: :meth:`pcac_ros.core.mpc.MPCQP.solve` is wrapped) together with the plan it
+applied and its status. Each QP is written out here in least-squares form
+
+    min |M U - b|^2,  M = [sqrt(q) T; sqrt(r) D],  b = [-sqrt(q) Gamma x; sqrt(r) E u_k]
+
+and solved again by the reference, from another solver family than the pipeline's active-set
+methods: Clarabel (interior point, test/bench-only dependency) on the second-order cone form
+``min t s.t. |M U - b| <= t`` (no squared Hessian), tolerances 1e-12, then *polished*: the
+bounds Clarabel finds active (slack < dual) are imposed as equalities and the least-squares
+problem on them is solved with an SVD null space (scipy), and that point is accepted as the
+reference only if it is feasible (1e-9) and its multipliers (non-negative least squares on the
+sign-adjusted active rows) make it stationary; else the raw Clarabel point is the reference and
+the step is counted in ``ref unverified``.
+
+Printed per T_s: the status counts, cond(M) range, the largest relative cost excess
+``(J - J_ref) / J_ref`` of the applied plan (``J = |M U - b|^2``) and how many steps exceed 1e-9,
+the largest ``(J_ref - J) / J`` (the reference above ours: must be round-off, or it is not the
+reference), the largest first-move difference where cond(M) < 1e10 and overall, and the largest
+bound violation of the applied plan. Run: ``.venv/bin/python bench/qp_accuracy.py``
+(``--sample-intervals``, ``--duration``; ~2 min for the default six runs of 400 s).
 """
 from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
 
-import daqp
+import clarabel
 import numpy as np
-import osqp
+import scipy.linalg as sla
 import scipy.sparse as sp
+from scipy.optimize import nnls
 
 from pcac_ros.core import mpc
 from pcac_ros.core.engine import build_disturbance, build_plant, simulate
 from pcac_ros.core.pcac import PCAC
 from pcac_ros.core.scenario import validate
 
+Q, R, U_MAX, DU_MAX, ELL = 1000.0, 1e-4, 10.0, 5.0, 50
+
 
 def capture(Ts: float, duration: float):
+    """Every QP of a PCAC run: (free, T, u_k, applied plan U, status)."""
     records = []
-    original = mpc.MPCQP.solve_qp
+    original = mpc.MPCQP.solve
 
-    def solve_qp(self, H, g, u_k):
-        res = original(self, H, g, u_k)
-        lo, hi = self._bounds(np.asarray(u_k, float).reshape(self.m))
-        records.append((H.copy(), g.copy(), lo, hi, res.U.copy(), res.status))
+    def solve(self, free, T, u_k, reference=None):
+        res = original(self, free, T, u_k, reference)
+        records.append((free.copy(), T.copy(), np.array(u_k, float).reshape(-1), res.U.copy(),
+                        res.status))
         return res
-    mpc.MPCQP.solve_qp = solve_qp
+    mpc.MPCQP.solve = solve
     try:
         params = validate({"controller": "pcac", "sample_interval": Ts, "duration": duration})
         simulate(build_plant(params), build_disturbance(params), PCAC(), duration)
     finally:
-        mpc.MPCQP.solve_qp = original
+        mpc.MPCQP.solve = original
     return records
 
 
-def osqp_alone(H, g, A, lo, hi, **settings):
-    s = float(np.max(np.diag(H)))
-    prob = osqp.OSQP()
-    prob.setup(sp.csc_matrix(np.triu(H / s)), g / s, sp.csc_matrix(A), lo, hi, verbose=False,
-               **settings)
-    r = prob.solve(raise_error=False)
-    return r.x, str(r.info.status)
+def least_squares_form(free, T, u_k):
+    """M, b, and the rows A = [I; D] with bounds lo <= A U <= hi, written out from (47)-(50)."""
+    n = T.shape[1]
+    D = np.eye(n) - np.eye(n, k=-1)
+    M = np.vstack([np.sqrt(Q) * T, np.sqrt(R) * D])
+    b = np.concatenate([-np.sqrt(Q) * free, np.sqrt(R) * np.r_[u_k, np.zeros(n - 1)]])
+    A = np.vstack([np.eye(n), D])
+    lo = np.r_[np.full(n, -U_MAX), np.full(n, -DU_MAX)]
+    hi = np.r_[np.full(n, U_MAX), np.full(n, DU_MAX)]
+    lo[n] += u_k[0]
+    hi[n] += u_k[0]
+    return M, b, A, lo, hi
+
+
+def clarabel_socp(M, b, A, lo, hi, tol=1e-12):
+    """Clarabel on ``min t s.t. |M U - b| <= t, lo <= A U <= hi``: (U, s, z, status)."""
+    rows, n = M.shape
+    nc = A.shape[0]
+    zero_col = sp.csc_matrix((nc, 1))
+    Ac = sp.vstack([sp.hstack([sp.csc_matrix(A), zero_col]),
+                    sp.hstack([sp.csc_matrix(-A), zero_col]),
+                    sp.hstack([sp.csc_matrix((1, n)), sp.csc_matrix(-np.ones((1, 1)))]),
+                    sp.hstack([sp.csc_matrix(-M), sp.csc_matrix((rows, 1))])]).tocsc()
+    bc = np.concatenate([hi, -lo, [0.0], -b])
+    q = np.zeros(n + 1)
+    q[-1] = 1.0
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
+    st.tol_ktratio = 1e-10
+    st.max_iter = 500
+    st.presolve_enable = False
+    cones = [clarabel.NonnegativeConeT(2 * nc), clarabel.SecondOrderConeT(rows + 1)]
+    sol = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), q, Ac, bc, cones, st).solve()
+    s, z = np.asarray(sol.s)[:2 * nc], np.asarray(sol.z)[:2 * nc]
+    return np.asarray(sol.x)[:n], s, z, str(sol.status)
+
+
+def polish(M, b, A, lo, hi, s, z):
+    """Least squares on the bounds the interior point finds active; None unless verified."""
+    nc = A.shape[0]
+    up, dn = s[:nc] < z[:nc], s[nc:] < z[nc:]
+    W = np.flatnonzero(up | dn)
+    side = np.where(up[W], 1.0, -1.0)
+    c = np.where(up[W], hi[W], lo[W])
+    if W.size:
+        AW = A[W]
+        U0 = np.linalg.lstsq(AW, c, rcond=None)[0]
+        N = sla.null_space(AW)
+    else:
+        U0, N = np.zeros(M.shape[1]), np.eye(M.shape[1])
+    U = U0 + N @ np.linalg.lstsq(M @ N, b - M @ U0, rcond=None)[0] if N.size else U0
+    AU = A @ U
+    scale = 1.0 + np.maximum(abs(lo), abs(hi))
+    if (AU < lo - 1e-9 * scale).any() or (AU > hi + 1e-9 * scale).any():
+        return None
+    g = M.T @ (M @ U - b)
+    if W.size:
+        cols = A[W].T * side
+        mu, _ = nnls(cols, -g, maxiter=50 * W.size)
+        res = g + cols @ mu
+    else:
+        res = g
+    size = np.abs(M).sum(0).max() * (np.linalg.norm(M @ U - b) + np.abs(M) .sum(0) @ abs(U)
+                                     + np.linalg.norm(b))
+    return U if np.abs(res).max() <= 1e-12 * size else None
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=400.0)
-    ap.add_argument("--sample-intervals", type=float, nargs="+", default=[0.05, 0.25, 1.0, 5.0])
+    ap.add_argument("--sample-intervals", type=float, nargs="+",
+                    default=[0.05, 0.25, 0.5, 1.0, 2.0, 5.0])
     args = ap.parse_args()
-    print(f"{'T_s':>5} {'QPs':>5} {'cond(H) med':>11} {'max':>8} | first-move error vs DAQP: "
-          f"{'ours max':>9} {'ours p99':>9} | {'OSQP dflt max':>13} {'OSQP tight max':>14} | "
-          f"{'bound viol':>10} | statuses")
+    print(f"{'T_s':>5} {'QPs':>5} | {'cond(M) min':>11} {'med':>8} {'max':>8} | "
+          f"{'excess max':>10} {'>1e-9':>5} {'ref above':>9} {'ref unver':>9} | "
+          f"{'du1 c<1e10':>10} {'du1 all':>8} | {'bound viol':>10} | statuses")
     for Ts in args.sample_intervals:
         t0 = time.perf_counter()
         recs = capture(Ts, args.duration)
-        A = mpc.MPCQP(50, 1, 1, 1000.0, 1e-4, -10, 10, -5, 5).A_con
-        errs, errs_def, errs_tight, viol, conds, statuses = [], [], [], [], [], {}
-        for H, g, lo, hi, U, status in recs:
-            s = float(np.max(np.diag(H)))
-            ref, _, flag, _ = daqp.solve(H / s, g / s, A, hi, lo, np.zeros(len(lo), np.int32),
-                                        primal_tol=1e-12)
-            conds.append(np.linalg.cond(H))
-            statuses[status] = statuses.get(status, 0) + 1
+        conds, excess, above, du_ok, du_all, viol = [], [], [], [], [], []
+        unverified, statuses = 0, Counter()
+        for free, T, u_k, U, status in recs:
+            statuses[status] += 1
+            M, b, A, lo, hi = least_squares_form(free, T, u_k)
+            cond = np.linalg.cond(M)
+            Uc, s, z, _ = clarabel_socp(M, b, A, lo, hi)
+            Ur = polish(M, b, A, lo, hi, s, z)
+            if Ur is None:
+                unverified += 1
+                Ur = Uc
+            J, Jr = float(np.sum((M @ U - b) ** 2)), float(np.sum((M @ Ur - b) ** 2))
+            tiny = 1e-300
+            excess.append((J - Jr) / max(Jr, tiny))
+            above.append((Jr - J) / max(J, tiny))
+            (du_ok if cond < 1e10 else du_all).append(abs(U[0] - Ur[0]))
+            conds.append(cond)
             AU = A @ U
             viol.append(max(0.0, float(np.max(lo - AU)), float(np.max(AU - hi))))
-            if flag != 1:
-                continue
-            errs.append(abs(U[0] - ref[0]))
-            xd, _ = osqp_alone(H, g, A, lo, hi)
-            xt, _ = osqp_alone(H, g, A, lo, hi, eps_abs=1e-9, eps_rel=1e-9, max_iter=20000,
-                               polishing=True)
-            errs_def.append(abs(xd[0] - ref[0]) if xd is not None else np.inf)
-            errs_tight.append(abs(xt[0] - ref[0]) if xt is not None else np.inf)
-        e = np.asarray(errs)
-        print(f"{Ts:5.2f} {len(recs):5d} {np.median(conds):11.1e} {np.max(conds):8.1e} | "
-              f"{'':26s}{e.max():9.1e} {np.percentile(e, 99):9.1e} | {np.max(errs_def):13.1e} "
-              f"{np.max(errs_tight):14.1e} | {max(viol):10.1e} | {statuses} "
+        excess, conds = np.asarray(excess), np.asarray(conds)
+        du_all = du_all + du_ok
+        print(f"{Ts:5.2f} {len(recs):5d} | {conds.min():11.1e} {np.median(conds):8.1e} "
+              f"{conds.max():8.1e} | {excess.max():10.1e} {int(np.sum(excess > 1e-9)):5d} "
+              f"{max(above):9.1e} {unverified:9d} | {max(du_ok, default=0.0):10.1e} "
+              f"{max(du_all):8.1e} | {max(viol):10.1e} | {dict(statuses)} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
 
 

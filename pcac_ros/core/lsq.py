@@ -31,7 +31,11 @@ EPS = float(np.finfo(float).eps)
 #: ``eps * (sum of |M_j| over the block's columns j) * (|M U - b| + sum_j |M_j| |U_j| + |b|)``:
 #: the round-off of forming ``M^T (M U - b)`` and the columnwise backward error of a QR solution
 #: have this form; the factor is the margin over what QR solutions of the PCAC QPs show
-STATIONARITY_TOL = 1e3
+STATIONARITY_TOL = 16.0
+#: wrong-signed multipliers allowed without trying to drop the bound, in units of their block's
+#: componentwise round-off ``eps |M|^T (|M| |U| + |b|)``; below, a bound is dropped and kept
+#: dropped only if that lowers the cost by more than its round-off (:meth:`_at_minimizer`)
+SIGN_TOL = 0.01
 #: primal feasibility of the plan, relative to ``1 + |bound|``
 FEASIBILITY_TOL = 1e-10
 
@@ -139,8 +143,12 @@ class LeastSquaresQP:
         if free.size:
             MZ = np.add.reduceat(self.M, starts, axis=1)[:, free]
             rhs = self.b - self.M @ U
-            _, x, info = dgels(MZ, rhs)
-            s = x[:free.size]
+            # unit columns: the column norms of M span up to 1e12 (the Markov parameters of an
+            # unstable early model), and Householder QR is accurate per scaled column
+            cz = np.sqrt(np.einsum("ij,ij->j", MZ, MZ))
+            cz[cz == 0] = 1.0
+            _, x, info = dgels(MZ / cz, rhs)
+            s = x[:free.size] / cz
             if info != 0 or not np.isfinite(s).all():
                 # numerically rank-deficient M Z (cond(M) beyond 1/eps): minimum-norm solution
                 try:
@@ -168,7 +176,8 @@ class LeastSquaresQP:
         C = np.cumsum(g)
         Cm1 = np.concatenate(([0.0], C[:-1]))
         bsum = C[ends] - Cm1[starts]
-        # per block: eps * (sum of its column norms) * (the size of what r = M U - b is made of)
+        # per block, normwise: eps * (sum of its column norms) * (the size of what r is made of),
+        # the columnwise backward error of a QR solution; this bounds the reduced gradient
         scale = EPS * (np.linalg.norm(r) + self.colnorm @ abs(U) + np.linalg.norm(self.b))
         T = np.cumsum(self.colnorm)
         unit = (T[ends] - np.concatenate(([0.0], T[:-1]))[starts]) * scale + 1e-300
@@ -176,6 +185,13 @@ class LeastSquaresQP:
         red = abs(bsum[~fixed]) / unit[~fixed]
         self.last_stationarity = float(red.max()) if red.size else 0.0
         stationary = self.last_stationarity <= STATIONARITY_TOL
+        # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming
+        # M^T (M U - b) itself; multipliers must have their sign beyond it (the normwise bound
+        # can exceed a real wrong-signed multiplier of an inner block by 100x)
+        absM = abs(self.M)
+        er = EPS * (absM @ abs(U) + abs(self.b) + abs(r))      # round-off of r, per row
+        Tc = np.cumsum(absM.T @ er)
+        unit_c = (Tc[ends] - np.concatenate(([0.0], Tc[:-1]))[starts]) + 1e-300
         lamL = np.zeros(self.nU)
         lamD = np.zeros(self.nU)
         if anc.size:
@@ -189,11 +205,12 @@ class LeastSquaresQP:
             before_anchor = apos[bk] >= lk
             lamD[lk] = np.where(before_anchor, Cm1[lk] - Cm1[starts[bk]], Cm1[lk] - C[ends[bk]])
         # wrong-signed multipliers, in units of their block's round-off
-        wL, wD = sL * lamL / unit[bid], sD * lamD / unit[bid]
+        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
+            wL, wD = sL * lamL / unit_c[bid], sD * lamD / unit_c[bid]
         iL, iD = int(np.argmin(wL)), int(np.argmin(wD))
         worst = ("L", iL) if wL[iL] <= wD[iD] else ("D", iD)
         self.last_sign = float(min(wL[iL], wD[iD]))
-        signs = self.last_sign >= -STATIONARITY_TOL
+        signs = self.last_sign >= -SIGN_TOL
         dU = self._moves(U)
         feasible = bool((U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
                         and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
@@ -244,16 +261,11 @@ class LeastSquaresQP:
         U = self._eqp(sL, sD)
         if U is None:
             return None
-        ok, stationary, lamL, lamD, worst = self._kkt(U, sL, sD)
-        if ok:
-            return self._result(U, True, 0, sL, sD, lamL, lamD)
+        self._last = None
         if self._feasible(U):
-            # U is the working set's minimizer: the next change is to drop a bound
-            if not stationary:
-                return self._result(U, False, 0, sL, sD, lamL, lamD, "not stationary")
-            x = U
-            kind, j = worst
-            (sL if kind == "L" else sD)[j] = 0
+            x, done = U, self._at_minimizer(U, sL, sD, 0)
+            if done is not None:
+                return done
         else:
             best = None
             for s in starts:
@@ -274,14 +286,9 @@ class LeastSquaresQP:
             alpha, block = self._ratio_test(x, xW - x, sL, sD)
             if block is None:
                 x = xW
-                ok, stationary, lamL, lamD, worst = self._kkt(x, sL, sD)
-                if ok:
-                    return self._result(x, True, it, sL, sD, lamL, lamD)
-                if not stationary:
-                    # the subproblem itself is not solved to round-off: no correction helps
-                    return self._result(x, False, it, sL, sD, lamL, lamD, "not stationary")
-                kind, j = worst
-                (sL if kind == "L" else sD)[j] = 0
+                done = self._at_minimizer(x, sL, sD, it)
+                if done is not None:
+                    return done
             else:
                 x = x + alpha * (xW - x)
                 kind, j, side = block
@@ -289,6 +296,39 @@ class LeastSquaresQP:
         _, _, lamL, lamD, _ = self._kkt(x, sL, sD)
         return self._result(x, False, self.max_iterations, sL, sD, lamL, lamD,
                             "iteration limit" if xW is not None else "subproblem failed")
+
+    def _at_minimizer(self, x, sL, sD, it) -> LSQSolution | None:
+        """At the working set's minimizer ``x``: the result, or None after dropping a bound.
+
+        A wrong-signed multiplier is dropped. If it was within :data:`STATIONARITY_TOL` of its
+        round-off, and the next minimizer is not cheaper than this one by more than the
+        round-off of the change of ``J``, the multiplier was round-off and this point is the
+        answer (verified: dropping the bound does not lower the cost).
+        """
+        ok, stationary, lamL, lamD, worst = self._kkt(x, sL, sD)
+        if ok:
+            return self._result(x, True, it, sL, sD, lamL, lamD)
+        if not stationary or not self._feasible(x):
+            # the subproblem itself is not solved to round-off: no correction helps
+            return self._result(x, False, it, sL, sD, lamL, lamD, "not stationary")
+        prev = self._last
+        if prev is not None:
+            # the change of J since the drop, from the step d itself: no cancellation of J's
+            # large terms (their round-off can exceed the change by 100x when cond(M) > 1e10)
+            d = x - prev[0]
+            Md = self.M @ d
+            r_prev = self.M @ prev[0] - self.b
+            dJ = float(Md @ (Md + 2.0 * r_prev))
+            noise = 8.0 * EPS * float(abs(self.M) @ abs(d) @ (abs(Md) + 2.0 * abs(r_prev)))
+            if dJ >= -noise:
+                return self._result(prev[0], True, it, prev[1], prev[2], prev[3], prev[4],
+                                    "sign at round-off")
+        # a clearly wrong sign is an ordinary active-set step (J may stall on degenerate steps)
+        doubtful = self.last_sign >= -STATIONARITY_TOL
+        self._last = (x, sL.copy(), sD.copy(), lamL, lamD) if doubtful else None
+        kind, j = worst
+        (sL if kind == "L" else sD)[j] = 0
+        return None
 
     def _feasible(self, U) -> bool:
         dU = self._moves(U)
