@@ -11,10 +11,14 @@ and solved again by the reference, from another solver family than the pipeline'
 methods: Clarabel (interior point, test/bench-only dependency) on the second-order cone form
 ``min t s.t. |M U - b| <= t`` (no squared Hessian), tolerances 1e-12, then *polished*: the
 bounds Clarabel finds active (slack < dual) are imposed as equalities and the least-squares
-problem on them is solved with an SVD null space (scipy), and that point is accepted as the
+problem on them is solved with an SVD null space (scipy; bounds it violates are added), and
+that point is accepted as the
 reference only if it is feasible (1e-9) and its multipliers (non-negative least squares on the
-sign-adjusted active rows) make it stationary; else the raw Clarabel point is the reference and
-the step is counted in ``ref unverified``.
+sign-adjusted active rows) make it stationary. Clarabel is also run on the QP form with
+``P = M^T M`` scaled to unit diagonal maximum (squared conditioning, but it resolves U where the
+residual is so large that U changes ``|M U - b|`` below the SOC form's relative tolerance), and
+polished the same way; the cheapest verified point is the reference. If neither verifies, the
+cheapest feasible raw Clarabel point is, and the step is counted in ``ref unverified``.
 
 Printed per T_s: the status counts, cond(M) range, the largest relative cost excess
 ``(J - J_ref) / J_ref`` of the applied plan (``J = |M U - b|^2``) and how many steps exceed 1e-9,
@@ -76,6 +80,16 @@ def least_squares_form(free, T, u_k):
     return M, b, A, lo, hi
 
 
+def _clarabel(P, q, Ac, bc, cones, tol):
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
+    st.tol_ktratio = 1e-10
+    st.max_iter = 500
+    st.presolve_enable = False
+    return clarabel.DefaultSolver(P, q, Ac, bc, cones, st).solve()
+
+
 def clarabel_socp(M, b, A, lo, hi, tol=1e-12):
     """Clarabel on ``min t s.t. |M U - b| <= t, lo <= A U <= hi``: (U, s, z, status)."""
     rows, n = M.shape
@@ -88,46 +102,94 @@ def clarabel_socp(M, b, A, lo, hi, tol=1e-12):
     bc = np.concatenate([hi, -lo, [0.0], -b])
     q = np.zeros(n + 1)
     q[-1] = 1.0
-    st = clarabel.DefaultSettings()
-    st.verbose = False
-    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = tol
-    st.tol_ktratio = 1e-10
-    st.max_iter = 500
-    st.presolve_enable = False
     cones = [clarabel.NonnegativeConeT(2 * nc), clarabel.SecondOrderConeT(rows + 1)]
-    sol = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), q, Ac, bc, cones, st).solve()
-    s, z = np.asarray(sol.s)[:2 * nc], np.asarray(sol.z)[:2 * nc]
-    return np.asarray(sol.x)[:n], s, z, str(sol.status)
+    sol = _clarabel(sp.csc_matrix((n + 1, n + 1)), q, Ac, bc, cones, tol)
+    return np.asarray(sol.x)[:n], np.asarray(sol.s)[:2 * nc], np.asarray(sol.z)[:2 * nc], \
+        str(sol.status)
 
 
-def polish(M, b, A, lo, hi, s, z):
-    """Least squares on the bounds the interior point finds active; None unless verified."""
+def clarabel_qp(M, b, A, lo, hi, tol=1e-12):
+    """Clarabel on ``min 1/2 U^T P U + c^T U``, ``P = M^T M / s``, ``c = -M^T b / s``.
+
+    ``s = max diag(M^T M)``. Squares cond(M), but resolves U where the SOC form cannot: when
+    the residual is large, the part of ``|M U - b|`` that U changes is below the SOC
+    objective's relative tolerance (early steps, T ~ 0 and ``|b|`` ~ 1e4).
+    """
+    P = M.T @ M
+    s = float(P.diagonal().max())
+    Ac = sp.vstack([sp.csc_matrix(A), sp.csc_matrix(-A)]).tocsc()
+    sol = _clarabel(sp.csc_matrix(np.triu(P / s)), -(M.T @ b) / s, Ac, np.concatenate([hi, -lo]),
+                    [clarabel.NonnegativeConeT(2 * A.shape[0])], tol)
+    return np.asarray(sol.x), np.asarray(sol.s), np.asarray(sol.z), str(sol.status)
+
+
+def polish(M, b, A, lo, hi, U_ip, s, z, max_added: int = 10):
+    """Least squares on the bounds the interior point finds active; None unless verified.
+
+    Active: slack below the dual (``s < z``) or within 1e-7 of the bound at its point. Bounds
+    that the equality-constrained solution then violates are added (most violated first, at
+    most ``max_added``): weakly active bounds (multiplier ~ slack ~ 1e-5) are ambiguous to the
+    interior point. Verified: feasible to 1e-9 and stationary,
+    ``M^T (M U - b) + A_W^T mu = 0`` with the signs of ``mu`` enforced (non-negative least
+    squares), to 1e-12 of ``max_j |M_j|_1 (|M U - b| + sum_j |M_j|_1 |U_j| + |b|)``.
+    """
     nc = A.shape[0]
-    up, dn = s[:nc] < z[:nc], s[nc:] < z[nc:]
-    W = np.flatnonzero(up | dn)
-    side = np.where(up[W], 1.0, -1.0)
-    c = np.where(up[W], hi[W], lo[W])
-    if W.size:
-        AW = A[W]
-        U0 = np.linalg.lstsq(AW, c, rcond=None)[0]
-        N = sla.null_space(AW)
-    else:
-        U0, N = np.zeros(M.shape[1]), np.eye(M.shape[1])
-    U = U0 + N @ np.linalg.lstsq(M @ N, b - M @ U0, rcond=None)[0] if N.size else U0
-    AU = A @ U
+    AU = A @ U_ip
     scale = 1.0 + np.maximum(abs(lo), abs(hi))
-    if (AU < lo - 1e-9 * scale).any() or (AU > hi + 1e-9 * scale).any():
+    up = (s[:nc] < z[:nc]) | (hi - AU < 1e-7 * scale)
+    dn = ((s[nc:] < z[nc:]) | (AU - lo < 1e-7 * scale)) & ~up
+    for _ in range(max_added + 1):
+        W = np.flatnonzero(up | dn)
+        c = np.where(up[W], hi[W], lo[W])
+        if W.size:
+            AW = A[W]
+            U0 = np.linalg.lstsq(AW, c, rcond=None)[0]
+            N = sla.null_space(AW)
+        else:
+            U0, N = np.zeros(M.shape[1]), np.eye(M.shape[1])
+        U = U0 + N @ np.linalg.lstsq(M @ N, b - M @ U0, rcond=None)[0] if N.size else U0
+        AU = A @ U
+        viol = np.maximum(lo - AU, AU - hi) / scale
+        j = int(np.argmax(viol))
+        if viol[j] <= 1e-9:
+            break
+        (up if AU[j] > hi[j] else dn)[j] = True
+    else:
         return None
-    g = M.T @ (M @ U - b)
+    side = np.where(up[W], 1.0, -1.0)
+    r = M @ U - b
+    g = M.T @ r
     if W.size:
         cols = A[W].T * side
         mu, _ = nnls(cols, -g, maxiter=50 * W.size)
         res = g + cols @ mu
     else:
         res = g
-    size = np.abs(M).sum(0).max() * (np.linalg.norm(M @ U - b) + np.abs(M) .sum(0) @ abs(U)
-                                     + np.linalg.norm(b))
+    colsum = np.abs(M).sum(0)
+    size = colsum.max() * (np.linalg.norm(r) + colsum @ np.abs(U) + np.linalg.norm(b))
     return U if np.abs(res).max() <= 1e-12 * size else None
+
+
+def reference(M, b, A, lo, hi):
+    """The reference: the cheapest verified polished point of Clarabel's two forms, else the
+    cheapest feasible (1e-9) raw one. Returns ``(U_ref, verified)``."""
+    scale = 1.0 + np.maximum(abs(lo), abs(hi))
+    J = lambda U: float(np.sum((M @ U - b) ** 2))
+    polished, raw = [], []
+    for form in (clarabel_socp, clarabel_qp):
+        U, s, z, _ = form(M, b, A, lo, hi)
+        Up = polish(M, b, A, lo, hi, U, s, z)
+        if Up is not None:
+            polished.append(Up)
+        AU = A @ U
+        if np.isfinite(U).all() and not ((AU < lo - 1e-9 * scale).any()
+                                         or (AU > hi + 1e-9 * scale).any()):
+            raw.append(U)
+    if polished:
+        return min(polished, key=J), True
+    if raw:
+        return min(raw, key=J), False
+    return clarabel_socp(M, b, A, lo, hi)[0], False       # no feasible point: flagged
 
 
 def main():
@@ -148,11 +210,8 @@ def main():
             statuses[status] += 1
             M, b, A, lo, hi = least_squares_form(free, T, u_k)
             cond = np.linalg.cond(M)
-            Uc, s, z, _ = clarabel_socp(M, b, A, lo, hi)
-            Ur = polish(M, b, A, lo, hi, s, z)
-            if Ur is None:
-                unverified += 1
-                Ur = Uc
+            Ur, verified = reference(M, b, A, lo, hi)
+            unverified += not verified
             J, Jr = float(np.sum((M @ U - b) ** 2)), float(np.sum((M @ Ur - b) ** 2))
             tiny = 1e-300
             excess.append((J - Jr) / max(Jr, tiny))
