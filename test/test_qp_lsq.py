@@ -1,0 +1,258 @@
+"""The QP (47)-(50) in least-squares form: recorded ill-conditioned PCAC QPs and small exact cases.
+
+References are independent of ``pcac_ros.core.lsq``: Clarabel (interior point, SOCP form
+``min t s.t. |M U - b| <= t``, a test-only dependency) polished on its active set with an SVD
+null space, and brute-force enumeration of every working set for small sizes.
+"""
+import itertools
+from pathlib import Path
+
+import clarabel
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from pcac_ros.core.lsq import LeastSquaresQP
+from pcac_ros.core.mpc import STATUSES, MPCQP
+
+DATA = Path(__file__).parent / "data" / "recorded_qps.npz"
+Q, R = 1000.0, 1e-4
+
+
+def ls_form(free, T, u_k, m=1, q=Q, r=R):
+    """(48) written out: M = [sqrt(q) T; sqrt(r) D], b = [-sqrt(q) free; sqrt(r) E u_k]."""
+    n = T.shape[1]
+    D = np.eye(n) - np.eye(n, k=-m)
+    Eu = np.zeros(n)
+    Eu[:m] = u_k
+    return np.vstack([np.sqrt(q) * T, np.sqrt(r) * D]), np.r_[-np.sqrt(q) * free, np.sqrt(r) * Eu]
+
+
+def rows_and_bounds(ell, m, u_k, u_max, du_max):
+    n = ell * m
+    D = np.eye(n) - np.eye(n, k=-m)
+    lo = np.r_[np.tile(-np.broadcast_to(u_max, (m,)), ell), np.tile(-np.broadcast_to(du_max, (m,)), ell)]
+    hi = -lo
+    lo[n:n + m] += u_k
+    hi[n:n + m] += u_k
+    return np.vstack([np.eye(n), D]), lo, hi
+
+
+def cost(M, b, U):
+    return float(np.sum((M @ U - b) ** 2))
+
+
+def clarabel_reference(M, b, A, lo, hi):
+    """Clarabel on the SOC form, then least squares on the bounds it finds active (plus any the
+    result violates); the point must be feasible. Returns U."""
+    rows, n = M.shape
+    nc = A.shape[0]
+    z1 = sp.csc_matrix((nc, 1))
+    Ac = sp.vstack([sp.hstack([sp.csc_matrix(A), z1]), sp.hstack([sp.csc_matrix(-A), z1]),
+                    sp.hstack([sp.csc_matrix((1, n)), sp.csc_matrix(-np.ones((1, 1)))]),
+                    sp.hstack([sp.csc_matrix(-M), sp.csc_matrix((rows, 1))])]).tocsc()
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = 1e-12
+    st.presolve_enable = False
+    sol = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), np.r_[np.zeros(n), 1.0], Ac,
+                                 np.r_[hi, -lo, 0.0, -b],
+                                 [clarabel.NonnegativeConeT(2 * nc),
+                                  clarabel.SecondOrderConeT(rows + 1)], st).solve()
+    s, z = np.asarray(sol.s), np.asarray(sol.z)
+    up, dn = s[:nc] < z[:nc], (s[nc:2 * nc] < z[nc:2 * nc]) & ~(s[:nc] < z[:nc])
+    scale = 1 + np.maximum(abs(lo), abs(hi))
+    for _ in range(10):
+        W = np.flatnonzero(up | dn)
+        c = np.where(up[W], hi[W], lo[W])
+        U0 = np.linalg.lstsq(A[W], c, rcond=None)[0] if W.size else np.zeros(n)
+        N = sla.null_space(A[W]) if W.size else np.eye(n)
+        U = U0 + N @ np.linalg.lstsq(M @ N, b - M @ U0, rcond=None)[0]
+        AU = A @ U
+        viol = np.maximum(lo - AU, AU - hi) / scale
+        j = int(np.argmax(viol))
+        if viol[j] <= 1e-9:
+            return U
+        (up if AU[j] > hi[j] else dn)[j] = True
+    raise AssertionError("reference not feasible")
+
+
+def brute_force_ls(M, b, A, lo, hi):
+    """Global minimizer of |M U - b|^2 s.t. lo <= A U <= hi: every working set (inactive, at
+    its lower or upper bound), the equality-constrained least squares on each, the cheapest
+    feasible one. Independent of any QP solver."""
+    n, ncon = M.shape[1], A.shape[0]
+    best, best_J = None, np.inf
+    for sides in itertools.product((0, -1, 1), repeat=ncon):
+        W = [i for i in range(ncon) if sides[i]]
+        c = np.array([lo[i] if sides[i] < 0 else hi[i] for i in W])
+        if W:
+            U0 = np.linalg.lstsq(A[W], c, rcond=None)[0]
+            if np.abs(A[W] @ U0 - c).max() > 1e-9:
+                continue                                     # inconsistent working set
+            N = sla.null_space(A[W])
+        else:
+            U0, N = np.zeros(n), np.eye(n)
+        U = U0 + (N @ np.linalg.lstsq(M @ N, b - M @ U0, rcond=None)[0] if N.size else 0)
+        AU = A @ U
+        if np.any(AU < lo - 1e-9) or np.any(AU > hi + 1e-9):
+            continue
+        J = cost(M, b, U)
+        if J < best_J:
+            best, best_J = U, J
+    return best
+
+
+def recorded_cases():
+    d = np.load(DATA)
+    for ts, k, free, col, u_k in zip(d["sample_interval"], d["step"], d["free_response"],
+                                     d["markov_column"], d["u_k"]):
+        n = col.size
+        T = np.zeros((n, n))
+        for i in range(n):
+            T[i, :i + 1] = col[i::-1]                       # T_ij = h_{i-j-1}, (46)
+        yield float(ts), int(k), free, T, u_k
+
+
+@pytest.mark.parametrize("case", list(recorded_cases()), ids=lambda c: f"Ts{c[0]}-k{c[1]}")
+def test_recorded_ill_conditioned_qp_reaches_the_reference_cost(case):
+    """PCAC QPs recorded at T_s = 0.5 (steps 14, 15, 17, cond(M) 6e6-2.5e7, where the Hessian
+    pipeline applied DAQP's unverified plan with cost 1.1e-2, 0.46, 0.36 above the optimum), at
+    T_s = 1 step 11 and T_s = 2 step 8 (cond(M) 6e8, 1e12: wrong-signed multipliers that a
+    normwise round-off bound let pass). The plan is verified (``exact``) and its cost is that of
+    the independent reference to 1e-9."""
+    ts, k, free, T, u_k = case
+    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    res = qp.solve(free, T, u_k)
+    M, b = ls_form(free, T, u_k)
+    A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+    U_ref = clarabel_reference(M, b, A, lo, hi)
+    J, J_ref = cost(M, b, res.U), cost(M, b, U_ref)
+    assert res.status == "exact"
+    assert J <= J_ref * (1 + 1e-9), (J - J_ref) / J_ref
+    assert J_ref <= J * (1 + 1e-9)                     # the reference is not worse than ours
+    if np.linalg.cond(M) < 1e10:
+        assert abs(res.U[0] - U_ref[0]) <= 1e-6
+    AU = A @ res.U
+    assert (AU >= lo - 1e-9).all() and (AU <= hi + 1e-9).all()
+
+
+def test_old_plan_fails_the_least_squares_check():
+    """The plan the Hessian pipeline applied at T_s = 0.5, step 15 (DAQP's point, cost 0.46 above
+    the optimum) is feasible but fails LeastSquaresQP.kkt with its own active set; the optimum
+    passes with its own."""
+    ts, k, free, T, u_k = [c for c in recorded_cases() if c[1] == 15][0]
+    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    M, b = ls_form(free, T, u_k)
+    A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+    U_ref = clarabel_reference(M, b, A, lo, hi)
+    # the old pipeline's point: DAQP on the Hessian form, cold
+    import daqp
+    H, g = M.T @ M, -(M.T @ b)
+    s = H.diagonal().max()
+    U_old, _, flag, _ = daqp.solve(H / s, g / s, A, hi, lo, np.zeros(100, dtype=np.int32),
+                                   primal_tol=1e-9)
+    U_old = np.asarray(U_old)
+    assert cost(M, b, U_old) > 1.1 * cost(M, b, U_ref)
+    for U, expected in ((U_old, False), (U_ref, True)):
+        AU = A @ U
+        side = np.where(abs(AU - hi) <= 1e-9, 1, np.where(abs(AU - lo) <= 1e-9, -1, 0))
+        assert qp.lsq.kkt(M, b, lo, hi, np.clip(U, -10, 10), side) is expected
+
+
+def random_ill_conditioned(rng, rows, n, cond):
+    Uq, _ = np.linalg.qr(rng.standard_normal((rows, n)))
+    Vq, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return (Uq * np.logspace(0, -np.log10(cond), n)) @ Vq.T
+
+
+@pytest.mark.parametrize("ell,m,cond", [(4, 1, 1e2), (4, 1, 1e7), (2, 2, 1e6), (3, 1, 1e9)])
+def test_lsq_matches_brute_force_enumeration(ell, m, cond):
+    """Random least-squares QPs with (49)-(50) active, cond(M) up to 1e9, m = 1 and 2 inputs (the
+    channel-major order inside LeastSquaresQP): cost equal to the enumerated optimum to 1e-9,
+    plan to the accuracy cond(M) allows, status exact, from any guessed working set."""
+    rng = np.random.default_rng(int(cond) % 1000 + 10 * ell + m)
+    n = ell * m
+    u_max, du_max = np.array([1.0, 2.0])[:m], np.array([0.6, 0.9])[:m]
+    qp = MPCQP(ell, 1, m, 1.0, 1.0, -u_max, u_max, -du_max, du_max)
+    active = 0
+    for trial in range(6):
+        M = random_ill_conditioned(rng, n + 2, n, cond) * 10 ** rng.uniform(-1, 3)
+        b = M @ (3.0 * rng.standard_normal(n)) + 0.1 * rng.standard_normal(n + 2)
+        u_k = rng.uniform(-1, 1, m) * u_max
+        A, lo, hi = rows_and_bounds(ell, m, u_k, u_max, du_max)
+        U_bf = brute_force_ls(M, b, A, lo, hi)
+        res = qp.solve_lsq(M, b, u_k)
+        assert res.status == "exact"
+        J_bf = cost(M, b, U_bf)
+        assert cost(M, b, res.U) <= J_bf * (1 + 1e-9) + 1e-12
+        np.testing.assert_allclose(res.U, U_bf, atol=1e-6 * max(1.0, cond * 1e-6))
+        # the active-set iteration alone, from a random (wrong) working set
+        guess = rng.integers(-1, 2, 2 * n)
+        sol = qp.lsq.solve(M, b, lo, hi, guess, [qp.project_plan(np.zeros(n), u_k)])
+        assert sol.verified
+        assert cost(M, b, sol.U) <= J_bf * (1 + 1e-9) + 1e-12
+        AU = A @ U_bf
+        active += int(np.sum(np.isclose(AU, lo) | np.isclose(AU, hi)))
+    assert active > 0
+
+
+def test_lsq_degenerate_level_and_first_move_bound_coincide():
+    """u_k = 5, u_max = 10, du_max = 5: the first move's upper bound and the level bound are the
+    same point; both are active, only one can be in the working set."""
+    ell = 4
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -10.0, 10.0, -5.0, 5.0)
+    M = np.vstack([np.eye(ell), 0.1 * (np.eye(ell) - np.eye(ell, k=-1))])
+    b = np.r_[np.full(ell, 30.0), 0.5, 0, 0, 0]               # wants U far above 10
+    u_k = np.array([5.0])
+    A, lo, hi = rows_and_bounds(ell, 1, u_k, 10.0, 5.0)
+    U_bf = brute_force_ls(M, b, A, lo, hi)
+    res = qp.solve_lsq(M, b, u_k)
+    assert res.status == "exact"
+    np.testing.assert_allclose(res.U, U_bf, atol=1e-12)
+    np.testing.assert_allclose(res.U, 10.0)
+
+
+def test_unverified_plan_is_never_labelled_exact():
+    """With no active-set iterations allowed, a wrong guess cannot be corrected: the plan is the
+    feasible start, labelled ``active_set`` (applied but not verified), and satisfies (49)-(50)."""
+    ts, k, free, T, u_k = [c for c in recorded_cases() if c[1] == 15][0]
+    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0, max_refine_iterations=0)
+    M, b = ls_form(free, T, u_k)
+    A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+    sol = qp.lsq.solve(M, b, lo, hi, np.zeros(100), [qp.project_plan(np.tile(u_k, 50), u_k)])
+    assert sol is not None and not sol.verified
+    res = qp.solve(free, T, u_k)
+    assert res.status in STATUSES
+    if res.status != "exact":
+        assert res.status == "active_set"
+    else:                       # DAQP's guess was right: then it must be the optimum
+        U_ref = clarabel_reference(M, b, A, lo, hi)
+        assert cost(M, b, res.U) <= cost(M, b, U_ref) * (1 + 1e-9)
+    AU = A @ res.U
+    assert (AU >= lo - 1e-9).all() and (AU <= hi + 1e-9).all()
+
+
+def test_least_squares_data_equal_hessian_form():
+    """M^T M = H and M^T b = -g of MPCQP.hessian_gradient, for p = m = 2 and a reference."""
+    rng = np.random.default_rng(5)
+    ell, p, m = 5, 2, 2
+    qp = MPCQP(ell, p, m, 7.0, 0.3, -1, 1, -1, 1)
+    T = rng.standard_normal((ell * p, ell * m))
+    free, ref, u_k = rng.standard_normal(ell * p), rng.standard_normal(ell * p), rng.standard_normal(m)
+    H, g = qp.hessian_gradient(free, T, u_k, reference=ref)
+    M, b = qp.least_squares_data(free, T, u_k, reference=ref)
+    np.testing.assert_allclose(M.T @ M, H, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(M.T @ b, -g, rtol=1e-12, atol=1e-12)
+
+
+def test_non_finite_least_squares_data_give_the_fallback():
+    qp = MPCQP(4, 1, 1, 1.0, 1.0, -1.0, 1.0, -0.5, 0.5)
+    M = np.eye(8, 4)
+    for bad in (np.nan, np.inf):
+        b = np.zeros(8)
+        b[3] = bad
+        res = qp.solve_lsq(M, b, np.array([0.2]))
+        assert res.status == "fallback"
+        assert np.isfinite(res.U).all() and abs(res.U[0] - 0.2) <= 0.5
