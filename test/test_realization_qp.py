@@ -526,21 +526,36 @@ def test_lsq_kkt_accepts_closed_form_and_rejects_wrong_points():
     np.testing.assert_allclose(res.U, U, atol=1e-12)
 
 
+def _without_stage1(qp):
+    """Make stage 1 (DAQP from the previous step's working set) fail, so OSQP runs (stage 2)."""
+    orig = qp.dense_active_set_solve
+
+    def daqp_stage2_only(H, g, lo, hi, dual_start=None):
+        if dual_start is None or (qp.last_y is not None and
+                                  np.array_equal(dual_start, qp._shift_rows(qp.last_y))):
+            return None, None
+        return orig(H, g, lo, hi, dual_start=dual_start)
+    qp.dense_active_set_solve = daqp_stage2_only
+    return qp
+
+
 def test_osqp_iteration_cap_does_not_change_the_applied_move():
-    """The active-set finish makes the answer independent of where OSQP stopped: the default
-    cap (max_iter = 50) and an uncapped OSQP give the same first moves on a PCAC-like sequence."""
-    from pcac_ros.core.mpc import DEFAULT_OSQP_SETTINGS
+    """OSQP is the second stage (when DAQP from the previous working set fails): the finish
+    makes the answer independent of where OSQP stopped, the default cap (max_iter = 50) and an
+    uncapped OSQP give the same first moves on a PCAC-like sequence."""
+    from pcac_ros.core.mpc import DEFAULT_OSQP_SETTINGS, OSQP_NOT_RUN
     assert DEFAULT_OSQP_SETTINGS["max_iter"] <= 100
     Gamma, T = paper_T(0.05)
     rng = np.random.default_rng(310)
-    capped = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
-    full = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0,
-                 osqp_settings=dict(max_iter=20000, eps_abs=1e-6, eps_rel=1e-6))
+    capped = _without_stage1(MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0))
+    full = _without_stage1(MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0,
+                                 osqp_settings=dict(max_iter=20000, eps_abs=1e-6, eps_rel=1e-6)))
     u_k = np.zeros(1)
     x1 = 5 * rng.standard_normal(4)
     hit_cap = 0
     for _ in range(20):
         a, b = capped.solve(Gamma @ x1, T, u_k), full.solve(Gamma @ x1, T, u_k)
+        assert a.osqp_status != OSQP_NOT_RUN and b.osqp_status != OSQP_NOT_RUN
         hit_cap += a.osqp_iterations >= DEFAULT_OSQP_SETTINGS["max_iter"]
         assert a.status == b.status == "exact"
         assert abs(a.U[0] - b.U[0]) <= 1e-9 * (1 + abs(b.U[0]))

@@ -78,7 +78,10 @@ class LeastSquaresQP:
         self.loD, self.hiD = lo[nU:][perm], hi[nU:][perm]
         self.ftL = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loL), abs(self.hiL)))
         self.ftD = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loD), abs(self.hiD)))
-        self.colnorm = np.sqrt(np.einsum("ij,ij->j", self.M, self.M))
+        self.Mt = np.ascontiguousarray(self.M.T)          # columns of M as rows: fast sums
+        self.absM = abs(self.M)
+        self.colnorm = np.sqrt(np.einsum("ij,ij->i", self.Mt, self.Mt))
+        self._blocks_key = None
 
     def _moves(self, U):
         """Rows (50) of ``D U`` in internal order (the first move of a channel is ``u_1``)."""
@@ -93,6 +96,13 @@ class LeastSquaresQP:
 
     # --- working sets ---------------------------------------------------------------------------
     def _blocks(self, sL, sD):
+        key = sL.tobytes() + sD.tobytes()
+        if key == self._blocks_key:                    # eqp, kkt and ratio test share it
+            return self._blocks_val
+        self._blocks_key, self._blocks_val = key, self._blocks_uncached(sL, sD)
+        return self._blocks_val
+
+    def _blocks_uncached(self, sL, sD):
         link = (sD != 0) & self.not_first
         start = ~link
         bid = np.cumsum(start) - 1
@@ -141,18 +151,27 @@ class LeastSquaresQP:
         U = base[bid] + cmv
         free = np.flatnonzero(~fixed)
         if free.size:
-            MZ = np.add.reduceat(self.M, starts, axis=1)[:, free]
+            # (M Z)^T: rows of M^T summed over each free block (a copy of rows if no links)
+            lk = np.flatnonzero(link)
+            if lk.size <= 16:                             # few links: cheaper than reduceat
+                MZt = self.Mt[starts]
+                for k in lk.tolist():
+                    MZt[bid[k]] += self.Mt[k]
+                MZt = MZt[free]
+            else:
+                MZt = np.add.reduceat(self.Mt, starts, axis=0)[free]
             rhs = self.b - self.M @ U
             # unit columns: the column norms of M span up to 1e12 (the Markov parameters of an
             # unstable early model), and Householder QR is accurate per scaled column
-            cz = np.sqrt(np.einsum("ij,ij->j", MZ, MZ))
+            cz = np.sqrt(np.einsum("ij,ij->i", MZt, MZt))
             cz[cz == 0] = 1.0
-            _, x, info = dgels(MZ / cz, rhs)
+            MZt /= cz[:, None]
+            _, x, info = dgels(MZt.T, rhs)                # Fortran-ordered: no copy
             s = x[:free.size] / cz
             if info != 0 or not np.isfinite(s).all():
                 # numerically rank-deficient M Z (cond(M) beyond 1/eps): minimum-norm solution
                 try:
-                    s = np.linalg.lstsq(MZ, rhs, rcond=None)[0]
+                    s = np.linalg.lstsq(MZt.T, rhs, rcond=None)[0] / cz
                 except np.linalg.LinAlgError:
                     return None
                 if not np.isfinite(s).all():
@@ -172,7 +191,7 @@ class LeastSquaresQP:
         link, bid, starts, ends, anc, apos = self._blocks(sL, sD)
         MU = self.M @ U
         r = MU - self.b
-        g = self.M.T @ r                                  # half the gradient of |M U - b|^2
+        g = self.Mt @ r                                   # half the gradient of |M U - b|^2
         C = np.cumsum(g)
         Cm1 = np.concatenate(([0.0], C[:-1]))
         bsum = C[ends] - Cm1[starts]
@@ -188,9 +207,8 @@ class LeastSquaresQP:
         # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming
         # M^T (M U - b) itself; multipliers must have their sign beyond it (the normwise bound
         # can exceed a real wrong-signed multiplier of an inner block by 100x)
-        absM = abs(self.M)
-        er = EPS * (absM @ abs(U) + abs(self.b) + abs(r))      # round-off of r, per row
-        Tc = np.cumsum(absM.T @ er)
+        er = EPS * (self.absM @ abs(U) + abs(self.b) + abs(r))  # round-off of r, per row
+        Tc = np.cumsum(er @ self.absM)
         unit_c = (Tc[ends] - np.concatenate(([0.0], Tc[:-1]))[starts]) + 1e-300
         lamL = np.zeros(self.nU)
         lamD = np.zeros(self.nU)
@@ -214,6 +232,7 @@ class LeastSquaresQP:
         dU = self._moves(U)
         feasible = bool((U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
                         and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
+        self.last_feasible = feasible
         return stationary and signs and feasible, stationary, lamL, lamD, worst
 
     def _ratio_test(self, x, p, sL, sD):
@@ -245,8 +264,9 @@ class LeastSquaresQP:
     def solve(self, M, b, lo, hi, guess_side=None, starts=()) -> LSQSolution | None:
         """Solve, starting from the working set ``guess_side`` (per row of ``[I; D]``).
 
-        ``starts``: feasible plans (original order) to start the primal iteration from when the
-        guessed working set's subproblem minimizer is infeasible; the cheapest is used. Returns
+        ``starts``: feasible plans (original order), or a callable returning them, to start the
+        primal iteration from when the guessed working set's subproblem minimizer is
+        infeasible; the cheapest is used. Returns
         None if no subproblem could be solved or no start is feasible.
         """
         self._set(M, b, lo, hi)
@@ -262,13 +282,14 @@ class LeastSquaresQP:
         if U is None:
             return None
         self._last = None
-        if self._feasible(U):
-            x, done = U, self._at_minimizer(U, sL, sD, 0)
-            if done is not None:
-                return done
+        done = self._at_minimizer(U, sL, sD, 0)
+        if done is not None and (done.verified or self.last_feasible):
+            return done
+        if self.last_feasible:
+            x = U                                        # a bound was dropped: go on from U
         else:
             best = None
-            for s in starts:
+            for s in (starts() if callable(starts) else starts):
                 xs = np.asarray(s, float)[perm]
                 if self._feasible(xs):
                     c = self.cost(xs)
@@ -308,7 +329,9 @@ class LeastSquaresQP:
         ok, stationary, lamL, lamD, worst = self._kkt(x, sL, sD)
         if ok:
             return self._result(x, True, it, sL, sD, lamL, lamD)
-        if not stationary or not self._feasible(x):
+        if not self.last_feasible:
+            return self._result(x, False, it, sL, sD, lamL, lamD, "infeasible")
+        if not stationary:
             # the subproblem itself is not solved to round-off: no correction helps
             return self._result(x, False, it, sL, sD, lamL, lamD, "not stationary")
         prev = self._last

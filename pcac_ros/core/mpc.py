@@ -43,6 +43,8 @@ from scipy.linalg import solve_triangular
 from .lsq import LeastSquaresQP
 
 STATUSES = ("exact", "active_set", "osqp", "fallback")
+#: ``QPResult.osqp_status`` of a step that stage 1 (DAQP + least-squares finish) completed
+OSQP_NOT_RUN = "not run"
 
 #: OSQP settings. OSQP only has to bring the active set close: the active-set finish makes the
 #: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
@@ -173,6 +175,16 @@ class MPCQP:
 
     def project_plan(self, U, u_k):
         """Make a whole plan feasible by clipping moves and levels sequentially."""
+        if self.m == 1:
+            # scalar loop: ~20x faster than 2 ell calls of np.clip on 1-element arrays
+            lo, hi = float(self.u_min[0]), float(self.u_max[0])
+            dlo, dhi = float(self.du_min[0]), float(self.du_max[0])
+            prev = float(np.asarray(u_k, float).reshape(-1)[0])
+            out = []
+            for v in np.asarray(U, float).tolist():
+                prev = min(max(min(max(v, prev + dlo), prev + dhi), lo), hi)
+                out.append(prev)
+            return np.array(out)
         out = np.empty_like(U)
         prev = np.asarray(u_k, float)
         for i in range(self.ell):
@@ -216,45 +228,74 @@ class MPCQP:
             pass
         return self._solve(H, g, u_k, M, b)
 
+    def _shift_rows(self, lam):
+        """Multipliers of the rows ``[I; D]`` one step on (receding horizon), 0 appended."""
+        n, m = self.nU, self.m
+        out = np.zeros_like(lam)
+        out[:n - m], out[n:2 * n - m] = lam[m:n], lam[n + m:]
+        return out
+
     def _solve(self, H, g, u_k, M, b) -> QPResult:
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
-        # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
+        # and DAQP's factorizations from reporting a numerically indefinite P when q T^T T ~ 1e8
         cost_scale = float(H.diagonal().max())
-        if cost_scale > 0 and np.isfinite(cost_scale):
-            H, g = H / cost_scale, g / cost_scale
+        if not (cost_scale > 0 and np.isfinite(cost_scale)):
+            cost_scale = 1.0
+        H, g = H / cost_scale, g / cost_scale
         lo, hi = self._bounds(u_k)
-        self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
-        shifted = None
+        shifted = dual = None
         if self.last_U is not None:
-            # warm start with the previous plan shifted by one step (receding horizon)
             shifted = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
-            self.solver.warm_start(x=shifted, y=self.last_y)
+        if self.last_y is not None:
+            dual = self._shift_rows(self.last_y)
+        starts = lambda *pts: (lambda: [self.project_plan(v, u_k) for v in
+                                        (*pts, shifted, np.tile(u_k, self.ell)) if v is not None])
+        # stage 1: DAQP warm-started with the previous step's working set, LSQ finish
+        U_d, lam_d = self.dense_active_set_solve(H, g, lo, hi, dual_start=dual)
+        best = None                                  # (cost, LSQSolution) of unverified plans
+        if M is not None and U_d is not None:
+            sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d))
+            if sol is not None:
+                if sol.verified:
+                    return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
+                                        OSQP_NOT_RUN, 0, sol.iterations)
+                best = (self.lsq.cost(sol.U[self.lsq.perm]), sol)
+        # stage 2 (DAQP failed, or its working set could not be completed): OSQP, set up once and
+        # updated here, warm-started; DAQP from OSQP's multipliers; LSQ finish from that
+        self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
+        if shifted is not None:
+            self.solver.warm_start(x=shifted, y=dual if dual is not None else
+                                   np.zeros(2 * self.nU))
         res = self.solver.solve(raise_error=False)
         osqp_status = str(res.info.status)
         iters = int(res.info.iter)
         x, y = res.x, res.y
         usable = (x is not None and int(res.info.status_val) in self._usable_status
-                  and np.isfinite(x).all())
-        U_daqp = lam_daqp = None
+                  and np.isfinite(x).all() and np.isfinite(y).all())
         if usable:
-            U_daqp, lam_daqp = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
-        if M is not None:
-            # the guess: DAQP's final working set, else OSQP's multipliers' signs
-            guess = None
-            if lam_daqp is not None:
-                guess = np.sign(lam_daqp)
-            elif usable and y is not None and np.isfinite(y).all():
+            U_o, lam_o = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
+            if U_o is not None:
+                U_d, lam_d = U_o, lam_o
+        if M is not None and (usable or U_d is not None):
+            if lam_d is not None:
+                guess = np.sign(lam_d)
+            else:
                 guess = np.where(abs(y) > 1e-9 * max(float(abs(y).max()), 1e-300), np.sign(y), 0)
-            starts = [self.project_plan(v, u_k) for v in (U_daqp, x if usable else None, shifted)
-                      if v is not None]
-            starts.append(self.project_plan(np.tile(u_k, self.ell), u_k))
-            sol = self.lsq.solve(M, b, lo, hi, guess, starts)
+            sol = self.lsq.solve(M, b, lo, hi, guess,
+                                 starts(U_d, np.asarray(x, float) if usable else None))
             if sol is not None:
-                status = "exact" if sol.verified else "active_set"
-                return self._accept(sol.U, y if usable else None, u_k, status, osqp_status,
-                                    iters, sol.iterations)
-        if U_daqp is not None:
-            return self._accept(U_daqp, y, u_k, "active_set", osqp_status, iters, 0)
+                if sol.verified:
+                    return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact", osqp_status,
+                                        iters, sol.iterations)
+                c = self.lsq.cost(sol.U[self.lsq.perm])
+                if best is None or c < best[0]:
+                    best = (c, sol)
+        if best is not None:
+            sol = best[1]
+            return self._accept(sol.U, sol.lam / cost_scale, u_k, "active_set", osqp_status,
+                                iters, sol.iterations)
+        if U_d is not None:
+            return self._accept(U_d, lam_d, u_k, "active_set", osqp_status, iters, 0)
         if usable:
             return self._accept(self.project_plan(np.asarray(x, float), u_k), y, u_k, "osqp",
                                 osqp_status, iters, 0)
