@@ -27,14 +27,15 @@ from scipy.linalg.lapack import dgels
 
 EPS = float(np.finfo(float).eps)
 
-#: reduced gradient ``Z^T M^T (M U - b)`` and wrong-signed multipliers allowed, in units of
+#: reduced gradient ``Z^T M^T (M U - b)`` allowed, in units of
 #: ``eps * (sum of |M_j| over the block's columns j) * (|M U - b| + sum_j |M_j| |U_j| + |b|)``:
-#: the round-off of forming ``M^T (M U - b)`` and the columnwise backward error of a QR solution
-#: have this form; the factor is the margin over what QR solutions of the PCAC QPs show
+#: the columnwise backward error of a QR solution has this form; QR solutions of the PCAC QPs
+#: stay below 2 units. Also the band of wrong-signed multipliers (in the units of SIGN_TOL)
+#: whose bound is only dropped on trial (:meth:`LeastSquaresQP._at_minimizer`)
 STATIONARITY_TOL = 16.0
-#: wrong-signed multipliers allowed without trying to drop the bound, in units of their block's
-#: componentwise round-off ``eps |M|^T (|M| |U| + |b|)``; below, a bound is dropped and kept
-#: dropped only if that lowers the cost by more than its round-off (:meth:`_at_minimizer`)
+#: wrong-signed multipliers accepted, in units of their block's componentwise round-off
+#: ``eps |M|^T (|M| |U| + |b|)``. The normwise unit above lets real wrong signs pass where the
+#: column norms of M span 1e10 (a bound on the last inputs, whose columns are ~1e-2)
 SIGN_TOL = 0.01
 #: primal feasibility of the plan, relative to ``1 + |bound|``
 FEASIBILITY_TOL = 1e-10
@@ -53,10 +54,9 @@ class LSQSolution:
 class LeastSquaresQP:
     """``min |M U - b|^2`` s.t. (49)-(50) by a primal active-set method in least-squares form.
 
-    Set up once per controller (horizon ``ell``, ``m`` inputs, the bounds of (49)-(50) tiled over
-    the horizon); :meth:`solve` takes each step's ``M``, ``b`` and the bounds ``lo, hi`` of the
-    rows ``[I; D]`` (with ``u_k`` folded into the first move's row, as in
-    :meth:`pcac_ros.core.mpc.MPCQP._bounds`).
+    Set up once per controller (horizon ``ell``, ``m`` inputs); :meth:`solve` takes each step's
+    ``M``, ``b`` and the bounds ``lo, hi`` of the rows ``[I; D]`` (with ``u_k`` folded into the
+    first move's row, as in :meth:`pcac_ros.core.mpc.MPCQP._bounds`).
     """
 
     def __init__(self, ell: int, m: int, max_iterations: int | None = None):
@@ -201,7 +201,8 @@ class LeastSquaresQP:
         T = np.cumsum(self.colnorm)
         unit = (T[ends] - np.concatenate(([0.0], T[:-1]))[starts]) * scale + 1e-300
         fixed = apos >= 0
-        red = abs(bsum[~fixed]) / unit[~fixed]
+        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
+            red = abs(bsum[~fixed]) / unit[~fixed]
         self.last_stationarity = float(red.max()) if red.size else 0.0
         stationary = self.last_stationarity <= STATIONARITY_TOL
         # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming

@@ -1,32 +1,36 @@
-"""Receding-horizon QP (47)-(50) of PCAC, solved with OSQP and finished by an active-set method.
+"""Receding-horizon QP (47)-(50) of PCAC, solved and verified in least-squares form.
 
 With the prediction (43) ``Y = Gamma x_{1|k} + T U`` and ``Delta U = D U - E u_k`` (47), the cost
-(48) with tracking weight ``Q = q I`` and move weight ``R = r I`` is, up to a constant,
-``U^T H U + 2 g^T U`` with::
+(48) with tracking weight ``Q = q I`` and move weight ``R = r I`` is ``|M U - b|^2`` with::
 
-    H = q T^T T + r D^T D,    g = q T^T (Gamma x_{1|k} - R_ref) - r D^T E u_k
+    M = [sqrt(q) T; sqrt(r) D],    b = [sqrt(q) (R_ref - Gamma x_{1|k}); sqrt(r) E u_k]
 
-subject to (49) ``U_min <= U <= U_max`` and (50) ``dU_min <= D U - E u_k <= dU_max``.
+(:meth:`MPCQP.least_squares_data`), subject to (49) ``U_min <= U <= U_max`` and (50)
+``dU_min <= D U - E u_k <= dU_max``. Its Hessian form ``U^T H U + 2 g^T U``, ``H = M^T M``,
+``g = -M^T b`` (:meth:`MPCQP.hessian_gradient`), has cond(H) = cond(M)^2, up to 1e15 and more
+on the PCAC QPs: a solution computed or checked on ``H`` is not the minimizer to working
+precision (docs/qp_accuracy.md). So the applied plan always comes from
+:class:`~pcac_ros.core.lsq.LeastSquaresQP`, a primal active-set method whose subproblems are
+solved by QR of ``M Z`` and whose optimality check is that of the least-squares problem. The
+solvers on ``H`` only supply its starting working set:
 
-Why not OSQP alone: these QPs are ill-conditioned (cond(H) from 1e5 up to ~1e11, NOTES.md), and at
-the tolerances at which OSQP still converges in its iteration limit, the first move it returns can
-be off by more than we accept (docs/qp_accuracy.md). So every step OSQP (set up once, matrix values
-updated, warm-started with the shifted previous plan) runs a bounded number of
-ADMM iterations, and its primal-dual point is *finished* by an active-set method, which gives the
-QP's solution to round-off; the result is then checked against the KKT conditions
-(:meth:`MPCQP.kkt_satisfied`), independently of the solver that produced it.
+1. DAQP (dense dual active set, C) warm-started with the previous step's multipliers shifted
+   by one step; the least-squares finish starts from DAQP's final working set.
+2. Only if DAQP fails or the finish does not verify: OSQP (set up once, its matrix values
+   updated, warm-started with the shifted previous plan and multipliers, at most 50 ADMM
+   iterations), DAQP from OSQP's multipliers, and the finish again from that working set.
+
 Status of every step (one of :data:`STATUSES`):
 
-``exact``      the point satisfies the KKT conditions to round-off. It comes from DAQP, a dense
-               dual active-set solver in C warm-started with OSQP's active set (the normal case),
-               or, if DAQP's point does not pass the check, from a primal active-set iteration on
-               the KKT system started from OSQP's point (:meth:`MPCQP.active_set_refine`);
-``active_set`` neither passed the check (the Hessian is numerically singular, T_s >= 1: DAQP
-               then meets stationarity only to ~1e-7, or needs its proximal regularization);
-               DAQP's feasible point is used;
-``osqp``       no feasible active-set point: OSQP's point is used, projected onto the bounds;
-``fallback``   OSQP failed or returned non-finite values; the previous plan is shifted one step
-               and projected onto the bounds (hold ``u_k`` if there is none).
+``exact``      the plan is verified optimal: the KKT conditions of the least-squares QP hold to
+               round-off (:meth:`~pcac_ros.core.lsq.LeastSquaresQP.kkt`);
+``active_set`` applied but NOT verified optimal: the finish stopped (iteration limit, or a
+               subproblem not solved to round-off) at a feasible plan, the cheapest one found,
+               or, with no least-squares form (:meth:`MPCQP.solve_qp` with an ``H`` that is
+               not positive definite), DAQP's feasible point;
+``osqp``       no feasible active-set point: OSQP's point, projected onto the bounds;
+``fallback``   non-finite data, or nothing usable: the previous plan shifted one step and
+               projected onto the bounds (hold ``u_k`` if there is none).
 
 In every case the returned first move satisfies (49)-(50) exactly and is finite.
 """
@@ -46,29 +50,22 @@ STATUSES = ("exact", "active_set", "osqp", "fallback")
 #: ``QPResult.osqp_status`` of a step that stage 1 (DAQP + least-squares finish) completed
 OSQP_NOT_RUN = "not run"
 
-#: OSQP settings. OSQP only has to bring the active set close: the active-set finish makes the
-#: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
-#: bound the step time. An iteration count, not a time limit, so that a run stays deterministic.
-#: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
-#: QP's p99 time drops from ~0.85 to ~0.55 ms (measured with Ruiz scaling, docs/qp_accuracy.md).
-#: Polishing is left to the finish, which also runs when no constraint is active (OSQP skips
-#: polish then).
-#: No Ruiz scaling (``scaling=0``): :meth:`MPCQP.solve_qp` already scales the cost to an O(1)
-#: Hessian and the constraint rows ``[I; D]`` have entries +-1, while OSQP would recompute its
-#: equilibration (10 passes over P and A) on every update of P: at T_s = 0.05 that was 50 us of a
-#: 75 us ``update``, and without it OSQP needs fewer iterations (median 30 instead of 40) and
-#: reports ``solved`` more often (87 % instead of 73-74 %; docs/qp_accuracy.md).
+#: OSQP settings (stage 2). OSQP only has to bring the working set close: the least-squares
+#: finish makes the answer independent of where OSQP stopped, so its ADMM iterations are capped
+#: (``max_iter``, a count, not a time limit, so that a run stays deterministic). Polishing is
+#: left to the finish. No Ruiz scaling (``scaling=0``): the cost is scaled to an O(1) Hessian
+#: and the rows ``[I; D]`` have entries +-1, while OSQP would recompute its equilibration on
+#: every update of P (docs/qp_accuracy.md).
 DEFAULT_OSQP_SETTINGS = dict(
     verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
     max_iter=50, adaptive_rho=True, check_termination=10, scaling=0,
 )
 
-#: DAQP settings for the finish: primal feasibility to 1e-9 (the KKT check allows ~1e-9 relative).
+#: DAQP settings: primal feasibility to 1e-9; DAQP's point is only a guess of the working set.
 DAQP_SETTINGS = dict(primal_tol=1e-9)
 #: the last DAQP attempt when the others fail: automatic proximal regularization, for Hessians
 #: that are numerically singular (cond ~1e23 early in a run at T_s = 5, where DAQP without it
-#: stops with exit flag -2); its point is then checked like any other (in that recorded case it
-#: passes: ``exact``), and if it does not pass it is still a feasible plan (``active_set``)
+#: stops with exit flag -2)
 DAQP_SINGULAR_SETTINGS = dict(primal_tol=1e-9, eps_prox=-1)
 
 
