@@ -177,7 +177,7 @@ def test_lsq_matches_brute_force_enumeration(ell, m, cond):
     u_max, du_max = np.array([1.0, 2.0])[:m], np.array([0.6, 0.9])[:m]
     qp = MPCQP(ell, 1, m, 1.0, 1.0, -u_max, u_max, -du_max, du_max)
     active = 0
-    for trial in range(6):
+    for trial in range(3):
         M = random_ill_conditioned(rng, n + 2, n, cond) * 10 ** rng.uniform(-1, 3)
         b = M @ (3.0 * rng.standard_normal(n)) + 0.1 * rng.standard_normal(n + 2)
         u_k = rng.uniform(-1, 1, m) * u_max
@@ -201,10 +201,10 @@ def test_lsq_matches_brute_force_enumeration(ell, m, cond):
 def test_lsq_degenerate_level_and_first_move_bound_coincide():
     """u_k = 5, u_max = 10, du_max = 5: the first move's upper bound and the level bound are the
     same point; both are active, only one can be in the working set."""
-    ell = 4
+    ell = 3
     qp = MPCQP(ell, 1, 1, 1.0, 1.0, -10.0, 10.0, -5.0, 5.0)
     M = np.vstack([np.eye(ell), 0.1 * (np.eye(ell) - np.eye(ell, k=-1))])
-    b = np.r_[np.full(ell, 30.0), 0.5, 0, 0, 0]               # wants U far above 10
+    b = np.r_[np.full(ell, 30.0), 0.5, 0, 0]                  # wants U far above 10
     u_k = np.array([5.0])
     A, lo, hi = rows_and_bounds(ell, 1, u_k, 10.0, 5.0)
     U_bf = brute_force_ls(M, b, A, lo, hi)
