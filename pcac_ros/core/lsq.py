@@ -375,7 +375,8 @@ class LeastSquaresQP:
 
         The working set's bounds must hold with equality (to the feasibility tolerance), the
         working set must be independent, and the KKT conditions of ``min |M U - b|^2`` must hold
-        (:meth:`_kkt`: reduced gradient, multiplier signs, feasibility).
+        (:meth:`_kkt`: reduced gradient, multiplier signs to :data:`SIGN_TOL`, feasibility).
+        Stricter than :meth:`solve`'s acceptance by the one rule of :meth:`_at_minimizer`.
         """
         self._set(M, b, lo, hi)
         nU, perm = self.nU, self.perm
@@ -388,8 +389,10 @@ class LeastSquaresQP:
         if not (np.array_equal(self._independent(chk_L, chk_D)[0], sL) and
                 np.array_equal(chk_D, sD)):
             return False
-        dU = self._moves(Ui)
-        on = lambda s, v, lo_, hi_, ft: (abs(np.where(s < 0, v - lo_, hi_ - v))[s != 0] <= ft[s != 0]).all()
-        if not (on(sL, Ui, self.loL, self.hiL, self.ftL) and on(sD, dU, self.loD, self.hiD, self.ftD)):
+        def on_bounds(s, v, lo_, hi_, ft):
+            gap = abs(np.where(s < 0, v - lo_, hi_ - v))
+            return bool((gap[s != 0] <= ft[s != 0]).all())
+        if not (on_bounds(sL, Ui, self.loL, self.hiL, self.ftL)
+                and on_bounds(sD, self._moves(Ui), self.loD, self.hiD, self.ftD)):
             return False
         return self._kkt(Ui, sL, sD)[0]

@@ -255,7 +255,7 @@ class MPCQP:
             if sol is not None:
                 if sol.verified:
                     return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
-                                        OSQP_NOT_RUN, 0, sol.iterations)
+                                        OSQP_NOT_RUN, 0, sol.iterations, sol.reason)
                 best = (self.lsq.cost(sol.U[self.lsq.perm]), sol)
         # stage 2 (DAQP failed, or its working set could not be completed): OSQP, set up once and
         # updated here, warm-started; DAQP from OSQP's multipliers; LSQ finish from that
@@ -283,14 +283,14 @@ class MPCQP:
             if sol is not None:
                 if sol.verified:
                     return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact", osqp_status,
-                                        iters, sol.iterations)
+                                        iters, sol.iterations, sol.reason)
                 c = self.lsq.cost(sol.U[self.lsq.perm])
                 if best is None or c < best[0]:
                     best = (c, sol)
         if best is not None:
             sol = best[1]
             return self._accept(sol.U, sol.lam / cost_scale, u_k, "active_set", osqp_status,
-                                iters, sol.iterations)
+                                iters, sol.iterations, sol.reason)
         if U_d is not None:
             return self._accept(U_d, lam_d, u_k, "active_set", osqp_status, iters, 0)
         if usable:
@@ -298,7 +298,7 @@ class MPCQP:
                                 osqp_status, iters, 0)
         return self._fallback(u_k, osqp_status, iters)
 
-    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref) -> QPResult:
+    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref, lsq_reason="") -> QPResult:
         # the feasibility checks allow ~1e-10 relative slack; the move actually applied must
         # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
         U = np.array(U, dtype=float)
@@ -308,7 +308,8 @@ class MPCQP:
         if y is None:
             y = np.zeros(self.A_con.shape[0])
         self.last_U, self.last_y = U, y
-        return QPResult(U, status, osqp_status, iters, n_ref)
+        return QPResult(U, status, osqp_status, iters, n_ref,
+                        {"lsq": lsq_reason} if lsq_reason else {})
 
     def _fallback(self, u_k, osqp_status, iters: int = 0) -> QPResult:
         if self.last_U is not None:
