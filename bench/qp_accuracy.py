@@ -25,7 +25,8 @@ Printed per T_s: the status counts, cond(M) range, the largest relative cost exc
 the largest ``(J_ref - J) / J`` (the reference above ours: must be round-off, or it is not the
 reference), the largest first-move difference where cond(M) < 1e10 and overall, and the largest
 bound violation of the applied plan. Run: ``.venv/bin/python bench/qp_accuracy.py``
-(``--sample-intervals``, ``--duration``; ~2 min for the default six runs of 400 s).
+(``--sample-intervals``, ``--duration``; 4-6 min for the default six runs of 400 s, most of it
+Clarabel on the 8000 QPs at T_s = 0.05).
 """
 from __future__ import annotations
 
