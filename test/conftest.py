@@ -74,9 +74,11 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        group = GROUPS.get(item.module.__name__.rsplit(".", 1)[-1])
-        if group is None:
-            continue
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        group = GROUPS.get(module)
+        if group is None:       # every test module belongs to a group, or -m core misses it
+            raise pytest.UsageError(f"test module {module} is in no group of test/conftest.py "
+                                    "GROUPS")
         item.add_marker(getattr(pytest.mark, group))
         if group in SLOW_GROUPS:
             item.add_marker(pytest.mark.slow)
