@@ -180,8 +180,8 @@ def exact_sinusoid_run(ts, n_intervals, u_seq, amp=1.0, omega=WP, phase=0.3, n_f
     return np.array(ys)
 
 
-def sampled_plant_run(ts, n_intervals, u_seq, N, amp=1.0, omega=WP, phase=0.3):
-    sp = SampledPlant(paper_plant(), ts, substeps=N)
+def sampled_plant_run(ts, n_intervals, u_seq, N, amp=1.0, omega=WP, phase=0.3, hold="cubic"):
+    sp = SampledPlant(paper_plant(), ts, substeps=N, hold=hold)
     dist = HarmonicDisturbance(amp, omega, phase)
     x = np.zeros(4)
     ys = []
@@ -192,27 +192,29 @@ def sampled_plant_run(ts, n_intervals, u_seq, N, amp=1.0, omega=WP, phase=0.3):
     return np.concatenate(ys)
 
 
-def test_intersample_sinusoidal_w_first_order_hold_error_is_second_order():
-    """(b) sinusoidal w: the only error is the FOH of w between fine points, O(h^2) and small."""
+@pytest.mark.parametrize("hold, order, rel_bound", [("linear", 2, 1e-4), ("cubic", 4, 1e-8)])
+def test_intersample_sinusoidal_w_hold_error_has_its_order(hold, order, rel_bound):
+    """(b) sinusoidal w: the only error is the interpolation of w between fine points: O(h^2)
+    for the linear hold, O(h^4) for the cubic, against the exact solution."""
     ts, K = 0.25, 40                    # 10 s: several periods of the mode, drift included
     rng = np.random.default_rng(4)
     u_seq = rng.uniform(-1, 1, K)
     errors, rel = [], []
     for N in (50, 100, 200):            # N = 50 is the default grid, h = 0.005 s
         exact = exact_sinusoid_run(ts, K, u_seq, n_fine=N)
-        approx = sampled_plant_run(ts, K, u_seq, N)
+        approx = sampled_plant_run(ts, K, u_seq, N, hold=hold)
         err = np.abs(approx - exact).max()
         errors.append(err)
         rel.append(err / np.abs(exact).max())
     ratios = [errors[i] / errors[i + 1] for i in range(2)]
-    print(f"\nFOH intersample error (T_s = 0.25 s, 10 s, max|y| = "
+    print(f"\n{hold} hold intersample error (T_s = 0.25 s, 10 s, max|y| = "
           f"{np.abs(exact).max():.3g}): h = 5e-3: {errors[0]:.3e} (rel {rel[0]:.2e}), "
           f"h = 2.5e-3: {errors[1]:.3e}, h = 1.25e-3: {errors[2]:.3e}; ratios {ratios}")
-    for r in ratios:
-        assert 3.6 < r < 4.4, ratios            # halving h divides the error by ~4: O(h^2)
-    # magnitude: linear interpolation of a sinusoid misses it by <= (omega h)^2 / 8 ~ 1.2e-4 of
-    # its amplitude; at the default grid (h = 5 ms) the output error stays below 1e-4 relative
-    assert rel[0] < 1e-4
+    for r in ratios:                    # halving h divides the error by ~2^order
+        assert 0.85 * 2 ** order < r < 1.15 * 2 ** order, ratios
+    # linear interpolation of a sinusoid misses it by <= (omega h)^2 / 8 ~ 1.2e-4 of its
+    # amplitude; the cubic by ~(omega h)^4 / 24
+    assert rel[0] < rel_bound
 
 
 def test_intersample_against_solve_ivp():
@@ -222,7 +224,7 @@ def test_intersample_against_solve_ivp():
     u_seq = rng.uniform(-1, 1, K)
     A, B, _ = paper_matrices()
     phase = 0.3
-    approx = sampled_plant_run(ts, K, u_seq, N, phase=phase)
+    approx = sampled_plant_run(ts, K, u_seq, N, phase=phase, hold="linear")
     x = np.zeros(4)
     ys = []
     for k in range(K):
@@ -241,41 +243,58 @@ def test_intersample_against_solve_ivp():
     assert np.abs(exact - ref).max() < 1e-9 * max(1.0, np.abs(ref).max())
 
 
-def test_open_loop_rms_independent_of_sample_interval():
-    """docs/conventions.md: open loop, RMS over the last 100 s of 400 s is the same for every T_s."""
-    dist = HarmonicDisturbance(1.0, WP, 0.0)
-    values = []
-    for ts in (0.05, 0.25, 5.0):
-        res = engine.simulate(SampledPlant(paper_plant(), ts), dist, OpenLoop(), 400.0, 100.0)
-        assert res.t_fine[-1] == pytest.approx(400.0)
-        assert len(res.y_fine) == int(round(400.0 / res.sample_interval)) * res.substeps + 1
-        values.append(res.rms)
-    print(f"\nopen-loop RMS at T_s = 0.05, 0.25, 5: {values}")
-    for v in values[1:]:
-        assert abs(v - values[0]) / values[0] < 1e-9
-    # The exact continuous-time value (augmented oscillator, no hold of w), on the same grid
-    # h = 5 ms: z = [x; s; c], s = sin(w_p t), c = cos(w_p t).
+def exact_open_loop_rms(h: float = 0.005) -> float:
+    """The exact continuous-time open-loop RMS over the last 100 s of 400 s on the grid ``h``
+    (augmented oscillator, no hold of w): z = [x; s; c], s = sin(w_p t), c = cos(w_p t)."""
     A, B, _ = paper_matrices()
     M = np.zeros((6, 6))
     M[:4, :4], M[:4, 4] = A, B[:, 0]
     M[4, 5], M[5, 4] = WP, -WP
-    z0 = np.array([0, 0, 0, 0, 0, 1.0])
-    h = 0.005
-    z = expm(M * 300.0) @ z0
+    z = expm(M * 300.0) @ np.array([0, 0, 0, 0, 0, 1.0])
     E = expm(M * h)
     ys = np.empty(20001)
     for i in range(20001):
         ys[i] = z[0]
         z = E @ z
-    exact = float(np.sqrt(np.mean(ys ** 2)))
+    return float(np.sqrt(np.mean(ys ** 2)))
+
+
+def open_loop_rms(ts: float, hold: str) -> float:
+    dist = HarmonicDisturbance(1.0, WP, 0.0)
+    res = engine.simulate(SampledPlant(paper_plant(), ts, hold=hold), dist, OpenLoop(), 400.0,
+                          100.0)
+    assert res.t_fine[-1] == pytest.approx(400.0)
+    assert len(res.y_fine) == int(round(400.0 / res.sample_interval)) * res.substeps + 1
+    return res.rms
+
+
+def test_open_loop_rms_with_the_linear_hold():
+    """docs/conventions.md: open loop, the RMS over the last 100 s of 400 s is the same for
+    every T_s; with the linear hold it is below the exact value by the hold's factor."""
+    values = [open_loop_rms(ts, "linear") for ts in (0.05, 0.25, 5.0)]
+    for v in values[1:]:
+        assert abs(v - values[0]) / values[0] < 1e-9
+    exact = exact_open_loop_rms()
     # Linear interpolation of sin(w t) sampled at h keeps the w component with the factor
     # sinc^2(w h / 2) = 1 - (w h)^2 / 12 + ... (triangle-kernel spectrum); the plant filters the
     # images near 2 pi / h away, and the response is linear in that amplitude.
-    x = WP * h / 2
+    x = WP * 0.005 / 2
     foh_factor = (math.sin(x) / x) ** 2
-    print(f"exact continuous open-loop RMS {exact!r}, simulated/exact - 1 = "
-          f"{values[0] / exact - 1:.4e}, predicted by the FOH factor {foh_factor - 1:.4e}")
+    print(f"\nexact continuous open-loop RMS {exact!r}; linear hold: {values!r}, "
+          f"simulated/exact - 1 = {values[0] / exact - 1:.4e}, the FOH factor predicts "
+          f"{foh_factor - 1:.4e}")
     assert abs(values[0] / exact - foh_factor) < 2e-7
+
+
+def test_open_loop_rms_with_the_cubic_hold_is_exact_to_1e_7():
+    """The default cubic hold: the open-loop RMS is within 1e-7 (relative) of the exact
+    continuous-time value at every T_s of the paper (the linear hold misses it by 8e-5)."""
+    exact = exact_open_loop_rms()
+    values = [open_loop_rms(ts, "cubic") for ts in (0.05, 0.25, 5.0)]
+    print(f"\nexact {exact!r}; cubic hold at T_s = 0.05, 0.25, 5: {values!r}, relative "
+          f"errors {[v / exact - 1 for v in values]}")
+    for v in values:
+        assert abs(v / exact - 1) < 1e-7
 
 
 def test_engine_first_fine_point_and_sample_consistency():

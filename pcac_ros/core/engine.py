@@ -111,7 +111,8 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
 # --- building a scenario's objects from its (validated, flat) parameters -------------------------
 def build_plant(params: dict) -> SampledPlant:
     """The sampled plant of a validated scenario (``plant_model``, T_s, fine grid)."""
-    return SampledPlant(plant_from_params(params), params["sample_interval"], params["substeps"])
+    return SampledPlant(plant_from_params(params), params["sample_interval"], params["substeps"],
+                        hold=params["disturbance_hold"])
 
 
 def build_disturbance(params: dict) -> HarmonicDisturbance:

@@ -9,10 +9,12 @@ with a rigid-body mode and a lightly damped mode, realized as (52)-(53) with ``B
 
 Sampled-data convention (docs/conventions.md): the input is held at ``u_k`` over ``[k T_s, (k+1) T_s)``; the
 disturbance is continuous in time and is delivered as samples on the fine grid
-``t_i = i h, h = T_s / N``; between fine points it is interpolated linearly (first-order hold).
-The integration over each fine step is exact for that input (matrix exponential of an augmented
-system, Van Loan), so the only approximation in the intersample output is the first-order hold of
-``w`` between fine points, whose error is O(h^2) and measured in ``test/test_plant.py``.
+``t_i = i h, h = T_s / N``; between fine points it is interpolated by the cubic through the four
+nearest samples of the same interval (``hold = "cubic"``, the default) or linearly
+(``"linear"``, a first-order hold). The integration over each fine step is exact for that input
+(matrix exponentials of augmented systems, Van Loan), so the only approximation in the
+intersample output is the interpolation of ``w`` between fine points: O(h^4) for the cubic,
+O(h^2) for the linear hold, both measured in ``test/test_plant.py``.
 """
 from __future__ import annotations
 
@@ -86,6 +88,39 @@ def paper_plant(natural_frequency: float = 2 * math.pi, damping_ratio: float = 0
     return ContinuousPlant(A=A, B=B, D1=B.copy(), C=C)
 
 
+#: interpolations of ``w`` between fine points (:class:`SampledPlant`)
+HOLDS = ("cubic", "linear")
+
+
+def _monomial_input_maps(A: np.ndarray, D1: np.ndarray, h: float, count: int) -> list:
+    """``G_n = int_0^h e^{A (h - s)} D1 (s / h)^n ds`` for ``n < count``, each from one matrix
+    exponential of ``[x, m_0 .. m_n]`` with ``m_0' = 0`` and ``m_i' = (i / h) m_{i-1}``, so that
+    ``m_n(s) = (s / h)^n`` from ``m(0) = e_0``."""
+    n, lw = A.shape[0], D1.shape[1]
+    maps = []
+    for order in range(count):
+        dim = n + (order + 1) * lw
+        M = np.zeros((dim, dim))
+        M[:n, :n] = A
+        M[:n, n + order * lw:n + (order + 1) * lw] = D1          # x' = A x + D1 m_order
+        for i in range(1, order + 1):
+            M[n + i * lw:n + (i + 1) * lw, n + (i - 1) * lw:n + i * lw] = (i / h) * np.eye(lw)
+        maps.append(expm(M * h)[:n, n:n + lw])
+    return maps
+
+
+def _cubic_stencil(j: int, N: int) -> list:
+    """For the fine step ``[j, j+1]`` of an interval with samples ``0 .. N``: the four sample
+    indices of its cubic (``j-1 .. j+2``, shifted to stay in ``0 .. N``) and, for each, the
+    weights of its sample in the coefficients ``a_0 .. a_3`` of ``w = sum_n a_n tau^n``,
+    ``tau = (t - t_j) / h`` (Lagrange interpolation: the inverse Vandermonde matrix)."""
+    first = min(max(j - 1, 0), N - 3)
+    nodes = np.arange(first, first + 4)
+    V = np.vander(nodes - j, 4, increasing=True).astype(float)   # V[i, n] = (node_i - j)^n
+    inv = np.linalg.inv(V)                                       # a = inv @ w_nodes
+    return [(int(i), inv[:, col]) for col, i in enumerate(nodes)]
+
+
 class SampledPlant:
     """Sampled-data plant: one call to :meth:`step` integrates one sample interval exactly.
 
@@ -96,21 +131,30 @@ class SampledPlant:
         ``T_s`` in seconds.
     substeps : int, optional
         ``N`` fine steps per interval; 0 applies the default rule of :mod:`pcac_ros.core.grid`.
+    hold : {"cubic", "linear"}
+        How ``w`` is interpolated between fine points: the cubic through the fine points
+        ``j-1 .. j+2`` around the step ``[j, j+1]`` (shifted inside the interval at its ends,
+        so a step needs only the interval's own ``N + 1`` samples), or linearly.
 
     Notes
     -----
-    Over one fine step with held ``u`` and linear ``w(t) = w_j + (w_{j+1} - w_j) t / h``::
+    Over one fine step with held ``u`` and ``w(t) = sum_n a_n (t / h)^n`` (``a`` linear in the
+    samples)::
 
-        x_{j+1} = Phi x_j + Gu u + Gw0 w_j + Gw1 w_{j+1}
+        x_{j+1} = Phi x_j + Gu u + sum_n G_n a_n,    G_n = int_0^h e^{A (h - s)} D1 (s / h)^n ds
 
     Composing the N fine steps gives linear maps from ``(x_k, u_k, w_{kN..(k+1)N})`` to every fine
     output of the interval and to ``x_{k+1}``; they are built once here, so a step is three
     matrix-vector products with no Python loop over the fine grid.
     """
 
-    def __init__(self, plant: ContinuousPlant, sample_interval: float, substeps: int = 0):
+    def __init__(self, plant: ContinuousPlant, sample_interval: float, substeps: int = 0,
+                 hold: str = "cubic"):
         if not sample_interval > 0:
             raise ValueError(f"sample_interval must be > 0, got {sample_interval}")
+        if hold not in HOLDS:
+            raise ValueError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
+        self.hold = hold
         self.plant = plant
         self.sample_interval = float(sample_interval)
         self.N = substeps_for(sample_interval, substeps)
@@ -138,12 +182,19 @@ class SampledPlant:
         self.out_u = np.zeros((N * p, m))
         self.out_w = np.zeros((N * p, (N + 1) * lw))
         C = plant.C
+        cubic = hold == "cubic" and N >= 3
+        if cubic:
+            G = _monomial_input_maps(plant.A, plant.D1, self.h, 4)
         for j in range(N):
             Sx = Phi @ Sx
             Su = Phi @ Su + Gu
             Sw = Phi @ Sw
-            Sw[:, j * lw:(j + 1) * lw] += Gw0
-            Sw[:, (j + 1) * lw:(j + 2) * lw] += Gw1
+            if cubic:
+                for i, weights in _cubic_stencil(j, N):
+                    Sw[:, i * lw:(i + 1) * lw] += sum(c * Gn for c, Gn in zip(weights, G))
+            else:
+                Sw[:, j * lw:(j + 1) * lw] += Gw0
+                Sw[:, (j + 1) * lw:(j + 2) * lw] += Gw1
             self.out_x[j * p:(j + 1) * p] = C @ Sx
             self.out_u[j * p:(j + 1) * p] = C @ Su
             self.out_w[j * p:(j + 1) * p] = C @ Sw

@@ -145,6 +145,9 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     Param("damping_ratio", float, 0.01, "plant modal damping zeta (51)", SHARED,
           Range(0.0, 1 / math.sqrt(2), max_inclusive=False),
           "(= 1/sqrt(2): a peak-amplification frequency exists)"),
+    Param("disturbance_hold", str, "cubic", "how the plant interpolates w between fine points: "
+          "cubic (through the four nearest samples, error O(h^4)) or linear (first-order hold, "
+          "O(h^2)); docs/conventions.md", SHARED, choices=("cubic", "linear")),
     Param("substeps", int, 0, "fine steps N per sample interval; 0: N = max(10, ceil(T_s/0.005))",
           SHARED, Range(0)),
     Param("clock_mode", str, "lockstep", "lockstep: plant is the time authority; realtime: "
