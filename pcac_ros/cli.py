@@ -8,7 +8,8 @@ Subcommands::
                                                                     ROS 2 graph run, recorded
     pcac-ros score BAG.mcap [BAG ...] [--window S] [--json|--csv]   score recordings
     pcac-ros replay BAG.mcap [--config CONFIG.yaml] [--json]        re-run a controller on a bag
-    pcac-ros reproduce fig3|fig4|fig5|fig6|fig3-pcac|all [--out DIR] [--workers N] [--quick]
+    pcac-ros reproduce fig3|fig4|fig5|fig6|fig3-pcac|identification|all [--out DIR]
+                       [--workers N] [--ensemble K] [--quick]           the paper's figures
     pcac-ros demo [--in-process]                                    the README's main job
 
 Exit codes: 0 success, 1 run-time failure (a failed design, a node that died, a bad bag),
