@@ -7,8 +7,9 @@ Every node is started as its own process with exactly what ``ros2 run`` would ex
 where ``<prefix>`` is pcac_ros's ament prefix (:func:`pcac_ros.graph.ros_env.find_executable`). The
 scenario file given to the nodes is the user's file resolved with the ``--param`` overrides and
 ``--mode`` (written next to the bag as ``<bag>.yaml``, so the run can be repeated with ``ros2 run``
-alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a free
-``ROS_DOMAIN_ID`` unless the user set them.
+alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private, locked
+``ROS_DOMAIN_ID`` unless the user set them (:func:`pcac_ros.graph.ros_env.graph_environ`; a node
+started on its own keeps the user's domain or ROS's default 0).
 
 Order: the recorder starts first; the plant (``wait_for_recorder``) starts the run only when the
 recorder, the disturbance and the controller report on ``/pcac/ready`` that both sides of every
@@ -19,15 +20,18 @@ serve its error messages only. The plant announces the end of the run on ``/pcac
 other nodes publish their statistics and exit; the recorder is then stopped with SIGINT, which
 finalizes the MCAP file.
 
-Exit codes: 0 done; 1 a node failed to start, died or aborted the run (the node is named with
-its own message -- for a controller or disturbance that dies in lock-step, the plant's
-``input_timeout`` message follows -- the other nodes are stopped, the bag written so far is
-finalized); 2 bad scenario (caught before any node starts); 130 SIGINT/Ctrl-C, 143 SIGTERM (all
-nodes stopped, bag finalized). The nodes get SIGTERM should the launcher itself die
-(``PR_SET_PDEATHSIG``). See docs/graph.md.
+Exit codes: 0 done; 1 a node failed to start, died, aborted the run or ended it early (a node
+stopped by SIGTERM exits 0 after its statistics, but the run is incomplete) -- the node is named
+with its own message (for a controller or disturbance that dies in lock-step, the plant's
+``input_timeout`` message follows), the other nodes are stopped, the bag written so far is
+finalized; 2 bad scenario (caught before any node starts); 130 SIGINT/Ctrl-C, 143 SIGTERM, at
+any moment (all nodes stopped; one line that says whether a bag was written). While the graph
+runs, SIGINT/SIGTERM only set a flag (:class:`_StopFlag`). The nodes get SIGTERM should the
+launcher itself die (``PR_SET_PDEATHSIG``). See docs/graph.md.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import subprocess
@@ -43,8 +47,8 @@ from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.registry import CONTROLLER_NODES, controller_label, nodes_for
 from pcac_ros.core.scenario import dump_scenario_yaml
 from pcac_ros.graph import ros_env
-from pcac_ros.graph.timing import (ABORT_REPORT_MARGIN_S, LAUNCHER_POLL_S, NODE_STOP_TIMEOUT_S,
-                                   PLANT_ABORT_FLUSH_S)
+from pcac_ros.graph.timing import (ABORT_REPORT_MARGIN_S, EARLY_EXIT_GRACE_S, LAUNCHER_POLL_S,
+                                   NODE_STOP_TIMEOUT_S, PLANT_ABORT_FLUSH_S)
 
 
 def default_bag_path(config: str, mode: str) -> Path:
@@ -83,8 +87,15 @@ class Graph:
         self.params, self.bag, self.log_dir, self.env = params, bag, log_dir, env
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
+        #: nodes the launcher has asked to stop (their exit is not a fault)
+        self.stopping: set[str] = set()
+        #: nodes that ended by themselves after the plant's end-of-run message
+        self.done: set[str] = set()
         #: the launcher's subscription to the plant's /pcac/progress (set by run_graph)
         self.progress = None
+        #: each node's last message on /pcac/stats (JSON), read through the progress participant
+        self.stats: dict[str, dict] = {}
+        self.wall_s = 0.0
 
     def command(self, node: str, params_file: Path) -> list[str]:
         exe = ros_env.find_executable(node)
@@ -95,14 +106,13 @@ class Graph:
             cmd += ["--log-level", "warn"] if node != "plant_sim" else []
         return cmd
 
-    def start(self, node: str, params_file: Path):
+    def start(self, node: str, cmd: list[str]):
         log = self.log_dir / f"{node}.log"
         self.logs[node] = log
         with open(log, "wb") as fh:
             self.procs[node] = subprocess.Popen(
-                self.command(node, params_file), env=self.env, stdout=fh,
-                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                preexec_fn=_die_with_parent)
+                cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
 
     def log_text(self, node: str) -> str:
         try:
@@ -124,15 +134,14 @@ class Graph:
     def stop(self, nodes=None, sig=signal.SIGINT, timeout=NODE_STOP_TIMEOUT_S):
         """Signal the nodes (SIGINT, plus SIGCONT for a stopped one), wait, SIGKILL leftovers."""
         targets = {n: p for n, p in self.procs.items() if (nodes is None or n in nodes)}
+        self.stopping.update(targets)
         for p in targets.values():
             if p.poll() is None:
                 for s in (sig, signal.SIGCONT):
-                    try:
+                    with contextlib.suppress(ProcessLookupError):
                         p.send_signal(s)
-                    except ProcessLookupError:
-                        pass
         deadline = time.monotonic() + timeout
-        for n, p in targets.items():
+        for p in targets.values():
             try:
                 p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -142,6 +151,28 @@ class Graph:
     def poll_progress(self) -> None:
         if self.progress is not None:
             self.progress.poll()
+
+    def listen_to_stats(self) -> None:
+        """Every node's statistics on /pcac/stats, on the progress participant: the plant's
+        ``event`` tells a normal end from a stop, and a node that exits 0 before the plant's
+        end-of-run message ended the run early."""
+        from std_msgs.msg import String
+
+        from pcac_ros.core import interfaces
+        from pcac_ros.graph.qos import for_topic
+
+        def on_stats(msg):
+            with contextlib.suppress(ValueError):
+                info = json.loads(msg.data)
+                if isinstance(info, dict) and isinstance(info.get("node"), str):
+                    self.stats[info["node"]] = info
+        self.progress.node.create_subscription(String, interfaces.STATS, on_stats,
+                                               for_topic(interfaces.STATS))
+
+    def plant_event(self) -> str | None:
+        """The plant's end-of-run event (``end``, ``abort``, ``stopped``) once it arrived."""
+        event = self.stats.get("plant_sim", {}).get("event")
+        return event if isinstance(event, str) else None
 
     def run_started(self) -> bool:
         """Whether the plant has said (on /pcac/progress) that the graph is connected and the
@@ -166,20 +197,92 @@ class Graph:
                 print(f"pcac-ros run: warning: closing the progress subscription: {exc}",
                       file=sys.stderr)
 
+    def bag_state(self) -> str:
+        """What is true about the bag now: finalized, readable up to the last flush, unreadable,
+        or never written (and why, as far as the recorder's exit says)."""
+        from pcac_ros.offline.bag import BagError, read_bag
+        if not self.bag.exists():
+            rec = self.procs.get("recorder")
+            if rec is None:
+                why = "the recorder was not started"
+            elif rec.returncode in (0, None):
+                why = "the recorder was stopped before it opened the bag"
+            else:
+                why = f"the recorder ended ({describe_exit(rec.returncode)}) before it opened the bag"
+            return f"no bag was written ({why})"
+        try:
+            data = read_bag(self.bag, warn=False)
+        except (BagError, OSError) as exc:
+            return f"bag {self.bag} is not readable: {exc}"
+        if data.truncated:
+            return (f"bag readable up to the recorder's last flush (not finalized; "
+                    f"{sum(len(s) for s in data.topics.values())} messages): {self.bag}")
+        return f"bag finalized: {self.bag}"
 
-class _Terminated(Exception):
-    pass
+
+class _StopFlag:
+    """While the graph runs, SIGINT and SIGTERM only set a flag that the launcher looks at
+    between steps: an exception at an arbitrary point (in ``Popen`` between fork and
+    bookkeeping, in rclpy's init, in the teardown) could leave a node behind or a traceback."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._old: dict[int, object] = {}
+
+    def _on_signal(self, signum, _frame):
+        if self.signum is None:
+            self.signum = signum
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            self._old[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *_exc):
+        # SIGTERM first: a SIGINT that lands in between raises KeyboardInterrupt (one line in
+        # cli) instead of killing the launcher with the default SIGTERM action
+        for sig in reversed(self.SIGNALS):
+            signal.signal(sig, self._old.get(sig, signal.SIG_DFL))
+        return False
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    def outcome(self) -> tuple[str, int]:
+        if self.signum == signal.SIGTERM:
+            return "terminated (SIGTERM)", EXIT_TERMINATED
+        return "interrupted (SIGINT)", EXIT_INTERRUPTED
 
 
-def _on_sigterm(_signum, _frame):
-    raise _Terminated()
+def _wait(proc: subprocess.Popen, timeout_s: float, stop: _StopFlag, graph: Graph) -> None:
+    """Wait up to ``timeout_s`` for ``proc``, ending early on a stop signal."""
+    end = time.monotonic() + timeout_s
+    while proc.poll() is None and not stop and time.monotonic() < end:
+        graph.poll_progress()
+        time.sleep(LAUNCHER_POLL_S)
 
 
 def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool = True,
               wall_limit_s: float | None = None) -> dict:
     """Run one scenario as a ROS 2 graph and return the scored result (raises CommandError)."""
-    from pcac_ros.offline.bag import BagError, read_bag
-    from pcac_ros.offline.scoring import score_bag
+    with _StopFlag() as stop:
+        graph, failure = _run_nodes(params, config, bag, progress, wall_limit_s, stop)
+    # every node has exited: from here a Ctrl-C is cli's KeyboardInterrupt (one line)
+    if stop:
+        text, code = stop.outcome()
+        raise CommandError(f"{text}; all nodes stopped, {graph.bag_state()}", code)
+    if failure:
+        _name, text = failure
+        raise CommandError(f"{text}\nother nodes stopped; {graph.bag_state()}; "
+                           f"logs: {graph.log_dir}", EXIT_FAILURE)
+    return _score(graph, config)
+
+
+def _run_nodes(params, config, bag, progress, wall_limit_s, stop: _StopFlag):
+    """Start, supervise and stop the graph; returns (graph, failure or None). Signals only set
+    ``stop``; whatever happens, no node outlives this function."""
     mode = params["clock_mode"]
     bag = Path(bag) if bag else default_bag_path(config, mode)
     bag.parent.mkdir(parents=True, exist_ok=True)
@@ -191,64 +294,60 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     params_file = bag.with_suffix(".yaml")
     params_file.write_text("# resolved scenario (pcac-ros run)\n" + dump_scenario_yaml(resolved))
     log_dir = Path(tempfile.mkdtemp(prefix=f"pcac_ros_{bag.stem}_"))
-    env = ros_env.ros_environ()
+    env = ros_env.graph_environ()
     graph = Graph(resolved, bag, log_dir, env)
+    try:
+        commands = {node: graph.command(node, params_file) for node in nodes_for(params)}
+    except ros_env.ExecutableNotFoundError as exc:
+        raise CommandError(str(exc)) from None
     # where to look while the run is still going (kill -USR1 <node pid>: stacks to its log)
-    print(f"pcac-ros run: node logs in {log_dir}", file=sys.stderr, flush=True)
+    print(f"pcac-ros run: {ros_env.describe(env)}; node logs in {log_dir}", file=sys.stderr,
+          flush=True)
     t0 = time.monotonic()
-    interrupted = None
     failure = None          # (node, text)
     bar = None
-    old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        try:
-            for node in nodes_for(params):
-                graph.start(node, params_file)
+        for node, cmd in commands.items():
+            if stop:
+                break
+            graph.start(node, cmd)
+        if not stop:
             # after the nodes: they are forked with a preexec_fn, unsafe once DDS threads run here
             from pcac_ros.graph.progress import ProgressListener
             graph.progress = ProgressListener(env)
-            if progress and sys.stderr.isatty():
-                from tqdm import tqdm
-                steps = SampleGrid.from_params(params).steps
-                bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
-                           file=sys.stderr, leave=False)
-            failure = _supervise(graph, params, bar, t0, wall_limit_s)
-            if not failure:
-                # plant finished: the controller and disturbance end by themselves after its
-                # end-of-run message; give them a moment, then stop the recorder (finalizes)
-                others = [n for n in graph.procs if n not in ("recorder", "plant_sim")]
-                deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
-                while any(graph.procs[n].poll() is None for n in others) and \
-                        time.monotonic() < deadline:
-                    time.sleep(LAUNCHER_POLL_S)
-                graph.stop(others)
-                graph.stop(["recorder"])
-        except KeyboardInterrupt:
-            interrupted = ("interrupted (SIGINT)", EXIT_INTERRUPTED)
-        except _Terminated:
-            interrupted = ("terminated (SIGTERM)", EXIT_TERMINATED)
-        finally:
-            if bar is not None:
-                bar.close()
-            if interrupted or failure:
-                # a second Ctrl-C while stopping must not leave nodes behind
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                graph.stop([n for n in graph.procs if n != "recorder"])
-                graph.stop(["recorder"])
-                graph.close_progress()
-                signal.signal(signal.SIGINT, signal.default_int_handler)
-            graph.close_progress()
+            graph.listen_to_stats()
+        if not stop and progress and sys.stderr.isatty():
+            from tqdm import tqdm
+            steps = SampleGrid.from_params(params).steps
+            bar = tqdm(total=steps, desc=f"{controller_label(params)} {mode}", unit="step",
+                       file=sys.stderr, leave=False)
+        if not stop:
+            failure = _supervise(graph, params, bar, t0, wall_limit_s, stop)
+        if not failure and not stop:
+            # plant finished: the controller and disturbance end by themselves after its
+            # end-of-run message; give them a moment, then stop the recorder (finalizes)
+            others = [n for n in graph.procs if n not in ("recorder", "plant_sim")]
+            deadline = time.monotonic() + NODE_STOP_TIMEOUT_S
+            while any(graph.procs[n].poll() is None for n in others) and \
+                    time.monotonic() < deadline and not stop:
+                time.sleep(LAUNCHER_POLL_S)
+            graph.stop(others)
+            graph.stop(["recorder"])
     finally:
-        signal.signal(signal.SIGTERM, old_term)
-    wall = time.monotonic() - t0
-    if interrupted:
-        text, code = interrupted
-        print(f"pcac-ros run: {text}; all nodes stopped, bag finalized: {bag}", file=sys.stderr)
-        raise CommandError(text, code)
-    if failure:
-        name, text = failure
-        raise CommandError(f"{text}\nother nodes stopped; bag so far: {bag}; logs: {log_dir}",
-                       EXIT_FAILURE)
+        if bar is not None:
+            bar.close()
+        # the recorder last: it records the others' final statistics, then finalizes the bag
+        graph.stop([n for n in graph.procs if n != "recorder"])
+        graph.stop(["recorder"])
+        graph.close_progress()
+    graph.wall_s = time.monotonic() - t0
+    return graph, failure
+
+
+def _score(graph: Graph, config: str) -> dict:
+    from pcac_ros.offline.bag import BagError, read_bag
+    from pcac_ros.offline.scoring import score_bag
+    bag = graph.bag
     rec = graph.procs["recorder"].returncode
     if rec not in (0, None):
         raise CommandError(f"recorder {describe_exit(rec)}: {graph.error_message('recorder')}")
@@ -260,6 +359,9 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
         raise CommandError(str(exc)) from None
     stats = data.stats if isinstance(data.stats, dict) else {}
     plant = stats.get("plant_sim", {}) if isinstance(stats.get("plant_sim"), dict) else {}
+    if plant.get("event") not in (None, "end"):      # backstop of _supervise's checks
+        raise CommandError(f"the run ended early: plant_sim's last event is "
+                           f"{plant.get('event')!r} ({graph.bag_state()})")
     for key in ("late_ticks", "loop_ms"):
         if key in plant:
             result[key] = plant[key]
@@ -267,7 +369,7 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
         c = stats.get(name)
         if isinstance(c, dict) and "nonfinite_y" in c:
             result["nonfinite_y"] = c["nonfinite_y"]
-    result.update({"wall_s": wall, "logs": str(log_dir), "scenario": config,
+    result.update({"wall_s": graph.wall_s, "logs": str(graph.log_dir), "scenario": config,
                    "stats": stats})
     if bad:
         text = "; ".join(f"{n} {describe_exit(c)}" for n, c in bad.items())
@@ -275,14 +377,60 @@ def run_graph(params: dict, config: str, bag: Path | None = None, progress: bool
     return result
 
 
-def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
+def _plant_stop_text(graph: Graph) -> str | None:
+    """``stopped by SIGTERM at step 12/400`` if the plant ended by a stop signal, else None."""
+    info = graph.stats.get("plant_sim", {})
+    if info.get("event") == "stopped":
+        return (f"stopped by {info.get('signal') or 'a signal'} at step "
+                f"{info.get('steps', '?')}/{info.get('steps_planned', '?')}")
+    for line in reversed(graph.log_text("plant_sim").splitlines()):
+        if "]: stopped by " in line:
+            return line.split("]: ", 1)[1].strip()
+    return None
+
+
+def _early_exit(graph: Graph, name: str, stop: _StopFlag) -> bool:
+    """A node other than the plant exited 0: early (it was stopped by a signal) unless it
+    answered the plant's end-of-run message. The plant's ``end`` may reach the launcher a moment
+    after the node's exit; an ``abort`` or ``stop`` that comes only after the exit is the plant's
+    reaction to the missing node (its ``input_timeout``), so the node ended the run."""
+    if name == "recorder":
+        return True                     # it ends only when the launcher asks it to
+    if graph.plant_event() is not None:
+        return False
+    plant = graph.procs["plant_sim"]
+    end = time.monotonic() + EARLY_EXIT_GRACE_S
+    while graph.plant_event() is None and plant.poll() is None and not stop \
+            and time.monotonic() < end:
+        graph.poll_progress()
+        time.sleep(LAUNCHER_POLL_S)
+    event = graph.plant_event()
+    if event is None and plant.poll() == 0:      # its message not seen: its log says
+        return _plant_stop_text(graph) is not None
+    return event != "end"
+
+
+def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s, stop: _StopFlag):
     """Poll the nodes until the plant has finished; return None or (node, failure text)."""
     plant = graph.procs["plant_sim"]
-    while True:
+    while not stop:
+        graph.poll_progress()
         for name, p in graph.procs.items():
             code = p.poll()
-            if code in (None, 0) or name == "plant_sim":
+            if code is None or name == "plant_sim" or name in graph.done:
                 continue
+            if code == 0:
+                if not _early_exit(graph, name, stop):
+                    graph.done.add(name)
+                    continue
+                k = graph.progress.step if graph.progress is not None else 0
+                text = (f"node {name} ended before the end of the run (exit 0, near step {k}: "
+                        "a node exits 0 early only when stopped by a signal, e.g. SIGTERM); "
+                        "the run ended early")
+                if plant.poll() not in (None, 0):
+                    text += (f"\nplant_sim {describe_exit(plant.returncode)}: "
+                             f"{graph.error_message('plant_sim', 1)}")
+                return name, text
             started = graph.run_started()
             what = "died" if started else "failed to start"
             text = f"node {name} {what} ({describe_exit(code)}): {graph.error_message(name)}"
@@ -290,29 +438,34 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s):
                     and plant.poll() is None:
                 # the plant waits for this node's messages: let it say what it waited for
                 # (input_timeout), publish that and flush it (up to PLANT_ABORT_FLUSH_S), exit
-                try:
-                    plant.wait(params["input_timeout"] + PLANT_ABORT_FLUSH_S
-                               + ABORT_REPORT_MARGIN_S)
-                except subprocess.TimeoutExpired:
-                    pass
+                _wait(plant, params["input_timeout"] + PLANT_ABORT_FLUSH_S
+                      + ABORT_REPORT_MARGIN_S, stop, graph)
             if plant.poll() not in (None, 0):
                 text += (f"\nplant_sim {describe_exit(plant.returncode)}: "
                          f"{graph.error_message('plant_sim', 1)}")
             return name, text
         code = plant.poll()
         if code is not None:
-            if code != 0:
+            graph.poll_progress()
+            if code == 0:
+                stopped = _plant_stop_text(graph)
+                if stopped:
+                    return "plant_sim", (f"node plant_sim was {stopped} (exit 0): the run "
+                                         "ended early")
+                return None
+            if code < 0:
+                what = "died"
+            else:
                 what = "aborted the run" if graph.run_started() else "failed to start"
-                return "plant_sim", (f"node plant_sim {what} ({describe_exit(code)}): "
-                                     f"{graph.error_message('plant_sim')}")
-            return None
-        graph.poll_progress()
+            return "plant_sim", (f"node plant_sim {what} ({describe_exit(code)}): "
+                                 f"{graph.error_message('plant_sim')}")
         if bar is not None and graph.progress is not None and graph.progress.step != bar.n:
             bar.n = graph.progress.step
             bar.refresh()
         if wall_limit_s and time.monotonic() - t0 > wall_limit_s:
             return "plant_sim", f"wall-clock limit of {wall_limit_s:g} s reached"
         time.sleep(LAUNCHER_POLL_S)
+    return None
 
 
 RESULT_KEYS = ("controller", "clock_mode", "sample_interval", "steps", "rms", "rms_sampled",

@@ -3,12 +3,18 @@
 Each variable is set only where the user has not set it (an empty value counts as unset):
 
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-    DDS discovery stays on this machine (no multicast to the LAN).
-``ROS_DOMAIN_ID=<id in 1..101>``
-    A pseudo-random domain that no other pcac_ros process holds: one ``flock`` lock file per id
-    (``/tmp/pcac_ros.ros_domain_id.<id>.lock``, directory overridable with ``PCAC_ROS_LOCK_DIR``).
-    The lock is kept for the life of this process (module state), so concurrent test runs get
-    different domains; child processes inherit the *value* through their environment.
+    DDS discovery stays on this machine (no multicast to the LAN); every process, nodes too.
+``ROS_DOMAIN_ID``
+    A node started on its own (``ros2 run``, ``ros2 launch``, ``<prefix>/lib/pcac_ros/<node>``)
+    keeps the environment as it is: the user's ``ROS_DOMAIN_ID``, else ROS's default (0), so
+    nodes started in separate shells meet as ROS users expect (:func:`ros_environ`). Only the
+    tools that start a whole graph (``pcac-ros run``/``demo``, ``scripts/run_main.sh``,
+    ``scripts/run_tests.sh``, the tests) pick a private domain for it (:func:`graph_environ`):
+    a pseudo-random id in 1..101 that no other pcac_ros process holds, one ``flock`` lock file
+    per id (``/tmp/pcac_ros.ros_domain_id.<id>.lock``, directory overridable with
+    ``PCAC_ROS_LOCK_DIR``), kept for the life of the picking process; the children inherit the
+    *value*. ``PCAC_ROS_POLICY`` records what the policy set (so a node can say "set by you" or
+    "picked by pcac_ros", :func:`describe`).
 ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``
     The RMW shipped by the ros-kilted wheels (and the ROS 2 default).
 ``FASTDDS_DEFAULT_PROFILES_FILE=<package>/fastdds_profiles.xml``
@@ -27,10 +33,12 @@ Use :func:`apply` before importing rclpy, :func:`ros_environ` to build a child's
 
 Command line (also works as ``python pcac_ros/graph/ros_env.py``, without importing the package)::
 
-    python -m pcac_ros.graph.ros_env                print the policy as shell `export` lines
+    python -m pcac_ros.graph.ros_env                print the graph policy as shell `export` lines
     python -m pcac_ros.graph.ros_env --check        verify <prefix>/lib/pcac_ros/<node> for every node
-    python -m pcac_ros.graph.ros_env -- CMD [ARG..] exec CMD with the policy applied; the domain-id lock
-                                              is passed on to CMD and held for its lifetime
+    python -m pcac_ros.graph.ros_env -- CMD [ARG..] exec CMD (a tool that starts a whole graph) with
+                                              the graph policy applied (a private domain unless
+                                              ROS_DOMAIN_ID is set); the domain-id lock is passed
+                                              on to CMD and held for its lifetime
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from typing import Iterator, Mapping, MutableMapping, Optional
+from collections.abc import Iterator, Mapping, MutableMapping
 
 PACKAGE = "pcac_ros"
 
@@ -67,10 +75,12 @@ DEFAULT_RMW = "rmw_fastrtps_cpp"
 FASTDDS_PROFILES_FILE = Path(__file__).resolve().with_name("fastdds_profiles.xml")
 
 _MARKER = Path("share", "ament_index", "resource_index", "packages", PACKAGE)
+#: what the policy chose itself (``KEY=value;...``), so a node can tell it from the user's choice
+POLICY_MARKER = "PCAC_ROS_POLICY"
 _LOCK_NAME = "pcac_ros.ros_domain_id.{}.lock"
 
 _lock_mutex = threading.Lock()
-_held_domain: Optional[tuple[int, int]] = None  # (domain id, locked fd), kept for process lifetime
+_held_domain: tuple[int, int] | None = None  # (domain id, locked fd), kept for process lifetime
 
 
 class ExecutableNotFoundError(FileNotFoundError):
@@ -89,7 +99,7 @@ def lock_dir() -> str:
     return os.environ.get("PCAC_ROS_LOCK_DIR") or "/tmp"
 
 
-def _try_lock(domain_id: int) -> Optional[int]:
+def _try_lock(domain_id: int) -> int | None:
     path = os.path.join(lock_dir(), _LOCK_NAME.format(domain_id))
     fd = None
     for flags in (os.O_RDWR | os.O_CREAT, os.O_RDONLY):
@@ -138,7 +148,7 @@ def acquire_domain_id() -> int:
         return ids[0]
 
 
-def held_domain_id() -> Optional[int]:
+def held_domain_id() -> int | None:
     """The domain id this process holds a lock for, if any."""
     return None if _held_domain is None else _held_domain[0]
 
@@ -156,7 +166,7 @@ def release_domain_id() -> None:
 # --------------------------------------------------------------------------- ament prefix
 
 
-def _split(path_list: Optional[str]) -> list[str]:
+def _split(path_list: str | None) -> list[str]:
     return [p for p in (path_list or "").split(os.pathsep) if p]
 
 
@@ -202,7 +212,7 @@ def candidate_prefixes() -> list[str]:
     return result
 
 
-def resolve_prefix(ament_prefix_path: Optional[str]) -> Optional[str]:
+def resolve_prefix(ament_prefix_path: str | None) -> str | None:
     """First prefix on ``ament_prefix_path`` that registers pcac_ros (ament_index semantics)."""
     for prefix in _split(ament_prefix_path):
         if os.path.exists(prefix) and registers_package(prefix):
@@ -210,7 +220,7 @@ def resolve_prefix(ament_prefix_path: Optional[str]) -> Optional[str]:
     return None
 
 
-def extended_ament_prefix_path(environ: Optional[Mapping[str, str]] = None) -> str:
+def extended_ament_prefix_path(environ: Mapping[str, str] | None = None) -> str:
     """AMENT_PREFIX_PATH of ``environ`` extended so that pcac_ros resolves to a complete prefix.
 
     If pcac_ros already resolves (first registering prefix) to a prefix with ``lib/pcac_ros``, the
@@ -236,19 +246,36 @@ def extended_ament_prefix_path(environ: Optional[Mapping[str, str]] = None) -> s
 # --------------------------------------------------------------------------- environment
 
 
-def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
+def ros_environ(environ: Mapping[str, str] | None = None, *,
+                private_domain: bool = False) -> dict[str, str]:
     """Return a copy of ``environ`` (default ``os.environ``) with the pcac_ros ROS policy applied.
 
-    Sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, ``ROS_DOMAIN_ID`` (a free, locked id, see
-    :func:`acquire_domain_id`), ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp`` and
-    ``FASTDDS_DEFAULT_PROFILES_FILE`` (the package's profile) unless already set, and extends
-    ``AMENT_PREFIX_PATH`` (see :func:`extended_ament_prefix_path`).
+    Parameters
+    ----------
+    environ : Mapping[str, str], optional
+        The environment to start from (default ``os.environ``).
+    private_domain : bool
+        False (a node on its own): ``ROS_DOMAIN_ID`` is left as it is (unset means ROS's
+        default, 0). True (a tool that starts a whole graph, :func:`graph_environ`): unless set,
+        a free, locked id (:func:`acquire_domain_id`).
+
+    Returns
+    -------
+    dict[str, str]
+        ``environ`` with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+        ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp`` and ``FASTDDS_DEFAULT_PROFILES_FILE`` (the
+        package's profile) unless already set, ``AMENT_PREFIX_PATH`` extended
+        (:func:`extended_ament_prefix_path`), and ``PCAC_ROS_POLICY`` naming the values the
+        policy chose itself.
     """
     env = dict(os.environ if environ is None else environ)
+    chosen = dict(_policy_marks(env))
     if not _is_set(env, "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DEFAULT_DISCOVERY_RANGE
-    if not _is_set(env, "ROS_DOMAIN_ID"):
+        chosen["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DEFAULT_DISCOVERY_RANGE
+    if private_domain and not _is_set(env, "ROS_DOMAIN_ID"):
         env["ROS_DOMAIN_ID"] = str(acquire_domain_id())
+        chosen["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     if not _is_set(env, "RMW_IMPLEMENTATION"):
         env["RMW_IMPLEMENTATION"] = DEFAULT_RMW
     if not (_is_set(env, "FASTDDS_DEFAULT_PROFILES_FILE")
@@ -262,13 +289,28 @@ def ros_environ(environ: Optional[Mapping[str, str]] = None) -> dict[str, str]:
     ament = extended_ament_prefix_path(env)
     if ament:
         env["AMENT_PREFIX_PATH"] = ament
+    # only the marks whose value is still in force: a later export by the user is the user's
+    marks = {k: v for k, v in chosen.items() if env.get(k) == v}
+    if marks:
+        env[POLICY_MARKER] = ";".join(f"{k}={v}" for k, v in sorted(marks.items()))
+    else:
+        env.pop(POLICY_MARKER, None)
     return env
 
 
-def apply(environ: Optional[MutableMapping[str, str]] = None) -> dict[str, str]:
+def graph_environ(environ: Mapping[str, str] | None = None) -> dict[str, str]:
+    """:func:`ros_environ` for a tool that starts a whole graph: a private, locked
+    ``ROS_DOMAIN_ID`` unless the user set one, passed on to the graph's processes."""
+    return ros_environ(environ, private_domain=True)
+
+
+def apply(environ: MutableMapping[str, str] | None = None, *,
+          private_domain: bool = False) -> dict[str, str]:
     """Apply :func:`ros_environ` in place to ``environ`` (default ``os.environ``).
 
-    Call before ``import rclpy`` (the RMW reads these at init). Returns the variables it changed.
+    Call before ``import rclpy`` (the RMW reads these at init). ``private_domain`` as in
+    :func:`ros_environ` (False: a node keeps the user's domain or ROS's default). Returns the
+    variables it changed.
     """
     target = os.environ if environ is None else environ
     if target is os.environ and "rclpy" in sys.modules:
@@ -277,10 +319,46 @@ def apply(environ: Optional[MutableMapping[str, str]] = None) -> dict[str, str]:
             RuntimeWarning,
             stacklevel=2,
         )
-    new = ros_environ(target)
+    new = ros_environ(target, private_domain=private_domain)
     changed = {k: v for k, v in new.items() if target.get(k) != v}
     target.update(changed)
+    if POLICY_MARKER not in new:
+        target.pop(POLICY_MARKER, None)
     return changed
+
+
+def _policy_marks(environ: Mapping[str, str]) -> list[tuple[str, str]]:
+    """(variable, value) pairs that a pcac_ros policy chose (``PCAC_ROS_POLICY``)."""
+    pairs = []
+    for item in environ.get(POLICY_MARKER, "").split(";"):
+        key, sep, value = item.partition("=")
+        if sep and key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+            pairs.append((key, value))
+    return pairs
+
+
+def describe(environ: Mapping[str, str] | None = None, domain_id: int | None = None) -> str:
+    """One line on the DDS policy in force, e.g. ``ROS_DOMAIN_ID=0 (ROS default), discovery
+    LOCALHOST (pcac_ros default)``: each value with who chose it (you, pcac_ros, ROS).
+
+    ``domain_id``: the id rcl actually uses (``Context.get_domain_id()``), if known.
+    """
+    env = os.environ if environ is None else environ
+    marks = dict(_policy_marks(env))
+
+    def origin(key: str) -> str:
+        if not _is_set(env, key):
+            return "ROS default"
+        if marks.get(key) == env[key]:
+            return ("private, picked by pcac_ros for the graph" if key == "ROS_DOMAIN_ID"
+                    else "pcac_ros default")
+        return "set by you"
+    domain = env.get("ROS_DOMAIN_ID", "") if _is_set(env, "ROS_DOMAIN_ID") else "0"
+    if domain_id is not None:
+        domain = str(domain_id)
+    discovery = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "") or "SUBNET"
+    return (f"ROS_DOMAIN_ID={domain} ({origin('ROS_DOMAIN_ID')}), discovery {discovery} "
+            f"({origin('ROS_AUTOMATIC_DISCOVERY_RANGE')})")
 
 
 @contextlib.contextmanager
@@ -307,7 +385,7 @@ def find_executable(node_name: str) -> str:
     is not changed). Raises :class:`ExecutableNotFoundError` naming what was looked for.
     """
     search = extended_ament_prefix_path(os.environ)
-    resolved: Optional[str] = None
+    resolved: str | None = None
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_prefix
     except ImportError:  # no ament_index_python: same lookup by hand
@@ -339,7 +417,7 @@ def find_executable(node_name: str) -> str:
 # --------------------------------------------------------------------------- command line
 
 _POLICY_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_IMPLEMENTATION",
-                "FASTDDS_DEFAULT_PROFILES_FILE", "AMENT_PREFIX_PATH")
+                "FASTDDS_DEFAULT_PROFILES_FILE", "AMENT_PREFIX_PATH", POLICY_MARKER)
 
 
 def _shell_quote(value: str) -> str:
@@ -348,7 +426,7 @@ def _shell_quote(value: str) -> str:
     return shlex.quote(value)
 
 
-def main(argv: Optional[list[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--" in argv:
         i = argv.index("--")
@@ -369,7 +447,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                 ok = False
         print(f"AMENT_PREFIX_PATH={extended_ament_prefix_path()}")
         return 0 if ok else 1
-    env = ros_environ()
+    env = graph_environ()      # this command line serves the tools that start a whole graph
     if verbose or (cmd and "--announce" in opts):
         print(
             "pcac_ros.graph.ros_env: " + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),

@@ -56,6 +56,10 @@ LAUNCHER_POLL_S = 0.05
 #: messages, to tell "died" from "failed to start" [s]
 PROGRESS_SETTLE_S = 5.0
 PROGRESS_DELIVERY_S = 0.5
+#: a node other than the plant that exits 0 is an early end (stopped by a signal) unless the
+#: plant's end-of-run message reaches the launcher within this long: it may trail the node's
+#: own reaction to it [s]
+EARLY_EXIT_GRACE_S = 2.0
 #: the launcher waits this long for a node to stop after SIGINT, then kills it (> FINAL_FLUSH_S)
 NODE_STOP_TIMEOUT_S = 15.0
 #: after a node died mid-run: the plant's input_timeout + PLANT_ABORT_FLUSH_S + this, for the

@@ -10,6 +10,7 @@ from rclpy.signals import SignalHandlerOptions
 from pcac_ros.base import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from pcac_ros.graph.runtime.loop import FinishRun, take_partial_node
 from pcac_ros.graph.runtime.parameters import ParameterError
+from pcac_ros.graph.runtime.process import dds_policy_line
 from pcac_ros.graph.runtime.realtime import freeze_heap
 from pcac_ros.graph.runtime.signals import StopRequested, install_stop_handlers
 from pcac_ros.graph.runtime.teardown import teardown_guard
@@ -28,6 +29,16 @@ def init_or_report(name: str, args=None) -> bool:
               flush=True)
         return False
     return True
+
+
+def log_dds_policy(name: str) -> None:
+    """One line on stderr (the node's log): the domain rcl uses and the discovery range, and
+    who chose them; printed, not logged, so ``--log-level warn`` keeps it."""
+    try:
+        domain = rclpy.get_default_context().get_domain_id()
+    except Exception:  # noqa: BLE001 - the environment's value is still worth saying
+        domain = None
+    print(dds_policy_line(name, domain), file=sys.stderr, flush=True)
 
 
 def _shutdown_step(name: str, step, code: int, fails: bool) -> int:
@@ -52,6 +63,7 @@ def run_node(factory, args=None) -> int:
     name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
     if not init_or_report(name, args):
         return EXIT_USAGE
+    log_dds_policy(name)
     node = None
     code = EXIT_OK
     take_partial_node()

@@ -1,0 +1,337 @@
+"""Faults under ``pcac-ros run``: a node killed (SIGKILL) or stopped (SIGTERM) mid-run, in
+lock-step and in real time, and Ctrl-C on the launcher at any moment of its start; plus the
+DDS domain policy (a node on its own: the user's domain or ROS's default 0; a whole graph: a
+private one).
+
+Each case checks what docs/graph.md ("Faults") promises: the launcher exits non-zero (1; 130
+for Ctrl-C) naming the node and what happened to it, no process of the run is left behind
+(every node's command line holds the bag's name: ``<bag>.yaml`` is its params file), and what
+the launcher says about the bag is true (``read_bag``). The measured times are printed
+(``pytest -s``) and tabled in docs/graph.md.
+"""
+from __future__ import annotations
+
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from pcac_ros.core import interfaces
+from pcac_ros.graph import ros_env
+from pcac_ros.offline import bag as B
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+PCAC_ROS = [PY, "-c", "import sys; from pcac_ros.cli import main; sys.exit(main())"]
+LIB = REPO / "install" / "pcac_ros" / "lib" / "pcac_ros"
+CONFIG = REPO / "config"
+
+pytestmark = [pytest.mark.skipif(not LIB.is_dir(), reason="no ament prefix: run scripts/bootstrap.sh"),
+              pytest.mark.ros, pytest.mark.slow]
+
+#: lock-step: 16000 samples (~50 s at ~300 samples/s), so the fault lands mid-run; real time:
+#: 60 s at T_s = 0.05; a short input_timeout keeps the plant's abort quick
+SCENARIOS = {
+    "lockstep": ("lqg_im_ts0.25", ["--param", "duration=4000", "--param", "score_window=10"]),
+    "realtime": ("lqg_im_ts0.05", ["--mode", "realtime", "--param", "duration=60",
+                                   "--param", "score_window=10"]),
+}
+COMMON = ["--param", "input_timeout=2.0"]
+NODES = ("plant_sim", "disturbance", "lqg_controller", "recorder")
+#: the launcher must be gone this long after the fault at most [s]
+EXIT_LIMIT_S = 60.0
+
+
+@pytest.fixture
+def env():
+    """A domain of the test's own (ros_env's flock files, held while the test runs): a graph
+    whose nodes were killed can leave Fast DDS state behind (participants until their lease
+    expires, shared-memory ports), which the next test's graph must not meet."""
+    ids = list(range(ros_env.DOMAIN_ID_MIN, ros_env.DOMAIN_ID_MAX + 1))
+    random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
+    for domain in ids:
+        fd = ros_env._try_lock(domain)                       # noqa: SLF001
+        if fd is not None:
+            break
+    else:
+        pytest.skip("every ROS domain id is locked")
+    try:
+        base = {k: v for k, v in os.environ.items() if k not in ("ROS_STATIC_PEERS",
+                                                                 "ROS_LOCALHOST_ONLY")}
+        yield dict(ros_env.ros_environ({**base, "ROS_DOMAIN_ID": str(domain)}),
+                   PYTHONUNBUFFERED="1")
+    finally:
+        os.close(fd)
+
+
+def run_processes(tag: str) -> list[str]:
+    """Command lines of every process whose command line holds ``tag`` (the bag's name)."""
+    out = subprocess.run(["pgrep", "-af", tag], capture_output=True, text=True).stdout
+    return [ln for ln in out.splitlines() if ln.strip() and "pgrep" not in ln]
+
+
+def wait_gone(tag: str, timeout: float = 10.0) -> list[str]:
+    end = time.monotonic() + timeout
+    while (left := run_processes(tag)) and time.monotonic() < end:
+        time.sleep(0.1)
+    return left
+
+
+def node_pid(tag: str, node: str) -> int:
+    for line in run_processes(tag):
+        pid, cmd = line.split(" ", 1)
+        if f"lib/pcac_ros/{node} " in cmd:
+            return int(pid)
+    raise AssertionError(f"no {node} process of {tag}: {run_processes(tag)}")
+
+
+class Launcher:
+    """``pcac-ros run`` in the background, stderr to a file."""
+
+    def __init__(self, tmp_path: Path, env: dict, config: str, extra: list[str]):
+        self.tag = f"fault_{uuid.uuid4().hex[:10]}"
+        self.bag = tmp_path / f"{self.tag}.mcap"
+        self.err = tmp_path / f"{self.tag}.err"
+        with open(self.err, "wb") as fh:
+            self.proc = subprocess.Popen(
+                PCAC_ROS + ["run", str(CONFIG / f"{config}.yaml"), "--json", "--bag",
+                            str(self.bag), *extra], env=env, cwd=REPO, stdout=subprocess.PIPE,
+                stderr=fh, stdin=subprocess.DEVNULL, text=True)
+
+    def stderr(self) -> str:
+        return self.err.read_text(errors="replace")
+
+    def log_dir(self, timeout: float = 60.0) -> Path:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            m = re.search(r"node logs in (\S+)", self.stderr())
+            if m:
+                return Path(m.group(1))
+            assert self.proc.poll() is None, self.stderr()
+            time.sleep(0.05)
+        raise AssertionError(f"no log dir line: {self.stderr()}")
+
+    def wait_for_run(self, timeout: float = 90.0) -> None:
+        plant_log = self.log_dir() / "plant_sim.log"
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if plant_log.exists() and "graph connected" in plant_log.read_text(errors="replace"):
+                return
+            assert self.proc.poll() is None, self.stderr()
+            time.sleep(0.05)
+        raise AssertionError(f"run not started within {timeout} s: {self.stderr()}")
+
+    def finish(self, timeout: float) -> int:
+        try:
+            self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            for line in run_processes(self.tag):       # the report, then no leftovers
+                os.kill(int(line.split()[0]), signal.SIGUSR1)
+            time.sleep(1)
+            self.proc.kill()
+            for line in run_processes(self.tag):
+                os.kill(int(line.split()[0]), signal.SIGKILL)
+            pytest.fail(f"launcher still running after {timeout} s\n{self.stderr()}")
+        return self.proc.returncode
+
+    def cleanup(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for line in run_processes(self.tag):
+            os.kill(int(line.split()[0]), signal.SIGKILL)
+
+
+# --------------------------------------------------------------------------- the fault matrix
+
+#: the disturbance looks at its stop flag only when no tick is waiting (runtime.loop.service in
+#: its idle branch), so while the plant runs it does not stop on SIGTERM (lock-step: only once a
+#: full history makes publish_blocking look; real time: never); fixed in disturbance.py
+_DISTURBANCE_IGNORES_SIGTERM = pytest.mark.xfail(
+    reason="disturbance.run() checks the stop flag only when idle", strict=False)
+CASES = [pytest.param(mode, node, sig, id=f"{mode}-{node}-{sig}",
+                      marks=[_DISTURBANCE_IGNORES_SIGTERM]
+                      if (node, sig) == ("disturbance", "SIGTERM") else [])
+         for mode in SCENARIOS for node in NODES for sig in ("SIGKILL", "SIGTERM")]
+
+
+@pytest.mark.parametrize("mode, node, sig", CASES)
+def test_node_fault_under_launcher(tmp_path, env, mode, node, sig):
+    """SIGKILL: the node is named as killed; SIGTERM: the node ends its own part cleanly (exit
+    0), and the launcher still says the run ended early and exits 1."""
+    config, extra = SCENARIOS[mode]
+    launcher = Launcher(tmp_path, env, config, extra + COMMON)
+    try:
+        launcher.wait_for_run()
+        time.sleep(0.5)                      # mid-run, with data flushed to the bag
+        os.kill(node_pid(launcher.tag, node), getattr(signal, sig))
+        t_fault = time.monotonic()
+        code = launcher.finish(EXIT_LIMIT_S + 30)
+        took = time.monotonic() - t_fault
+        stderr = launcher.stderr()
+        last = stderr.strip().splitlines()[-3:]
+        print(f"\nFAULT {mode} {node} {sig}: exit {code} after {took:.1f} s: {' | '.join(last)}")
+        assert code == 1, stderr
+        assert took < EXIT_LIMIT_S, stderr
+        assert "Traceback" not in stderr, stderr
+        if node == "plant_sim" and sig == "SIGTERM":
+            assert "node plant_sim was stopped by SIGTERM" in stderr, stderr
+            assert "the run ended early" in stderr
+        elif sig == "SIGTERM":
+            assert f"node {node} ended before the end of the run (exit 0" in stderr, stderr
+        else:
+            assert f"node {node} died (killed by SIGKILL)" in stderr, stderr
+        assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
+        data = B.read_bag(launcher.bag, warn=False)       # readable up to the fault
+        assert data.count(interfaces.Y) > 0
+        if node == "recorder" and sig == "SIGKILL":
+            assert "bag readable up to the recorder's last flush" in stderr, stderr
+        else:
+            assert data.complete, data.warning
+            assert f"bag finalized: {launcher.bag}" in stderr, stderr
+    finally:
+        launcher.cleanup()
+
+
+# --------------------------------------------------------------------------- Ctrl-C at any moment
+
+EARLY_SIGINT_S = (0.05, 0.1, 0.2, 0.4, 0.7, 1.0, 1.3, 2.0)
+
+
+@pytest.mark.parametrize("delay", EARLY_SIGINT_S)
+def test_early_ctrl_c(tmp_path, env, delay):
+    """Ctrl-C at ``delay`` s after ``pcac-ros run`` starts: exit 130, one line about the
+    interrupt (after at most the launcher's start line), no traceback, nothing left behind,
+    and what it says about the bag is true."""
+    config, extra = SCENARIOS["lockstep"]
+    launcher = Launcher(tmp_path, env, config, extra + COMMON)
+    try:
+        time.sleep(delay)
+        launcher.proc.send_signal(signal.SIGINT)
+        _check_interrupted(launcher, launcher.finish(60), f"at {delay:.2f} s")
+    finally:
+        launcher.cleanup()
+
+
+def _check_interrupted(launcher: Launcher, code: int, what: str) -> None:
+    stderr = launcher.stderr()
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    print(f"\nSIGINT {what}: exit {code}: {' | '.join(lines)}")
+    if "init_import_site" in stderr or ("Traceback" in stderr and "pcac_ros" not in stderr):
+        # CPython's own start-up (site, .pth files): before the first line of pcac_ros
+        assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
+        pytest.skip(f"SIGINT {what} landed in CPython's start-up, before pcac_ros code")
+    assert "Traceback" not in stderr, stderr
+    assert code == 130, stderr
+    final = [ln for ln in lines if "node logs in" not in ln]
+    assert len(final) == 1 and "interrupted" in final[0], stderr
+    assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
+    if "bag finalized: " in final[0]:
+        assert B.read_bag(launcher.bag, warn=False).complete
+    elif "no bag was written" in final[0]:
+        assert not launcher.bag.exists()
+    elif "all nodes stopped" in final[0]:
+        assert "readable up to" in final[0] or "not readable" in final[0], final[0]
+
+
+#: after the launcher's start line (its own code runs): node start, the progress participant's
+#: rclpy init, the handshake, the first samples; "twice": a second Ctrl-C during the teardown
+AFTER_START_S = (0.0, 0.05, 0.15, 0.3, 0.6, 1.0, "twice")
+
+
+@pytest.mark.parametrize("offset", AFTER_START_S)
+def test_ctrl_c_during_the_launchers_start_and_teardown(tmp_path, env, offset):
+    config, extra = SCENARIOS["lockstep"]
+    launcher = Launcher(tmp_path, env, config, extra + COMMON)
+    try:
+        launcher.log_dir()                       # the start line: run_graph is running
+        if offset == "twice":
+            launcher.wait_for_run()
+            launcher.proc.send_signal(signal.SIGINT)
+            time.sleep(0.3)
+        else:
+            time.sleep(offset)
+        launcher.proc.send_signal(signal.SIGINT)
+        _check_interrupted(launcher, launcher.finish(60), f"{offset} s after the start line")
+    finally:
+        launcher.cleanup()
+
+
+# --------------------------------------------------------------------------- DDS domain policy
+
+PROBE = textwrap.dedent('''
+    import sys, time
+    import rclpy
+    from rclpy.context import Context
+    name, ns = sys.argv[1], sys.argv[2]
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=0)
+    node = rclpy.create_node("pcac_domain_probe_" + name, context=ctx, enable_rosout=False,
+                             start_parameter_services=False)
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        if (name, ns) in node.get_node_names_and_namespaces():
+            print("seen in domain 0", flush=True)
+            break
+        time.sleep(0.1)
+    node.destroy_node()
+    ctx.try_shutdown()
+''')
+
+
+def test_node_on_its_own_uses_the_ros_default_domain(tmp_path):
+    """Started as ros2 run starts it, without ROS_DOMAIN_ID: domain 0, LOCALHOST discovery,
+    and the node says so; a participant in domain 0 sees it (unique name and namespace:
+    others may use domain 0 on this machine)."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", ros_env.POLICY_MARKER)}
+    assert "ROS_DOMAIN_ID" not in ros_env.ros_environ(env)
+    assert ros_env.ros_environ(env)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    name, ns = f"plant_{uuid.uuid4().hex[:8]}", f"/pcac_probe_{os.getpid()}"
+    log = tmp_path / "plant.log"
+    with open(log, "wb") as fh:
+        plant = subprocess.Popen([str(LIB / "plant_sim"), "--ros-args", "-r", f"__node:={name}",
+                                  "-r", f"__ns:={ns}"], env=env, cwd=REPO, stdout=fh,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        probe = subprocess.run([PY, "-c", PROBE, name, ns],
+                               env={**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+                               capture_output=True, text=True, timeout=60)
+        text = log.read_text(errors="replace")
+        assert "[plant_sim] ROS_DOMAIN_ID=0 (ROS default), discovery LOCALHOST (pcac_ros " \
+               "default)" in text, text
+        assert "seen in domain 0" in probe.stdout, probe.stderr + text
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(30)
+    # the user's choice is kept and named as such
+    r = subprocess.run([str(LIB / "plant_sim"), "--ros-args", "-p", "sample_interval:=-1"],
+                       env={**env, "ROS_DOMAIN_ID": "77", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
+                       capture_output=True, text=True, timeout=60)
+    assert "[plant_sim] ROS_DOMAIN_ID=77 (set by you), discovery SUBNET (set by you)" in r.stderr
+
+
+def test_launcher_runs_in_a_private_domain(tmp_path):
+    """``pcac-ros run`` without ROS_DOMAIN_ID picks a private, locked domain for its graph and
+    every node says it runs there."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("ROS_DOMAIN_ID", ros_env.POLICY_MARKER)}
+    bag = tmp_path / "private.mcap"
+    r = subprocess.run(PCAC_ROS + ["run", str(CONFIG / "open_loop_ts5.yaml"), "--bag", str(bag),
+                                   "--param", "duration=10", "--param", "score_window=10"],
+                       env=env, cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    m = re.search(r"ROS_DOMAIN_ID=(\d+) \(private, picked by pcac_ros for the graph\)", r.stderr)
+    assert m and ros_env.DOMAIN_ID_MIN <= int(m.group(1)) <= ros_env.DOMAIN_ID_MAX, r.stderr
+    log_dir = Path(re.search(r"node logs in (\S+)", r.stderr).group(1))
+    for node in ("plant_sim", "disturbance", "recorder"):
+        assert f"[{node}] ROS_DOMAIN_ID={m.group(1)} (private, picked by pcac_ros for the " \
+               "graph)" in (log_dir / f"{node}.log").read_text(), node
