@@ -359,3 +359,181 @@ def test_real_ros_bag_replay(capsys, ros_bag):
     r = json.loads(out)
     assert code == 1 and not r["identical"] and isinstance(r["first_diff_step"], int)
     assert math.isfinite(r["first_diff"]) and r["first_diff"] != 0
+
+
+# --- MIMO and namespaced bags (write_run_bag in the recorder's layout) ----------------------
+MIMO = {"duration": 20.0, "score_window": 10.0}
+
+
+@pytest.fixture(scope="module")
+def mimo_bag(tmp_path_factory):
+    """The 2x2 plant with LQG + internal model, 20 s, in-process, as a bag: one topic per
+    channel (/pcac/y_1, /pcac/y_2, /pcac/u_1 ...)."""
+    params = load_scenario_file(CONFIG / "mimo_2x2_ts0.25.yaml", dict(MIMO, controller="lqg"))
+    res = run(params)
+    path = write_run_bag(res, params, tmp_path_factory.mktemp("mimo") / "mimo.mcap")
+    return path, params, res
+
+
+def test_mimo_bag_scores_as_sim(capsys, mimo_bag):
+    """RMS of the Euclidean norm of y over the window, bit for bit as `pcac-ros sim`; every
+    channel on its own topic."""
+    path, params, res = mimo_bag
+    bag = read_bag(path)
+    assert {"/pcac/y_1", "/pcac/y_2", "/pcac/u_1", "/pcac/u_2", "/pcac/w_1", "/pcac/w_2",
+            "/pcac/y_intersample_1", "/pcac/y_intersample_2"} <= set(bag.topics)
+    assert interfaces.Y not in bag.topics and interfaces.U not in bag.topics
+    r = score_bag(path)
+    assert res.y_fine.shape[1] == 2
+    assert r["rms"] == res.rms == metrics.rms_window(res.t_fine, res.y_fine, 10.0)
+    assert r["rms_sampled"] == res.rms_sampled
+    assert r["u_max_abs"] == float(np.max(np.abs(res.u_applied)))
+    assert (r["outputs"], r["inputs"]) == (2, 2) and r["complete"] and r["steps"] == res.steps
+    code, out, _ = cli_run(capsys, "sim", CONFIG / "mimo_2x2_ts0.25.yaml", "--param",
+                           "controller=lqg", "--param", "duration=20.0", "--param",
+                           "score_window=10.0", "--json")
+    assert code == 0
+    sim = json.loads(out)
+    for key in ("rms", "rms_sampled", "u_max_abs", "steps", "controller"):
+        assert r[key] == sim[key], key
+
+
+def test_mimo_bag_replays_every_input_channel(mimo_bag, tmp_path):
+    path, params, res = mimo_bag
+    r = replay_bag(path)
+    assert r["verdict"] == "identical" and r["steps_compared"] == res.steps
+    # a changed control weight: the first differing step and channel, found independently
+    changed = validate(dict(params, control_weight=2.0))
+    ctrl = registry.build_controller(changed)
+    mine = np.array([ctrl.make_step(res.y[k].copy()) for k in range(res.steps)])
+    differ = mine != res.u_command
+    k0 = int(np.argmax(differ.any(axis=1)))
+    j0 = int(np.argmax(differ[k0]))
+    r = replay_bag(path, changed)
+    assert not r["identical"] and r["first_diff_step"] == k0
+    assert r["first_diff_channel"] == f"/pcac/u_{j0 + 1}"
+    assert r["first_diff_replayed"] == mine[k0, j0]
+    assert r["first_diff_recorded"] == res.u_command[k0, j0]
+    assert r["max_abs_diff"] == float(np.max(np.abs(mine - res.u_command)))
+    # a cut-off channel: the steps compared are those every channel has
+    cut = tmp_path / "cut.mcap"
+    data = path.read_bytes()
+    cut.write_bytes(data[:int(len(data) * 0.5)])
+    r = replay_bag(cut)
+    assert r["identical"] and 0 < r["steps_compared"] < res.steps
+
+
+def test_mimo_pcac_bound_shares_over_every_channel(tmp_path):
+    params = load_scenario_file(CONFIG / "mimo_2x2_ts0.25.yaml",
+                                {"duration": 10.0, "score_window": 5.0, "u_max": 0.05,
+                                 "du_max": 0.02, "horizon": 10, "model_order": 4})
+    res = run(params)
+    r = score_bag(write_run_bag(res, params, tmp_path / "pcac_mimo.mcap"))
+    u = res.u_applied
+    du = np.diff(np.vstack([np.zeros((1, 2)), u]), axis=0)
+    assert r["u_at_bound_share"] == float(np.mean(np.abs(u) >= params["u_max"] * (1 - 1e-9)))
+    assert r["du_at_bound_share"] == float(np.mean(np.abs(du) >= params["du_max"] * (1 - 1e-9)))
+    assert r["u_at_bound_share"] + r["du_at_bound_share"] > 0
+    assert r["u_max_abs"] == float(np.max(np.abs(u))) and r["rms"] == res.rms
+
+
+def test_namespaced_bag_scores_and_replays_as_the_root_one(capsys, lqg_bag, tmp_path):
+    """Every topic but /clock under /robot1: found from the bag's topics, the same numbers."""
+    path, params, res = lqg_bag
+    ns_path = write_run_bag(res, params, tmp_path / "robot1.mcap", scenario="lqg_im_ts0.25",
+                            namespace="/robot1")
+    bag = read_bag(ns_path)
+    assert sorted(bag.topics) == sorted(["/clock", "/robot1/pcac/y", "/robot1/pcac/u",
+                                         "/robot1/pcac/w", "/robot1/pcac/y_intersample"])
+    root, ns = score_bag(path), score_bag(ns_path)
+    assert ns["namespace"] == "/robot1" and "namespace" not in root
+    for key in ("rms", "rms_sampled", "u_max_abs", "steps", "controller", "complete", "window"):
+        assert ns[key] == root[key], key
+    assert replay_bag(ns_path)["verdict"] == "identical"
+    code, out, _ = cli_run(capsys, "score", ns_path, "--json", "--namespace", "robot1")
+    assert code == 0 and json.loads(out)[0]["rms"] == root["rms"]
+    code, out, err = cli_run(capsys, "score", ns_path, "--namespace", "/robot2")
+    assert code == 1 and "/robot2/pcac/y_intersample" in err and err.count("\n") == 1
+    code, out, _ = cli_run(capsys, "replay", ns_path, "--json")
+    assert code == 0 and json.loads(out)["identical"]
+
+
+def _merged(paths, out):
+    """One bag holding the messages of several (the runs of several namespaces)."""
+    from pcac_ros.offline.bag import cdr_clock
+    bags = [read_bag(p) for p in paths]
+    with BagWriter(out, bags[0].scenario) as w:
+        for bag in bags:
+            for topic, series in bag.topics.items():
+                if topic == interfaces.CLOCK and topic in w.topics:
+                    continue
+                enc = cdr_clock if topic == interfaces.CLOCK else cdr_float64
+                for v, t in zip(series.values.tolist(), series.log_time_ns.tolist()):
+                    w.write(topic, enc(v), t)
+    return out
+
+
+def test_bag_of_two_namespaces_needs_one_chosen(capsys, lqg_bag, tmp_path):
+    path, params, res = lqg_bag
+    a = write_run_bag(res, params, tmp_path / "a.mcap", namespace="/robot1")
+    b = write_run_bag(res, params, tmp_path / "b.mcap", namespace="/robot2")
+    both = _merged([a, b], tmp_path / "both.mcap")
+    code, out, err = cli_run(capsys, "score", both)
+    assert code == 1 and out == "" and err.count("\n") == 1
+    assert "several namespaces" in err and "/robot1, /robot2" in err and "--namespace" in err
+    r = score_bag(both, namespace="/robot2")
+    assert r["rms"] == score_bag(path)["rms"] and r["namespace"] == "/robot2"
+    assert replay_bag(both, namespace="/robot1")["identical"]
+
+
+# --- the recorder's scenario record (ROS-free parts) --------------------------------------------
+def test_scenario_message_parsed_in_every_spelling():
+    from pcac_ros.offline.bag import parse_scenario_message
+    plant = {"node": "plant_sim", "namespace": "/", "complete": False,
+             "params_files": ["/abs/a.yaml", "/abs/b.yaml"], "reason": "why",
+             "scenario": {"controller": "lqg", "sample_interval": 0.25, "internal_model": True,
+                          "plant_A": [], "internal_model_frequency": None}}
+    values, info = parse_scenario_message(json.dumps(plant))
+    assert values == plant["scenario"]
+    assert info["complete"] is False and info["reason"] == "why"
+    assert info["source"] == "/abs/a.yaml, /abs/b.yaml" and info["namespace"] == "/"
+    values, info = parse_scenario_message(json.dumps({"controller": "pcac", "horizon": 20}))
+    assert values == {"controller": "pcac", "horizon": 20} and info["complete"] is None
+    values, _ = parse_scenario_message("controller: lqg\nsample_interval: 0.25\n")
+    assert values == {"controller": "lqg", "sample_interval": 0.25}
+    text = dump_scenario_yaml(validate({"controller": "lqg", "internal_model": True}))
+    values, _ = parse_scenario_message(text)
+    assert values["internal_model"] is True and values["controller"] == "lqg"
+    for bad in ("[1, 2]", "just text", "{"):
+        with pytest.raises(ValueError):
+            parse_scenario_message(bad)
+
+
+def test_scenario_record_precedence_and_validation():
+    """The plant's value wins for scenario parameters, except the recorder's own section
+    (bag_path); a parameter without a value (null) is left out; extras of the recorder stay."""
+    from pcac_ros.offline.bag import metadata_dict, scenario_record, typed_scenario
+    own = {"bag_path": "/b.mcap", "controller": "lqg", "clock_mode": "lockstep",
+           "flush_interval_s": 0.25, "use_sim_time": True}
+    plant = {"controller": "lqg", "internal_model": True, "clock_mode": "realtime",
+             "bag_path": "", "internal_model_frequency": None, "sample_interval": 0.25,
+             "not_a_parameter": 1}
+    rec = scenario_record(own, plant)
+    assert rec["internal_model"] is True and rec["clock_mode"] == "realtime"
+    assert rec["bag_path"] == "/b.mcap" and rec["flush_interval_s"] == 0.25
+    assert "internal_model_frequency" not in rec and "not_a_parameter" not in rec
+    typed = typed_scenario(metadata_dict(rec))           # from the record's text too
+    assert typed is not None and typed["internal_model"] is True
+    assert typed == typed_scenario(rec)
+    assert typed_scenario({"horizon": "zero"}) is None
+    assert typed_scenario({"T_s": 0.1, "x0": 0.5})["controller"] == "pcac"    # extras ignored
+
+
+def test_run_topics_per_channel_and_namespace():
+    from pcac_ros.offline.bag import run_topics
+    assert run_topics() == list(interfaces.DEFAULT_TOPICS)
+    mimo = load_scenario_file(CONFIG / "mimo_2x2_ts0.25.yaml")
+    assert run_topics(mimo, "/robot1") == [
+        "/clock", "/robot1/pcac/y_1", "/robot1/pcac/y_2", "/robot1/pcac/u_1", "/robot1/pcac/u_2",
+        "/robot1/pcac/w_1", "/robot1/pcac/w_2", "/robot1/pcac/y_intersample_1",
+        "/robot1/pcac/y_intersample_2", "/robot1/pcac/stats"]

@@ -28,6 +28,7 @@ from typing import Any
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
+import yaml
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -37,7 +38,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
 from pcac_ros.offline import schemas as T
-from pcac_ros.core import interfaces
+from pcac_ros.core import interfaces, scenario
 from pcac_ros.core.interfaces import RECORDING_METADATA, SCENARIO_METADATA, STATS_METADATA
 
 try:
@@ -51,7 +52,7 @@ __all__ = [
     "require_topics", "qos_profile", "qos_profiles_yaml", "DEFAULT_QOS_PROFILE",
     "DEFAULT_QOS_YAML", "cdr_float64", "cdr_string", "cdr_clock", "metadata_value",
     "metadata_dict", "SCENARIO_METADATA", "STATS_METADATA", "RECORDING_METADATA", "LIBRARY",
-    "MCAP_MAGIC",
+    "MCAP_MAGIC", "run_topics", "parse_scenario_message", "typed_scenario", "scenario_record",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -120,6 +121,90 @@ def metadata_value(value: Any) -> str:
 def metadata_dict(values: Mapping[str, Any]) -> dict[str, str]:
     """Convert a mapping of parameter values to a str -> str metadata dict."""
     return {str(k): metadata_value(v) for k, v in values.items()}
+
+
+def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:
+    """The topics of a run, in :data:`~pcac_ros.core.interfaces.DEFAULT_TOPICS` order: one
+    topic per channel of ``y``, ``u``, ``w`` and ``y_intersample`` (p, m, l_w of the validated
+    scenario ``params``; None: SISO), resolved in ``namespace`` (``/clock`` stays global)."""
+    p = m = lw = 1
+    if params is not None:
+        p, m, lw = (scenario.plant_output_count(params), scenario.plant_input_count(params),
+                    scenario.plant_disturbance_count(params))
+    counts = {interfaces.Y: p, interfaces.U: m, interfaces.W: lw, interfaces.Y_INTERSAMPLE: p}
+    out: list[str] = []
+    for topic in interfaces.DEFAULT_TOPICS:
+        for name in interfaces.channel_topics(topic, counts.get(topic, 1)):
+            out.append(interfaces.in_namespace(name, namespace))
+    return out
+
+
+def parse_scenario_message(text: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The parameters of a scenario message (``/pcac/scenario``) and what it says about them.
+
+    Accepts the plant's JSON ``{"scenario": {name: value}, "complete": bool, ...}`` (its other
+    keys, e.g. ``params_files``, ``reason``, go to ``info``), a flat JSON or YAML mapping
+    ``{name: value}`` and a ROS 2 params file (sections with ``ros__parameters``). Values are
+    kept as given (numbers, lists, ``null``, or their text). Returns ``(parameters, info)``;
+    ``info`` holds at least ``complete`` (None: not said) and ``source`` (``source`` or the
+    ``params_files``, joined). Raises ValueError for anything else.
+    """
+    doc: Any
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        try:
+            doc = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"neither JSON nor YAML: {exc}".replace("\n", " ")) from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"expected a mapping, got {type(doc).__name__}")
+    info: dict[str, Any] = {"complete": None, "source": ""}
+    if isinstance(doc.get("scenario"), dict):
+        info = {k: v for k, v in doc.items() if k != "scenario"}
+        complete = doc.get("complete")
+        files = doc.get("params_files")
+        info["complete"] = complete if isinstance(complete, bool) else None
+        info["source"] = str(doc.get("source") or (", ".join(map(str, files))
+                                                    if isinstance(files, list) else ""))
+        doc = doc["scenario"]
+    if any(isinstance(v, dict) and "ros__parameters" in v for v in doc.values()):
+        flat: dict[str, Any] = {}
+        for body in doc.values():          # a params file: every section's parameters
+            if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict):
+                flat.update(body["ros__parameters"])
+        doc = flat
+    return {str(k): v for k, v in doc.items()}, info
+
+
+def typed_scenario(values: dict[str, Any]) -> dict[str, Any] | None:
+    """The validated scenario of flat ``values`` (typed, or their metadata text), only the
+    parameters of :data:`pcac_ros.core.scenario.PARAMETERS`; None if they do not validate."""
+    flat: dict[str, Any] = {}
+    try:
+        for name, value in values.items():
+            spec = scenario.PARAMETERS.get(name)
+            if spec is None or value is None or (value == "" and spec.type is not str):
+                continue
+            if isinstance(value, str) and spec.type is not str:
+                flat[name] = scenario.parse_value(name, value)
+            else:
+                flat[name] = scenario.coerce(name, list(value) if spec.type is list and
+                                             not isinstance(value, (int, float)) else value)
+        return scenario.validate(flat)
+    except (scenario.ScenarioError, TypeError, ValueError):
+        return None
+
+
+def scenario_record(own: dict[str, Any], plant: dict[str, Any] | None) -> dict[str, Any]:
+    """The ``pcac_ros.scenario`` record: the recorder's own parameters, with the plant's value
+    of every scenario parameter outside the recorder's section (the plant's wins)."""
+    out = dict(own)
+    for name, value in (plant or {}).items():
+        spec = scenario.PARAMETERS.get(name)
+        if spec is not None and spec.section != scenario.RECORDER and value is not None:
+            out[name] = value
+    return out
 
 
 def _duration(ns: int | None) -> dict[str, int]:

@@ -1,8 +1,12 @@
 """Replay of a recording: the recorded ``y_k`` fed to a fresh controller, its inputs compared.
 
-``pcac-ros replay BAG.mcap [--config CONFIG.yaml] [--param NAME=VALUE ...] [--atol A] [--json]``
+``pcac-ros replay BAG.mcap [--config CONFIG.yaml] [--param NAME=VALUE ...] [--atol A]
+[--namespace NS] [--json]``
     Feeds the recorded ``y_k`` to a fresh controller built from the bag's own parameters (or from
-    CONFIG) and compares the inputs it computes with the recorded ``u_{k+1}``.
+    CONFIG) and compares the inputs it computes with the recorded ``u_{k+1}``: for p outputs and
+    m inputs the p channels of step k (``/pcac/y_1 ..``) as one vector, every one of the m input
+    channels compared. The run's topics are found in whatever namespace they were recorded
+    (:func:`pcac_ros.offline.scoring.run_namespace`).
 
 Exit codes: 0 identical (or within ``--atol``); 1 the replayed inputs differ, or the bag cannot be
 used (one line on stderr naming the file and what is missing); 2 bad command line or CONFIG.
@@ -20,48 +24,63 @@ from pcac_ros.core.lqg import LQGDesignError
 from pcac_ros.core.registry import build_controller, controller_label
 from pcac_ros.core.scenario import ScenarioError, validate
 from pcac_ros.offline.bag import BagData, BagError, require_topics
-from pcac_ros.offline.scoring import load_bag, scenario_from_bag, scenario_name
+from pcac_ros.offline.scoring import (load_bag, run_channels, run_namespace, scenario_from_bag,
+                                      scenario_name, signal_values)
 
 
 def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
-               bag: BagData | None = None) -> dict:
+               bag: BagData | None = None, namespace: str | None = None) -> dict:
     """Feed the recorded ``y_k`` to a fresh controller and compare with the recorded ``u``.
 
     ``params``: the controller's scenario (default: the bag's own). Returns a dict with
-    ``identical`` (bitwise equal over all compared steps), ``match`` (max abs difference
-    ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the step whose
-    ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values.
+    ``identical`` (bitwise equal over all compared steps and input channels), ``match`` (max
+    abs difference ``<= atol``), ``max_abs_diff``, and for a mismatch ``first_diff_step`` k (the
+    step whose ``y_k`` produced the differing ``u_{k+1}``) with the recorded and replayed values
+    (of the first differing channel, ``first_diff_channel``, for m > 1).
     """
     bag = bag or load_bag(path)
     bag_params = scenario_from_bag(bag)
     params = bag_params if params is None else params
-    if bag_params["controller"] == "open_loop" and interfaces.U not in bag.topics:
+    topics = run_channels(bag_params, run_namespace(bag, bag_params, namespace))
+    y_topics, u_topics = topics[interfaces.Y], topics[interfaces.U]
+    if bag_params["controller"] == "open_loop" and not any(t in bag.topics for t in u_topics):
         raise BagError(f"{bag.path}: open-loop recording has no {interfaces.U}: nothing to replay")
-    require_topics(bag, [interfaces.Y, interfaces.U])
-    y = bag.values(interfaces.Y)
-    u = bag.values(interfaces.U)
-    n = min(y.size, u.size)
+    require_topics(bag, y_topics + u_topics)
+    y = signal_values(bag, y_topics)
+    u = signal_values(bag, u_topics)
+    n = min(y.shape[0], u.shape[0])
     try:
         controller = build_controller(params)
     except LQGDesignError as exc:
         raise BagError(f"{bag.path}: cannot build the controller to replay: LQG design "
                        f"failed: {exc}") from None
-    replayed = np.empty(n)
-    for k in range(n):
-        replayed[k] = float(np.asarray(controller.make_step(np.array([y[k]]))).reshape(-1)[0])
+    m = len(u_topics)
     recorded = u[:n]
+    if y.ndim == 1 and m == 1:
+        replayed = np.empty(n)
+        for k in range(n):
+            replayed[k] = float(np.asarray(controller.make_step(np.array([y[k]]))).reshape(-1)[0])
+    else:
+        rows = y.reshape(y.shape[0], -1)
+        recorded = u.reshape(u.shape[0], -1)[:n]
+        replayed = np.empty((n, m))
+        for k in range(n):
+            # a fresh array of the p values in channel order, as the node passes it
+            replayed[k] = np.asarray(controller.make_step(np.array(rows[k].tolist())),
+                                     dtype=float).reshape(m)
     same = (replayed == recorded) | (np.isnan(replayed) & np.isnan(recorded))
     with np.errstate(invalid="ignore"):
         diff = np.abs(replayed - recorded)
     diff = np.where(same, 0.0, diff)
     max_diff = float(np.nanmax(np.where(np.isnan(diff), np.inf, diff))) if n else 0.0
     identical = bool(np.all(same))
+    step_same = same if same.ndim == 1 else np.all(same, axis=1)
     out = {
         "bag": str(bag.path), "scenario": scenario_name(bag, bag_params),
         "recorded_controller": controller_label(bag_params),
         "replayed_controller": controller_label(params),
-        "steps_compared": int(n), "steps_recorded_y": int(y.size),
-        "steps_recorded_u": int(u.size), "identical": identical,
+        "steps_compared": int(n), "steps_recorded_y": int(y.shape[0]),
+        "steps_recorded_u": int(u.shape[0]), "identical": identical,
         "max_abs_diff": max_diff, "atol": float(atol),
         "match": bool(identical or max_diff <= atol),
         "changed_parameters": {k: [bag_params[k], params[k]] for k in params
@@ -69,11 +88,16 @@ def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
                                and k not in ("bag_path", "wait_for_recorder", "scenario_name")},
     }
     if not identical:
-        k = int(np.argmin(same))
+        k = int(np.argmin(step_same))
+        j = 0 if same.ndim == 1 else int(np.argmin(same[k]))
+        rec_k, rep_k = (recorded[k], replayed[k]) if same.ndim == 1 else \
+            (recorded[k, j], replayed[k, j])
         out.update(first_diff_step=k, first_diff_time=k * bag_params["sample_interval"],
-                   first_diff_recorded=float(recorded[k]), first_diff_replayed=float(replayed[k]),
-                   first_diff=float(replayed[k] - recorded[k]),
-                   steps_differing=int(np.count_nonzero(~same)))
+                   first_diff_recorded=float(rec_k), first_diff_replayed=float(rep_k),
+                   first_diff=float(rep_k - rec_k),
+                   steps_differing=int(np.count_nonzero(~step_same)))
+        if same.ndim == 2:
+            out["first_diff_channel"] = u_topics[j]
     out["verdict"] = "identical" if identical else ("match" if out["match"] else "differ")
     if not bag.complete:
         out["warning"] = f"{bag.path}: bag has no summary (recording was cut off); compared " \
@@ -90,7 +114,7 @@ def cmd_replay(args) -> int:
         elif args.param:
             bag = load_bag(args.bag)
             params = validate({**scenario_from_bag(bag), **parse_overrides(args.param)})
-        r = replay_bag(args.bag, params, atol=args.atol)
+        r = replay_bag(args.bag, params, atol=args.atol, namespace=args.namespace)
     except (BagError, ScenarioError) as exc:
         print(f"pcac-ros replay: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
@@ -133,5 +157,8 @@ def add_replay_parser(sub):
                    help="override a parameter of the replayed controller (repeatable)")
     p.add_argument("--atol", type=float, default=0.0,
                    help="accept differences up to this (default 0: bitwise identical)")
+    p.add_argument("--namespace", metavar="NS",
+                   help="replay the run recorded under namespace NS (default: the one namespace "
+                        "the bag's topics are in)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_replay)

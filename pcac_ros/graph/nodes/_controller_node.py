@@ -1,23 +1,31 @@
 """Base of the controller nodes: ``y_k`` in on ``/pcac/y``, ``u_{k+1}`` out on ``/pcac/u``.
 
 One answer per sample, computed by the core controller's ``make_step`` (the same object the
-in-process engine uses), in the order the samples arrive. Before the run, one step of a
-throwaway controller with the same parameters warms the process up (first-call costs). A non-finite ``y_k`` is passed on to
-the core, which never lets it reach RLS or the QP (it substitutes its own prediction); the node
-counts it (``nonfinite_y``). Compute time per step is measured (``compute_ms``; for the five
-slowest steps also the thread's CPU time, ``slowest_steps_cpu_ms``). At the end of the
-run (announced by the plant on ``/pcac/stats``) the node publishes its statistics and exits 0;
-SIGINT/SIGTERM do the same.
+in-process engine uses), in the order the samples arrive. With p outputs and m inputs
+(docs/plants.md) the node subscribes ``/pcac/y_1 .. /pcac/y_p`` and publishes ``/pcac/u_1 ..
+/pcac/u_m``: step k is complete when every output channel has delivered its k-th value (each
+channel in arrival order), and its answer is m messages. Every endpoint is created with a
+relative name (:func:`pcac_ros.core.interfaces.node_relative`), so ``-r __ns:=/robot1`` moves
+the node's topics under ``/robot1``. Before the run, one step of a throwaway controller with
+the same parameters warms the process up (first-call costs). A non-finite value of ``y_k`` is
+passed on to the core, which never lets it reach RLS or the QP (it substitutes its own
+prediction); the node counts every such value (``nonfinite_y``). Compute time per step is
+measured (``compute_ms``; for the five slowest steps also the thread's CPU time,
+``slowest_steps_cpu_ms``). At the end of the run (announced by the plant on ``/pcac/stats``)
+the node publishes its statistics and exits 0; SIGINT/SIGTERM do the same.
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 import numpy as np
 from std_msgs.msg import Float64, String
 
 from pcac_ros.core import interfaces
+from pcac_ros.core.interfaces import channel_topics, node_relative
+from pcac_ros.core.scenario import plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
 from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
@@ -38,21 +46,34 @@ class ControllerNode(LoopNode):
         p = declare_scenario_parameters(self, self.node_name)
         p["controller"] = self.controller_kind
         self.params = p
+        self.outputs, self.inputs = plant_output_count(p), plant_input_count(p)
         self.controller = self.build(p)
         self.warm_up_s = self.warm_up(p)
         self.compute_seconds: list[float] = []
         self.compute_cpu_seconds: list[float] = []
         self.nonfinite_y = 0
-        self.pending: list[float] = []
+        # SISO: the samples as floats; else complete steps as fresh arrays of the p values
+        self.pending: list = []
         self.scheduling = "normal"
         self.end_event = None
-        self.pub_u = self.fast_publisher(Float64, interfaces.U)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
-        self.SUB_Y = self.subscribe(Float64, interfaces.Y, self.on_y)
-        self.subscribe(String, interfaces.STATS, self.on_stats, LATCHED_QOS)
+        self.pubs_u = [self.fast_publisher(Float64, node_relative(t))
+                       for t in channel_topics(interfaces.U, self.inputs)]
+        self.pub_u = self.pubs_u[0]
+        self.pub_stats = self.create_publisher(String, node_relative(interfaces.STATS),
+                                               LATCHED_QOS)
+        self.siso = self.outputs == 1 and self.inputs == 1
+        if self.siso:
+            self.subs_y = [self.subscribe(Float64, node_relative(interfaces.Y), self.on_y)]
+        else:
+            self.channels = [deque() for _ in range(self.outputs)]
+            self.subs_y = [self.subscribe(Float64, node_relative(t), self.channel_handler(j))
+                           for j, t in enumerate(channel_topics(interfaces.Y, self.outputs))]
+        self.SUB_Y = self.subs_y[0]
+        self.subscribe(String, node_relative(interfaces.STATS), self.on_stats, LATCHED_QOS)
         self.open_inbox()
-        self.announcer = ReadyAnnouncer(self, "controller", [self.pub_u.publisher],
-                                        [self.subscription(self.SUB_Y)])
+        self.announcer = ReadyAnnouncer(self, "controller",
+                                        [pub.publisher for pub in self.pubs_u],
+                                        [self.subscription(i) for i in self.subs_y])
 
     def build(self, params):
         from pcac_ros.core.registry import build_controller
@@ -69,13 +90,26 @@ class ControllerNode(LoopNode):
         lock-step stays bit-identical to the in-process engine."""
         t0 = time.perf_counter()
         try:
-            self.build(params).make_step(np.array([0.0]))
+            self.build(params).make_step(np.zeros(self.outputs))
         except Exception as exc:  # noqa: BLE001 - a warm-up must never stop the node
             self.get_logger().warning(f"warm-up step failed: {exc}")
         return time.perf_counter() - t0
 
     def on_y(self, msg: Float64, _info):
         self.pending.append(msg.data)
+
+    def channel_handler(self, j: int):
+        """The handler of output channel j (not SISO): queue the value; once every channel has
+        one queued, the oldest of each make the next step's ``y_k``."""
+        channels, pending = self.channels, self.pending
+        mine = channels[j]
+
+        def on_channel(msg: Float64, _info):
+            mine.append(msg.data)
+            if all(channels):
+                # a fresh array of the p values in channel order, as the engine passes
+                pending.append(np.array([c.popleft() for c in channels]))
+        return on_channel
 
     def on_stats(self, msg: String, _info):
         event = plant_end_event(msg)
@@ -84,11 +118,7 @@ class ControllerNode(LoopNode):
 
     def answer(self, y: float) -> None:
         if not math.isfinite(y):
-            self.nonfinite_y += 1
-            if self.nonfinite_y <= 10:
-                self.get_logger().warning(
-                    f"non-finite y ({y}) at step {len(self.compute_seconds)}: the controller "
-                    "substitutes its own prediction")
+            self.count_nonfinite(y)
         y_k = np.array([y])          # a fresh array per step, as the engine passes
         c0 = time.thread_time()
         t0 = time.perf_counter()
@@ -101,9 +131,32 @@ class ControllerNode(LoopNode):
         msg.data = float(u[0])
         self.pub_u.publish(msg)
 
+    def answer_vector(self, y_k: np.ndarray) -> None:
+        """Not SISO: ``y_k`` (p values) in, one message per input channel out."""
+        if not np.all(np.isfinite(y_k)):
+            for v in y_k[~np.isfinite(y_k)]:
+                self.count_nonfinite(float(v))
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        u = np.asarray(self.controller.make_step(y_k), dtype=float).reshape(self.inputs)
+        self.compute_seconds.append(time.perf_counter() - t0)
+        self.compute_cpu_seconds.append(time.thread_time() - c0)
+        for pub, v in zip(self.pubs_u, u.tolist()):
+            msg = pub.msg
+            msg.data = v
+            pub.publish(msg)
+
+    def count_nonfinite(self, y: float) -> None:
+        self.nonfinite_y += 1
+        if self.nonfinite_y <= 10:
+            self.get_logger().warning(
+                f"non-finite y ({y}) at step {len(self.compute_seconds)}: the controller "
+                "substitutes its own prediction")
+
     def run(self) -> int:
         inbox = self.inbox
         pending = self.pending
+        answer = self.answer if self.siso else self.answer_vector
         self.scheduling = "normal"
         if self.params["clock_mode"] == "realtime":
             self.scheduling = use_realtime_priority(self)
@@ -121,7 +174,7 @@ class ControllerNode(LoopNode):
                     continue
                 i = 0
                 while i < len(pending):      # answers in arrival order
-                    self.answer(pending[i])
+                    answer(pending[i])
                     i += 1
                 del pending[:i]
                 if len(self.compute_seconds) & 63 == 0:
@@ -152,6 +205,6 @@ class ControllerNode(LoopNode):
         publish_stats(self, self.pub_stats, self.stats())
         # the recorder must get everything (it may be seconds behind: back-pressure); after
         # the plant's abort a dead peer may never acknowledge: do not hold the shutdown long
-        flush_publishers(self.pub_stats, self.pub_u.publisher,
+        flush_publishers(self.pub_stats, *(pub.publisher for pub in self.pubs_u),
                          timeout_s=timing.PEER_ABORT_FLUSH_S if self.end_event == "abort"
                          else timing.FINAL_FLUSH_S, node=self)

@@ -8,6 +8,7 @@ import sys
 
 from pcac_ros.graph.nodes._controller_node import ControllerNode
 from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.stats import ignore_late_stops
 
 
 class LQGControllerNode(ControllerNode):
@@ -16,7 +17,7 @@ class LQGControllerNode(ControllerNode):
 
 
 def main(args=None):
-    sys.exit(run_node(LQGControllerNode, args))
+    sys.exit(ignore_late_stops(run_node(LQGControllerNode, args)))
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import sys
 
 from pcac_ros.graph.nodes._controller_node import ControllerNode
 from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.stats import ignore_late_stops
 
 
 class PCACControllerNode(ControllerNode):
@@ -15,7 +16,7 @@ class PCACControllerNode(ControllerNode):
 
 
 def main(args=None):
-    sys.exit(run_node(PCACControllerNode, args))
+    sys.exit(ignore_late_stops(run_node(PCACControllerNode, args)))
 
 
 if __name__ == "__main__":

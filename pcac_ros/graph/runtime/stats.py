@@ -1,8 +1,10 @@
 """Statistics of a node and the end of the run, both on ``/pcac/stats`` (JSON), and the final
-flush: a node publishes its statistics, then waits until its subscribers have everything."""
+flush: a node publishes its statistics, then waits until its subscribers have everything;
+after that, a late stop signal no longer changes how the process exits."""
 from __future__ import annotations
 
 import json
+import signal
 import time
 
 import numpy as np
@@ -13,6 +15,8 @@ from pcac_ros.graph import timing
 
 #: the plant's ``event`` values that end the run for the other nodes
 END_EVENTS = ("end", "abort", "stopped")
+#: the node whose statistics carry the run's end
+PLANT_NODE = "plant_sim"
 
 
 def percentiles_ms(seconds) -> dict:
@@ -31,11 +35,16 @@ def publish_stats(node: Node, publisher, stats: dict) -> None:
 
 def plant_end_event(msg: String):
     """The plant's end-of-run announcement on ``/pcac/stats`` ('end'/'abort'/'stopped'), or None."""
+    return end_event(msg.data)
+
+
+def end_event(text: str) -> str | None:
+    """:func:`plant_end_event` of a statistics message's text."""
     try:
-        info = json.loads(msg.data)
+        info = json.loads(text)
     except ValueError:
         return None
-    if isinstance(info, dict) and info.get("node") == "plant_sim" and \
+    if isinstance(info, dict) and info.get("node") == PLANT_NODE and \
             info.get("event") in END_EVENTS:
         return info["event"]
     return None
@@ -58,3 +67,15 @@ def flush_publishers(*publishers, timeout_s: float = timing.FINAL_FLUSH_S,
         node.get_logger().warning(f"not acknowledged by every subscriber within {timeout_s:g} s: "
                                   + ", ".join(pending))
     return not pending
+
+
+def ignore_late_stops(code: int) -> int:
+    """Ignore SIGINT/SIGTERM/SIGHUP from now on and return ``code``: a node whose run is over
+    (its statistics out, the bag closed) that is asked to stop while it exits -- the launcher
+    stops what is still running at the end -- must exit with its code. Python restores the
+    default action of a signal with a Python handler while the interpreter shuts down, so such
+    a signal would otherwise kill it (exit -2)."""
+    from pcac_ros.graph.runtime.signals import STOP_SIGNALS
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    return code
