@@ -790,3 +790,131 @@ def test_foxglove_layout_names_only_recorded_topics(tmp_path):
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
     assert sorted(leaves(doc["layout"])) == sorted(doc["configById"])
+
+
+# A stand-in for plant_sim: the scenario message on /pcac/scenario (latched), then 20 samples on
+# each of the given topics, then the end of the run on /pcac/stats; with a delay, the scenario
+# comes that long after the samples
+SCENARIO_PLANT = textwrap.dedent('''
+    import json, sys, time
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+    from std_msgs.msg import Float64, String
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
+    from pcac_ros.graph.runtime.teardown import teardown_guard
+    dump_stacks_on_sigusr1()
+
+    scenario_text, topics, event, delay = sys.argv[1], sys.argv[2].split(','), sys.argv[3], \\
+        float(sys.argv[4])
+    rclpy.init()
+    node = rclpy.create_node('plant_sim')
+    data = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pubs = [node.create_publisher(Float64, t, data) for t in topics]
+    scenario = node.create_publisher(String, 'pcac/scenario', latched)
+    stats = node.create_publisher(String, 'pcac/stats', latched)
+    end = time.monotonic() + 30
+    while any(p.get_subscription_count() < 1 for p in pubs + [stats]):
+        if time.monotonic() > end:
+            sys.exit('no subscriber matched')
+        time.sleep(0.02)
+    if not delay:
+        scenario.publish(String(data=scenario_text))
+    for k in range(20):
+        for j, p in enumerate(pubs):
+            p.publish(Float64(data=float(k + j)))
+    if delay:                               # the recorder opens the bag without it first
+        time.sleep(delay)
+        scenario.publish(String(data=scenario_text))
+    stats.publish(String(data=json.dumps({'node': 'plant_sim', 'event': event, 'steps': 20})))
+    for p in pubs + [stats, scenario]:
+        p.wait_for_all_acked(Duration(seconds=20))
+    print('done', flush=True)
+    with teardown_guard('plant_sim', lambda: 0):
+        node.destroy_node()
+        rclpy.shutdown()
+''')
+
+
+def start_scenario_plant(tmp_path, env, procs, scenario: dict, topics, event='end', delay=0.0,
+                         namespace=''):
+    script = tmp_path / 'scenario_plant.py'
+    script.write_text(SCENARIO_PLANT)
+    text = json.dumps({'node': 'plant_sim', 'complete': True, 'params_files': ['/x.yaml'],
+                       'scenario': scenario})
+    cmd = [PY, str(script), text, ','.join(topics), event, str(delay)]
+    if namespace:
+        cmd += ['--ros-args', '-r', f'__ns:={namespace}']
+    log = tmp_path / 'scenario_plant.log'
+    with open(log, 'wb') as f:
+        proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT)
+    proc.log_path, proc.dumps_on_usr1 = log, True
+    procs.append(proc)
+    return proc
+
+
+@pytest.mark.parametrize('event, code', [('end', 0), ('stopped', 0), ('abort', 3)])
+def test_recorder_stores_the_plants_scenario_and_ends_with_the_run(tmp_path, procs, event,
+                                                                    code):
+    """Given only bag_path, in a namespace: the plant's scenario message is the bag's scenario
+    (the recorder's own bag_path kept), the 2x2 plant's channel topics are recorded (found in
+    the graph before the scenario says so), and the recorder exits by itself when the plant
+    ends the run: 0 after end and stopped, EXIT_ABORTED after abort."""
+    env = ros_env()
+    sc = {'controller': 'lqg', 'internal_model': True, 'sample_interval': 0.5,
+          'duration': 10.0, 'score_window': 5.0, 'plant_model': 'state_space', 'state_dim': 2,
+          'input_count': 1, 'output_count': 2, 'disturbance_count': 1,
+          'plant_A': [0.0, 1.0, -1.0, -0.1], 'plant_B': [0.0, 1.0],
+          'plant_C': [1.0, 0.0, 0.0, 1.0], 'plant_D1': [], 'bag_path': '',
+          'internal_model_frequency': 1.0, 'frequency': 1.0, 'change_frequency': None}
+    bag_path, log = tmp_path / 'ns.mcap', tmp_path / 'ns.log'
+    with open(log, 'wb') as f:
+        rec = subprocess.Popen([PY, '-m', 'pcac_ros.graph.nodes.recorder', '--ros-args', '-p',
+                                f'bag_path:={bag_path}', '-r', '__ns:=/robot1'],
+                               cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT)
+    rec.log_path, rec.dumps_on_usr1 = log, True
+    procs.append(rec)
+    wait_for_text(log, B_READY, 60, rec)
+    plant = start_scenario_plant(tmp_path, env, procs, sc, ['pcac/y_1', 'pcac/y_2'], event,
+                                 namespace='/robot1')
+    assert exit_code(procs, plant, 60) == 0, logs(procs)
+    assert exit_code(procs, rec, 30) == code, logs(procs)
+    bag = B.read_bag(bag_path)
+    assert bag.complete
+    assert bag.scenario['internal_model'] == 'true' and bag.scenario['output_count'] == '2'
+    assert bag.scenario['bag_path'] == str(bag_path) and 'change_frequency' not in bag.scenario
+    assert bag.metadata[B.RECORDING_METADATA]['scenario_source'] == 'plant'
+    assert bag.metadata[B.RECORDING_METADATA]['scenario_params_files'] == '/x.yaml'
+    assert bag.values('/robot1/pcac/y_1').tolist() == [float(k) for k in range(20)]
+    assert bag.values('/robot1/pcac/y_2').tolist() == [float(k + 1) for k in range(20)]
+    assert '/robot1/pcac/y' not in bag.topics and '/robot1/pcac/u' in bag.topics
+    assert bag.stats['plant_sim']['event'] == event
+
+
+def test_recorder_writes_a_late_scenario_as_a_second_record(tmp_path, procs):
+    """Data before the scenario (no scenario within SCENARIO_AFTER_DATA_S of it): the bag
+    opens with the recorder's own parameters, and the plant's scenario, when it comes, is a
+    second record that wins (read_bag and the mcap reader take the last)."""
+    env = ros_env()
+    rec, bag_path, log = start_recorder(tmp_path, env, procs, extra=['controller:=pcac',
+                                                                     'horizon:=20'])
+    sc = {'controller': 'lqg', 'internal_model': True, 'sample_interval': 0.5}
+    plant = start_scenario_plant(tmp_path, env, procs, sc, ['/pcac/y'], delay=2.0)
+    assert exit_code(procs, plant, 60) == 0, logs(procs)
+    assert exit_code(procs, rec, 30) == 0, logs(procs)
+    text = log.read_text()
+    assert 'no scenario from the plant' in text and 'second pcac_ros.scenario record' in text
+    bag = B.read_bag(bag_path)
+    assert bag.scenario['controller'] == 'lqg' and bag.scenario['internal_model'] == 'true'
+    assert bag.scenario['horizon'] == '20'              # the recorder's own, kept
+    with open(bag_path, 'rb') as f:
+        records = [dict(m.metadata) for m in make_reader(f).iter_metadata()
+                   if m.name == B.SCENARIO_METADATA]
+    assert len(records) == 2 and records[0]['controller'] == 'pcac'
+    assert records[1] == bag.scenario
+    assert bag.metadata[B.RECORDING_METADATA]['scenario_source'] == 'recorder parameters'
+    assert bag.values(interfaces.Y).tolist() == [float(k) for k in range(20)]
