@@ -5,6 +5,8 @@ plant's log.
 Messages: ``{"node": "plant_sim", "event": "started", "step": 0, "steps": K}`` once the graph is
 connected, then ``{"node": "plant_sim", "event": "progress", "step": k, "steps": K}`` now and
 then (:data:`pcac_ros.graph.timing.PROGRESS_PERIOD_S`). Not recorded; no node waits for it.
+The plant publishes it in its namespace (``/robot1/pcac/progress`` with ``-r __ns:=/robot1``):
+a listener of a namespaced run gives that namespace.
 """
 from __future__ import annotations
 
@@ -25,12 +27,12 @@ def progress_message(event: str, step: int, steps: int) -> str:
 class ProgressListener:
     """The launcher's own small ROS participant: one subscription to ``/pcac/progress``.
 
-    Built with the run's environment (``env``: its ``ROS_DOMAIN_ID``) and without rclpy's
-    signal handlers (the launcher handles SIGINT/SIGTERM itself); :meth:`poll` spins it without
-    blocking; :meth:`close` destroys it.
+    Built with the run's environment (``env``: its ``ROS_DOMAIN_ID``, unset: 0) and without
+    rclpy's signal handlers (the launcher handles SIGINT/SIGTERM itself); ``namespace``: the
+    run's (``/`` the root); :meth:`poll` spins it without blocking; :meth:`close` destroys it.
     """
 
-    def __init__(self, env: dict, topic: str = interfaces.PROGRESS):
+    def __init__(self, env: dict, topic: str = interfaces.PROGRESS, namespace: str = "/"):
         if "rclpy" not in sys.modules:
             ros_env.apply()                     # the policy before rclpy is imported
         import rclpy
@@ -45,13 +47,16 @@ class ProgressListener:
         self.steps: int | None = None
         self._received = 0
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=int(env["ROS_DOMAIN_ID"]),
+        # the run's domain; unset: ROS's default, 0 (what the nodes of a run started by hand use)
+        rclpy.init(context=self.context, domain_id=int(env.get("ROS_DOMAIN_ID") or 0),
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = self.executor = self.sub = None
         try:
             self.node = rclpy.create_node("pcac_ros_launcher", context=self.context,
                                           start_parameter_services=False, enable_rosout=False)
-            self.sub = self.node.create_subscription(String, topic, self._on_message,
+            self.sub = self.node.create_subscription(String,
+                                                     interfaces.in_namespace(topic, namespace),
+                                                     self._on_message,
                                                      for_topic(interfaces.PROGRESS))
             self.executor = SingleThreadedExecutor(context=self.context)
             self.executor.add_node(self.node)

@@ -1,17 +1,25 @@
 """``disturbance``: publishes the harmonic disturbance on the fine grid.
 
-On each ``/clock`` tick ``k T_s`` from the plant it publishes on ``/pcac/w`` the samples up to the
-end of interval k+a (``a`` intervals ahead of the plant's need; a = 1 in lock-step, ~0.5 s worth
-in real time): in lock-step ``w(i h)`` for ``i = 0..2N`` at k = 0 and ``i = (k+1)N+1..(k+2)N``
-after, so every fine point is published exactly once, in order. The values come from
-:meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`, bit-identical to the
-in-process engine (``w`` does not depend on the loop, so the look-ahead changes no value; it
-takes this node off the plant's critical path). Until the first ``/clock`` it announces its
-matched endpoints on ``/pcac/ready`` (start handshake, :mod:`pcac_ros.graph.runtime.handshake`).
-The step index k is the number of ``/clock`` messages received less one (tick k is the (k+1)-th;
-reliable KEEP_ALL and the handshake lose none), never derived again from the float time. The
-node ends when the plant announces the end of the run on ``/pcac/stats`` (or on
-SIGINT/SIGTERM), after publishing its statistics.
+On each tick ``k T_s`` of the plant it publishes on ``/pcac/w`` the samples up to the end of
+interval k+a (``a`` intervals ahead of the plant's need; a = 1 in lock-step, ~0.5 s worth in
+real time): in lock-step ``w(i h)`` for ``i = 0..2N`` at k = 0 and ``i = (k+1)N+1..(k+2)N``
+after, so every fine point is published exactly once, in order. With ``l_w > 1`` disturbance
+channels each channel has its own topic (``/pcac/w_1 .. /pcac/w_lw``,
+:func:`pcac_ros.core.interfaces.channel_topics`), each batch is published channel by channel.
+The values come from :meth:`pcac_ros.core.disturbance.HarmonicDisturbance.fine_samples`,
+bit-identical to the in-process engine (``w`` does not depend on the loop, so the look-ahead
+changes no value; it takes this node off the plant's critical path).
+
+The tick: in lock-step the plant's ``/clock``; in real time the plant publishes no ``/clock``
+(sim time would be global, and two real-time graphs in two namespaces of one domain must not
+hear each other), so the tick is the plant's sample ``y_k`` (its first output channel, in this
+node's namespace). The step index k is the number of tick messages received less one (tick k
+is the (k+1)-th; reliable KEEP_ALL and the handshake lose none), never derived again from a
+time. Until the first tick it announces its matched endpoints on ``/pcac/ready`` (start
+handshake, :mod:`pcac_ros.graph.runtime.handshake`). Every data endpoint is created with a
+relative name (:func:`~pcac_ros.core.interfaces.node_relative`): ``-r __ns:=/robot1`` moves
+them under ``/robot1``; ``/clock`` stays global. The node ends when the plant announces the end
+of the run on ``/pcac/stats`` (or on SIGINT/SIGTERM), after publishing its statistics.
 """
 from __future__ import annotations
 
@@ -24,6 +32,7 @@ from std_msgs.msg import Float64, String
 from pcac_ros.core import interfaces
 from pcac_ros.core.engine import build_disturbance
 from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.scenario import plant_disturbance_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
 from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
@@ -55,20 +64,29 @@ class DisturbanceNode(LoopNode):
                                     2000 // self.N - 1))
         else:
             self.ahead = 1
-        self.clocks = 0                         # /clock messages received: tick clocks - 1
+        self.clocks = 0                         # tick messages received: tick clocks - 1
         self.end_event = None
         self.scheduling = "normal"
-        self.pub_w = self.fast_publisher(Float64, interfaces.W)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
-        sub_clock = self.subscribe(Clock, interfaces.CLOCK, self.on_clock)
-        self.subscribe(String, interfaces.STATS, self.on_stats, LATCHED_QOS)
+        rel = interfaces.node_relative
+        self.channels = plant_disturbance_count(p)
+        self.pub_ws = [self.fast_publisher(Float64, rel(t))
+                       for t in interfaces.channel_topics(interfaces.W, self.channels)]
+        self.pub_w = self.pub_ws[0]
+        self.pub_stats = self.create_publisher(String, rel(interfaces.STATS), LATCHED_QOS)
+        if p["clock_mode"] == "realtime":
+            tick_topic = interfaces.channel_topics(interfaces.Y, plant_output_count(p))[0]
+            sub_tick = self.subscribe(Float64, rel(tick_topic), self.on_clock)
+        else:
+            sub_tick = self.subscribe(Clock, rel(interfaces.CLOCK), self.on_clock)
+        self.subscribe(String, rel(interfaces.STATS), self.on_stats, LATCHED_QOS)
         self.open_inbox()
-        self.announcer = ReadyAnnouncer(self, "disturbance", [self.pub_w.publisher],
-                                        [self.subscription(sub_clock)])
+        self.announcer = ReadyAnnouncer(self, "disturbance",
+                                        [pub.publisher for pub in self.pub_ws],
+                                        [self.subscription(sub_tick)])
         self.get_logger().info(f"disturbance: w(t) = {self.disturbance.amplitude} sin("
                                f"{self.disturbance.frequency} t + {self.disturbance.phase})")
 
-    def on_clock(self, _msg: Clock, _info):
+    def on_clock(self, _msg, _info):
         self.clocks += 1
 
     def on_stats(self, msg: String, _info):
@@ -83,7 +101,11 @@ class DisturbanceNode(LoopNode):
             return
         values = self.disturbance.fine_samples(self.next_index, last + 1 - self.next_index,
                                                self.h)
-        self.pub_w.publish_values(values.tolist())
+        if self.channels == 1:
+            self.pub_w.publish_values(values.reshape(-1).tolist())
+        else:
+            for j, pub in enumerate(self.pub_ws):
+                pub.publish_values(values[:, j].tolist())
         self.next_index = last + 1
 
     def run(self) -> int:
@@ -105,7 +127,7 @@ class DisturbanceNode(LoopNode):
             pass
         publish_stats(self, self.pub_stats, {"event": "end", "samples": self.next_index,
                                              "scheduling": self.scheduling})
-        flush_publishers(self.pub_stats, self.pub_w.publisher,
+        flush_publishers(self.pub_stats, *(pub.publisher for pub in self.pub_ws),
                          timeout_s=timing.PEER_ABORT_FLUSH_S if self.end_event == "abort"
                          else timing.FINAL_FLUSH_S, node=self)
         return self.exit_code

@@ -1,13 +1,34 @@
 """``plant_sim``: the sampled-data plant, and in lock-step mode the only time authority.
 
-Publishes ``/clock`` (sim time ``k T_s``), the sample ``y_k`` on ``/pcac/y`` and the intersample
-output on ``/pcac/y_intersample`` (every fine point ``i h`` once, in order, starting with
-``y(0)``); subscribes to ``/pcac/u`` (``u_{k+1}``, one answer per ``y_k``) and ``/pcac/w`` (the
-disturbance on the fine grid). The numerics are :class:`pcac_ros.core.plant.SampledPlant`.
+Publishes ``/clock`` (sim time ``k T_s``; lock-step only), the measured sample ``y_k`` on
+``/pcac/y`` and the intersample output on ``/pcac/y_intersample`` (every fine point ``i h``
+once, in order, starting with ``y(0)``); subscribes to ``/pcac/u`` (``u_{k+1}``, one answer per
+``y_k``) and ``/pcac/w`` (the disturbance on the fine grid). The numerics are
+:class:`pcac_ros.core.plant.SampledPlant`.
+
+Sensor noise: the controller sees ``y_k = y(k T_s) + v_k`` (``sensor_noise_std``,
+``noise_seed``; :func:`pcac_ros.core.engine.build_noise`, added exactly as
+:func:`pcac_ros.core.engine.simulate` adds it), so ``/pcac/y`` carries the measurement while
+``/pcac/y_intersample`` stays the true output ``y(t)``.
+
+MIMO: with ``p`` outputs, ``m`` inputs and ``l_w`` disturbance channels every channel is its own
+Float64 topic (:func:`pcac_ros.core.interfaces.channel_topics`: ``/pcac/y_1 .. /pcac/y_p``,
+``/pcac/y_intersample_1 ..``, ``/pcac/u_1 .. /pcac/u_m``, ``/pcac/w_1 .. /pcac/w_lw``; one
+channel keeps the plain name). Sample k is complete when every input channel has its k-th
+value; the fine point i when every disturbance channel has it.
+
+Names: every data endpoint is created with a relative name
+(:func:`~pcac_ros.core.interfaces.node_relative`), so ``-r __ns:=/robot1`` moves y, u, w,
+y_intersample, stats, ready, progress and scenario under ``/robot1``; ``/clock`` stays global.
+Everything the plant compares or announces uses the resolved names.
 
 Start: the plant waits until the graph is connected -- the disturbance (and the controller)
 publish to it and subscribe to what it publishes; with ``wait_for_recorder`` also the recorder
 subscribes to every topic -- and until its own publishers are matched (DDS) with all of them.
+A lock-step plant refuses to start (exit 2, nothing published but the scenario) while another
+node publishes ``/clock`` in its ROS domain: ``/clock`` is global, two lock-step graphs in one
+domain would drive each other's nodes. Given up after max(``input_timeout``, 30 s), the
+message names the ROS domain, the discovery range, the nodes found and what is missing (exit 3).
 
 ``clock_mode: lockstep`` (default)
     Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_k`` (the controller's
@@ -26,17 +47,40 @@ subscribes to every topic -- and until its own publishers are matched (DDS) with
 ``clock_mode: realtime``
     Tick k at wall time ``t_0 + k T_s`` (monotonic clock; a late tick is processed at once,
     ticks are never skipped, so sim time stays ``k T_s``): take the inputs that have arrived;
-    integrate interval k-1 with the input held since tick k-1; publish ``/clock``, ``y_k`` and
-    the intersample output; then apply ``u_k`` (the answer to ``y_{k-1}``) for interval k. If
-    ``u_k`` has not arrived by tick k it is a *deadline miss*: the newest input that has
-    arrived (normally ``u_{k-1}``, the one being held) stays applied, and the miss is counted; a
+    integrate interval k-1 with the input held since tick k-1; publish ``y_k`` and the
+    intersample output; then apply ``u_k`` (the answer to ``y_{k-1}``) for interval k. No
+    ``/clock``: the nodes run on wall time, and real-time graphs in two namespaces of one
+    domain run side by side (the disturbance ticks on ``y_k``). If ``u_k`` has not arrived by
+    tick k on some input channel it is a *deadline miss* (one per tick): on that channel the
+    newest input that has arrived (normally ``u_{k-1}``, the one being held) stays applied; a
     late ``u_k`` is still taken in order and may be applied at a later tick. Missing disturbance
-    samples hold the last sample (``w_misses``). Statistics: ``deadline_misses``, ``w_misses``,
-    ``late_ticks`` (processed more than one T_s late), ``jitter_ms`` (|actual - nominal| tick
-    time: median, p99, max), ``loop_ms`` (y_k published -> u_{k+1} received).
+    samples hold the last sample (``w_misses``, summed over channels). Statistics:
+    ``deadline_misses``, ``w_misses``, ``late_ticks`` (processed more than one T_s late),
+    ``jitter_ms`` (|actual - nominal| tick time: median, p99, max), ``loop_ms`` (y_k published
+    -> u_{k+1} received on every input channel).
 
-Non-finite values on ``u`` or ``w`` never reach the integration: the last finite value is held
-and the event counted (``nonfinite_u``, ``nonfinite_w`` in the statistics).
+Non-finite values on ``u`` or ``w`` never reach the integration: the last finite value of that
+channel is held and the event counted (``nonfinite_u``, ``nonfinite_w`` in the statistics,
+summed over channels).
+
+Scenario: when the graph is connected (before ``y_0``) the plant publishes the resolved
+scenario once on ``/pcac/scenario`` (std_msgs/String, latched: transient-local, so a subscriber
+that matches later still gets it). The text is JSON::
+
+    {"node": "plant_sim", "namespace": "/", "complete": true,
+     "params_files": ["/abs/path/scenario.yaml"],
+     "scenario": {"controller": "lqg", "sample_interval": 0.25, "internal_model": true, ...}}
+
+``scenario`` holds every parameter of :data:`pcac_ros.core.scenario.PARAMETERS`, validated,
+derived defaults filled in (``frequency = w_p`` ...), ``null`` where a parameter has no value
+(e.g. ``internal_model_frequency`` of a state-space plant without an internal model), lists as
+JSON arrays, floats exact (``repr`` round trip). The plant's own parameters (shared and
+``plant_sim``) are the values it declared; every other node's section comes from the params
+files the plant was started with (``--ros-args --params-file``, read again with the ROS rules:
+a node's own section wins over ``/**``, a later ``/**`` value and ``-p`` over an earlier one).
+``complete`` is false when no params file was given (the other nodes' parameters are then only
+the ``-p`` values and the schema's defaults) or when the whole scenario does not validate;
+``reason`` then says why.
 
 Progress: ``/pcac/progress`` (:mod:`pcac_ros.graph.progress`) says ``started`` once the graph is
 connected and ``progress`` now and then (at most every 1 % of K and every
@@ -49,6 +93,9 @@ other nodes end on it), exit 0. The end of a run is announced by the statistics 
 from __future__ import annotations
 
 import json
+import math
+import os
+import sys
 import time
 
 import numpy as np
@@ -57,15 +104,18 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from pcac_ros.base import EXIT_ABORTED
-from pcac_ros.core import interfaces
-from pcac_ros.core.engine import build_plant
+from pcac_ros.core import interfaces, scenario
+from pcac_ros.core.engine import build_noise, build_plant
 from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.interfaces import channel_topics, node_relative
+from pcac_ros.core.scenario import (plant_disturbance_count, plant_input_count,
+                                    plant_output_count)
 from pcac_ros.graph import timing
 from pcac_ros.graph.progress import progress_message
 from pcac_ros.graph.qos import LATCHED_QOS
-from pcac_ros.graph.runtime.handshake import READY_QOS, READY_TOPIC
+from pcac_ros.graph.runtime.handshake import READY_QOS, READY_TOPIC, ready_topic
 from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
-from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
+from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import steal_ms, use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
 from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
@@ -73,6 +123,13 @@ from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publi
 
 #: prefix of a missing peer that does not take part in the handshake (not a pcac_ros node)
 SILENT = "(silent) "
+#: what rmw reports for an endpoint whose node is not discovered yet
+_NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
+#: how long a /clock publisher of another node may stay nameless (its node not discovered yet)
+#: before the plant refuses to start without naming it [s]
+CLOCK_NAME_GRACE_S = 2.0
+#: ROS arguments that take one value and that the scenario does not need
+_ROS_FLAGS_WITH_VALUE = ("-r", "--remap", "-e", "--enclave", "--log-level", "--log-config-file")
 
 
 def _stamp(t_seconds: float) -> Time:
@@ -80,43 +137,149 @@ def _stamp(t_seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+# --- the scenario the plant was started with ---------------------------------------------------
+def ros_parameter_arguments(argv: list[str]) -> list[tuple[str, str, str]]:
+    """The ``--params-file PATH`` and ``-p NAME:=VALUE`` of the ROS arguments in ``argv``, in
+    command-line order: ``("file", path, "")`` and ``("param", name, value text)``."""
+    out = []
+    inside = False
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            inside = True
+        elif not inside:
+            pass
+        elif a == "--":
+            inside = False
+        elif a == "--params-file" and i + 1 < len(argv):
+            i += 1
+            out.append(("file", argv[i], ""))
+        elif a in ("-p", "--param") and i + 1 < len(argv):
+            i += 1
+            name, sep, value = argv[i].partition(":=")
+            if sep:
+                out.append(("param", name, value))
+        elif a in _ROS_FLAGS_WITH_VALUE:
+            i += 1
+        i += 1
+    return out
+
+
+def resolve_scenario(own: dict, argv: list[str], namespace: str = "/") -> dict:
+    """The scenario message's content (module docstring): ``own`` (the plant's validated
+    parameters) merged with every other node's section of the params files in ``argv``."""
+    wildcard: dict = {}                      # /** of the files and -p, later wins
+    sections: dict[str, dict] = {}           # node name -> its section, later file wins
+    files = []
+    reason = ""
+    for kind, name, value in ros_parameter_arguments(argv):
+        if kind == "file":
+            files.append(os.path.abspath(name))
+            try:
+                for sec, values in scenario.read_yaml_sections(name).items():
+                    # "/robot1/lqg_controller" and "/**/lqg_controller" are lqg_controller's
+                    target = wildcard if sec == scenario.SHARED else \
+                        sections.setdefault(sec.rsplit("/", 1)[-1], {})
+                    target.update(values)
+            except scenario.ScenarioError as exc:
+                reason = str(exc)
+        elif name in scenario.PARAMETERS:
+            try:
+                wildcard[name] = scenario.parse_value(name, value)
+            except scenario.ScenarioError as exc:
+                reason = str(exc)
+    flat = {}
+    for name, spec in scenario.PARAMETERS.items():
+        if spec.section in (scenario.SHARED, scenario.PLANT):
+            continue                         # the plant's own: the values it declared
+        given = sections.get(spec.section, {})
+        value = given[name] if name in given else wildcard.get(name)
+        if value is None:
+            continue
+        try:
+            flat[name] = scenario.coerce(name, value)
+        except scenario.ScenarioError as exc:
+            reason = str(exc)
+    flat.update({k: v for k, v in own.items() if v is not None})
+    try:
+        full = scenario.validate(flat)
+    except scenario.ScenarioError as exc:
+        reason = reason or str(exc)
+        full = {**scenario.defaults(), **flat}
+    if not files:
+        reason = ("no --params-file: the other nodes' parameters are the -p values and the "
+                  "schema's defaults")
+    message = {"node": "plant_sim", "namespace": namespace, "complete": not reason,
+               "params_files": files, "scenario": full}
+    if reason:
+        message["reason"] = reason
+    return message
+
+
 class PlantSim(LoopNode):
     node_name = "plant_sim"
+    #: the command line the node reads its params files from (None: ``sys.argv``, as rclpy)
+    argv: list[str] | None = None
 
     def __init__(self):
         super().__init__()
         self.params = p = declare_scenario_parameters(self, self.node_name)
         self.plant = build_plant(p)
+        self.noise = build_noise(p)
+        self.noisy = self.noise.enabled
         grid = SampleGrid.from_params(p)
         self.N, self.h, self.Ts, self.K = grid.substeps, grid.h, grid.sample_interval, grid.steps
         self.lockstep = p["clock_mode"] == "lockstep"
         self.open_loop = p["controller"] == "open_loop"
         self.timeout = p["input_timeout"]
+        self.outputs = plant_output_count(p)
+        self.inputs = plant_input_count(p)
+        self.channels = plant_disturbance_count(p)
+        self.siso = self.outputs == self.inputs == self.channels == 1
+        self.y_topics = channel_topics(interfaces.Y, self.outputs)
+        self.yf_topics = channel_topics(interfaces.Y_INTERSAMPLE, self.outputs)
+        self.u_topics = channel_topics(interfaces.U, self.inputs)
+        self.w_topics = channel_topics(interfaces.W, self.channels)
 
-        self.pub_clock = self.fast_publisher(Clock, interfaces.CLOCK)
-        self.pub_y = self.fast_publisher(Float64, interfaces.Y)
-        self.pub_yf = self.fast_publisher(Float64, interfaces.Y_INTERSAMPLE)
-        self.pub_stats = self.create_publisher(String, interfaces.STATS, LATCHED_QOS)
+        # real time publishes no /clock: sim time would be global to the domain
+        self.pub_clock = self.fast_publisher(Clock, interfaces.CLOCK) if self.lockstep else None
+        self.pub_ys = [self.fast_publisher(Float64, node_relative(t)) for t in self.y_topics]
+        self.pub_yfs = [self.fast_publisher(Float64, node_relative(t)) for t in self.yf_topics]
+        self.pub_y, self.pub_yf = self.pub_ys[0], self.pub_yfs[0]
+        self.pub_stats = self.create_publisher(String, node_relative(interfaces.STATS),
+                                               LATCHED_QOS)
         # the launcher's view of the run (not recorded; no node waits for it)
-        self.pub_progress = self.create_publisher(String, interfaces.PROGRESS, LATCHED_QOS)
-        self.SUB_U = self.subscribe(Float64, interfaces.U, self.on_u)
-        self.SUB_W = self.subscribe(Float64, interfaces.W, self.on_w)
+        self.pub_progress = self.create_publisher(String, node_relative(interfaces.PROGRESS),
+                                                  LATCHED_QOS)
+        self.pub_scenario = self.create_publisher(String, node_relative(interfaces.SCENARIO),
+                                                  LATCHED_QOS)
+
+        self.u_channels: list[list[float]] = [[] for _ in range(self.inputs)]
+        self.u_recv_ns: list[list[int]] = [[] for _ in range(self.inputs)]
+        self.u_received = self.u_channels[0]         # u_received[j] = u_{j+1} (answer to y_j)
+        self.u_count = 0                             # complete input vectors received
+        self.w = np.zeros(self.K * self.N + 1) if self.channels == 1 else \
+            np.zeros((self.K * self.N + 1, self.channels))
+        self.w_counts = [0] * self.channels          # fine points received per channel
+        self.w_count = 0                             # fine points received on every channel
+        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0,
+                           late_ticks=0)
+        self.SUB_US = [self.subscribe(Float64, node_relative(t), self._u_handler(j))
+                       for j, t in enumerate(self.u_topics)]
+        self.SUB_WS = [self.subscribe(Float64, node_relative(t), self._w_handler(j))
+                       for j, t in enumerate(self.w_topics)]
+        self.SUB_U, self.SUB_W = self.SUB_US[0], self.SUB_WS[0]
         self.ready: dict = {}                        # node name -> its latest announcement
-        self.SUB_READY = self.subscribe(String, READY_TOPIC, self.on_ready, READY_QOS)
+        self.SUB_READY = self.subscribe(String, ready_topic(), self.on_ready, READY_QOS)
         self.open_inbox()
 
         self.x = np.zeros(self.plant.plant.n)
-        self.u_applied = np.zeros(1)                 # u_k, held over interval k; u_0 = 0
-        self.u_received: list[float] = []            # u_received[j] = u_{j+1} (answer to y_j)
-        self.u_recv_ns: list[int] = []               # wall time each u arrived (ns), if known
+        self.u_applied = np.zeros(self.inputs)       # u_k, held over interval k; u_0 = 0
         self.y_pub_ns: list[int] = []                # wall time each y_k was published (ns)
-        self.w = np.zeros(self.K * self.N + 1)
-        self.w_count = 0
         self.k = 0
         self.started = False
         self.finished = False
-        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0,
-                           late_ticks=0)
         self.tick_times: list[float] = []            # realtime: actual tick k time (monotonic)
         self.tick_nominal: list[float] = []
         self.tick_work: list[float] = []             # realtime: time spent in each tick
@@ -126,40 +289,87 @@ class PlantSim(LoopNode):
         self.steal_at_late: dict[int, float] = {}    # real time: VM steal (ms) before late ticks
         self.slow_ticks: dict[int, dict] = {}         # real time: phases of slow ticks (ms)
         self._steal_start = self._steal_last = None
-        self._last_finite_u = 0.0
-        self._last_finite_w = 0.0
+        self._clock_conflict_since = None
         self._progress_every = max(1, self.K // 100)     # look at the clock every 1 % of K
         self._next_progress = self._progress_every
         self._progress_sent = 0.0
+        self.scenario_message = resolve_scenario(
+            p, self.argv if self.argv is not None else sys.argv, self.get_namespace())
+        shape = "" if self.siso else \
+            f", p={self.outputs}, m={self.inputs}, l_w={self.channels}"
         self.get_logger().info(
-            f"plant_sim: T_s={self.Ts} s, N={self.N}, K={self.K} steps, mode={p['clock_mode']}")
+            f"plant_sim: T_s={self.Ts} s, N={self.N}, K={self.K} steps, mode={p['clock_mode']}"
+            f"{shape}, namespace {self.get_namespace()}"
+            + ("" if self.scenario_message["complete"]
+               else f"; scenario incomplete: {self.scenario_message['reason']}"))
 
     # --- inputs --------------------------------------------------------------------------
-    def on_u(self, msg: Float64, info):
-        v = msg.data
-        if not (v == v and v not in (float("inf"), float("-inf"))):
-            self.counts["nonfinite_u"] += 1
-            if self.counts["nonfinite_u"] <= 10:
-                self.get_logger().warning(
-                    f"non-finite u ({v}) answering y_{len(self.u_received)}: holding the last "
-                    "finite input")
-            v = self._last_finite_u
-        self._last_finite_u = v
-        self.u_received.append(v)
-        self.u_recv_ns.append(info["received_timestamp"] if info is not None else 0)
+    def _u_handler(self, j: int):
+        """The handler of input channel j: non-finite values hold the channel's last finite
+        one; with several channels ``u_count`` is the number of complete input vectors."""
+        values, times, channels = self.u_channels[j], self.u_recv_ns[j], self.u_channels
+        isfinite, single = math.isfinite, self.inputs == 1
+        topic = self.u_topics[j]
+        last = 0.0
 
-    def on_w(self, msg: Float64, info):
-        v = msg.data
-        if not (v == v and v not in (float("inf"), float("-inf"))):
+        def on_u(msg: Float64, info):
+            nonlocal last
+            v = msg.data
+            if not isfinite(v):
+                self.counts["nonfinite_u"] += 1
+                if self.counts["nonfinite_u"] <= 10:
+                    self.get_logger().warning(
+                        f"non-finite u ({v}) on {self.resolved(node_relative(topic))} answering "
+                        f"y_{len(values)}: holding the last finite input")
+                v = last
+            last = v
+            values.append(v)
+            times.append(info["received_timestamp"] if info is not None else 0)
+            if not single:
+                self.u_count = min(len(c) for c in channels)
+        return on_u
+
+    def _w_handler(self, j: int):
+        """The handler of disturbance channel j: the fine points in order; non-finite values
+        hold the channel's last finite one."""
+        isfinite, w, size, counts = math.isfinite, self.w, self.w.shape[0], self.w_counts
+        topic = self.w_topics[j]
+        last = 0.0
+
+        def report(v, i):
             self.counts["nonfinite_w"] += 1
             if self.counts["nonfinite_w"] <= 10:
-                self.get_logger().warning(f"non-finite w ({v}) at fine index {self.w_count}: "
-                                          "holding the last finite sample")
-            v = self._last_finite_w
-        self._last_finite_w = v
-        if self.w_count < self.w.size:
-            self.w[self.w_count] = v
-            self.w_count += 1
+                self.get_logger().warning(
+                    f"non-finite w ({v}) on {self.resolved(node_relative(topic))} at fine index "
+                    f"{i}: holding the last finite sample")
+
+        if self.channels == 1:
+            def on_w(msg: Float64, _info):
+                nonlocal last
+                v = msg.data
+                if not isfinite(v):
+                    report(v, self.w_count)
+                    v = last
+                last = v
+                i = self.w_count
+                if i < size:
+                    w[i] = v
+                    self.w_count = counts[0] = i + 1
+            return on_w
+
+        def on_w_channel(msg: Float64, _info):
+            nonlocal last
+            v = msg.data
+            i = counts[j]
+            if not isfinite(v):
+                report(v, i)
+                v = last
+            last = v
+            if i < size:
+                w[i, j] = v
+                counts[j] = i + 1
+                self.w_count = min(counts)
+        return on_w_channel
 
     def on_ready(self, msg: String, _info):
         try:
@@ -169,20 +379,37 @@ class PlantSim(LoopNode):
             pass
 
     # --- graph start ---------------------------------------------------------------------
+    def name_of(self, topic: str) -> str:
+        """The resolved name of one of the run's topics (default name in; remapped,
+        namespaced)."""
+        return self.resolved(node_relative(topic))
+
+    def _y_subscribers(self, i: int) -> int:
+        """Subscribers output channel i must have besides the recorder's: the controller, and
+        in real time on the first channel the disturbance (its tick)."""
+        n = 0 if self.open_loop else 1
+        return n + (1 if i == 0 and not self.lockstep else 0)
+
     def expected_peers(self) -> dict:
         """(kind, topic) -> how many endpoints the ROS graph must show (subscriber counts
         include our own subscriptions)."""
         rec = 1 if self.params["wait_for_recorder"] else 0
-        want = {
-            ("sub", interfaces.CLOCK): 1 + rec,              # disturbance (+ recorder)
-            ("sub", interfaces.Y_INTERSAMPLE): rec,
-            ("pub", interfaces.W): 1,                        # disturbance
-            ("sub", interfaces.W): 1 + rec,
-        }
+        want = {}
+        if self.lockstep:
+            want[("sub", interfaces.CLOCK)] = 1 + rec          # disturbance (+ recorder)
+        for t in self.yf_topics:
+            want[("sub", t)] = rec
+        for t in self.w_topics:
+            want[("pub", t)] = 1                                # disturbance
+            want[("sub", t)] = 1 + rec
+        for i, t in enumerate(self.y_topics):
+            n = self._y_subscribers(i) + (0 if self.open_loop else rec)
+            if n:
+                want[("sub", t)] = n                            # controller (+ recorder)
         if not self.open_loop:
-            want[("sub", interfaces.Y)] = 1 + rec            # controller (+ recorder)
-            want[("pub", interfaces.U)] = 1                  # controller
-            want[("sub", interfaces.U)] = 1 + rec
+            for t in self.u_topics:
+                want[("pub", t)] = 1                            # controller
+                want[("sub", t)] = 1 + rec
         return want
 
     def missing_peers(self) -> list[str]:
@@ -191,28 +418,36 @@ class PlantSim(LoopNode):
         publishers) and on the peers' side (their /pcac/ready announcements)."""
         missing = []
         for (kind, topic), n in self.expected_peers().items():
-            topic = self.resolved(topic)
+            topic = self.name_of(topic)
             have = self.count_subscribers(topic) if kind == "sub" else \
                 self.count_publishers(topic)
             if have < n:
                 what = "subscriber" if kind == "sub" else "publisher"
                 missing.append(f"{n} {what}(s) of {topic} in the ROS graph (found {have})")
         rec = 1 if self.params["wait_for_recorder"] else 0
-        own = [(self.pub_clock.matched(), 1 + rec, f"pub:{self.resolved(interfaces.CLOCK)}"),
-               (self.pub_yf.matched(), rec, f"pub:{self.resolved(interfaces.Y_INTERSAMPLE)}"),
-               (self.subscription(self.SUB_W).get_publisher_count(), 1,
-                f"sub:{self.resolved(interfaces.W)}")]
+        N = self.name_of
+        own = []
+        if self.lockstep:
+            own.append((self.pub_clock.matched(), 1 + rec, f"pub:{N(interfaces.CLOCK)}"))
+        own += [(pub.matched(), rec, f"pub:{N(t)}") for pub, t in zip(self.pub_yfs,
+                                                                       self.yf_topics)]
+        own += [(self.subscription(s).get_publisher_count(), 1, f"sub:{N(t)}")
+                for s, t in zip(self.SUB_WS, self.w_topics)]
+        for i, (pub, t) in enumerate(zip(self.pub_ys, self.y_topics)):
+            n = self._y_subscribers(i) + (0 if self.open_loop else rec)
+            if n:
+                own.append((pub.matched(), n, f"pub:{N(t)}"))
         if not self.open_loop:
-            own += [(self.pub_y.matched(), 1 + rec, f"pub:{self.resolved(interfaces.Y)}"),
-                    (self.subscription(self.SUB_U).get_publisher_count(), 1,
-                     f"sub:{self.resolved(interfaces.U)}")]
+            own += [(self.subscription(s).get_publisher_count(), 1, f"sub:{N(t)}")
+                    for s, t in zip(self.SUB_US, self.u_topics)]
         for have, want, key in own:
             if have < want:
                 missing.append(f"plant_sim {key} matched {have} of {want}")
         for role, want in self.peer_requirements().items():
             peers = [r for r in self.ready.values() if r.get("role") == role]
             if not peers:
-                missing.append(f"{SILENT}a {role} announcing itself on {READY_TOPIC}")
+                missing.append(f"{SILENT}a {role} announcing itself on "
+                               f"{self.name_of(READY_TOPIC)}")
             for r in peers:
                 got = r.get("matched", {})
                 for key, n in want.items():
@@ -221,24 +456,89 @@ class PlantSim(LoopNode):
         return missing
 
     def peer_requirements(self) -> dict:
-        """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}."""
+        """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}, with
+        resolved topic names (what the peers' announcers report)."""
         rec = 1 if self.params["wait_for_recorder"] else 0
-        R = self.resolved
-        need = {"disturbance": {f"pub:{R(interfaces.W)}": 1 + rec, f"sub:{R(interfaces.CLOCK)}": 1}}
+        N = self.name_of
+        tick = interfaces.CLOCK if self.lockstep else self.y_topics[0]
+        dist = {f"pub:{N(t)}": 1 + rec for t in self.w_topics}
+        dist[f"sub:{N(tick)}"] = 1
+        need = {"disturbance": dist}
         if not self.open_loop:
-            need["controller"] = {f"pub:{R(interfaces.U)}": 1 + rec, f"sub:{R(interfaces.Y)}": 1}
+            ctrl = {f"pub:{N(t)}": 1 + rec for t in self.u_topics}
+            ctrl.update({f"sub:{N(t)}": 1 for t in self.y_topics})
+            need["controller"] = ctrl
         if rec:
-            recorded = [interfaces.CLOCK, interfaces.Y_INTERSAMPLE, interfaces.W]
+            recorded = ([interfaces.CLOCK] if self.lockstep else []) + self.yf_topics \
+                + self.w_topics
             if not self.open_loop:
-                recorded += [interfaces.Y, interfaces.U]
-            need["recorder"] = {f"sub:{R(t)}": 1 for t in recorded}
+                recorded += self.y_topics + self.u_topics
+            need["recorder"] = {f"sub:{N(t)}": 1 for t in recorded}
         return need
+
+    def domain_text(self) -> str:
+        """``ROS domain 17 (ROS_DOMAIN_ID=17), discovery range LOCALHOST``: where this node
+        looks for its peers."""
+        env = os.environ.get("ROS_DOMAIN_ID", "")
+        domain = self.context.get_domain_id()
+        given = f"ROS_DOMAIN_ID={env}" if env else "ROS_DOMAIN_ID unset: ROS's default"
+        scope = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+        scope = scope or "SUBNET (ROS_AUTOMATIC_DISCOVERY_RANGE unset: ROS's default)"
+        peers = os.environ.get("ROS_STATIC_PEERS", "")
+        return (f"ROS domain {domain} ({given}), discovery range {scope}"
+                + (f", static peers {peers}" if peers else ""))
+
+    def check_clock(self) -> None:
+        """Lock-step: refuse to start while another node publishes /clock in this domain (it
+        is global: that graph's nodes and ours would hear both plants). Raises
+        :class:`ParameterError` (exit 2): no statistics are published, since in a shared
+        namespace our ``event: abort`` would end the other graph's nodes."""
+        if self.count_publishers(interfaces.CLOCK) <= 1:
+            return
+        me = (self.get_name(), self.get_namespace())
+        others, own_seen = [], False
+        for info in self.get_publishers_info_by_topic(interfaces.CLOCK):
+            if (info.node_name, info.node_namespace) == me and not own_seen:
+                own_seen = True
+                continue
+            if info.node_name == _NODE_NAME_UNKNOWN:
+                others.append("a node not discovered yet")
+            else:
+                others.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
+        # discovery can list a writer before its node's name: give the name a moment
+        now = time.monotonic()
+        self._clock_conflict_since = self._clock_conflict_since or now
+        if "a node not discovered yet" in others and \
+                now - self._clock_conflict_since < CLOCK_NAME_GRACE_S:
+            return
+        raise ParameterError(
+            f"another node publishes {interfaces.CLOCK} in {self.domain_text()}: "
+            f"{', '.join(others)}. Two lock-step graphs cannot share {interfaces.CLOCK} (it is "
+            "global, whatever the namespace): start this graph with a ROS_DOMAIN_ID of its own "
+            "(every one of its nodes), or with clock_mode: realtime")
+
+    def not_connected_text(self, limit: float, missing: list[str]) -> str:
+        """The abort message of a graph that did not connect: where the plant looked, what it
+        found, what it waited for, and what every shell must share."""
+        me = (self.get_name(), self.get_namespace())
+        nodes = sorted(f"{ns.rstrip('/')}/{name}" for name, ns in
+                       self.get_node_names_and_namespaces() if (name, ns) != me)
+        announced = sorted(self.ready)
+        return (f"graph not connected after {limit:g} s in {self.domain_text()}, namespace "
+                f"{self.get_namespace()}: found nodes: {', '.join(nodes) or 'none'}; "
+                f"announced on {self.name_of(READY_TOPIC)}: {', '.join(announced) or 'nobody'}; "
+                "waited for: " + "; ".join(m.removeprefix(SILENT) for m in missing)
+                + ". Every node of the run must be started with the same ROS_DOMAIN_ID (in "
+                "every shell) and the same namespace (-r __ns:=...), and within the discovery "
+                "range of each other")
 
     def wait_for_graph(self):
         t0 = time.monotonic()
         limit = max(self.timeout, timing.GRAPH_TIMEOUT_S)
         silent_since = None
         while True:
+            if self.lockstep:
+                self.check_clock()
             missing = self.missing_peers()
             if not missing:
                 break
@@ -255,10 +555,12 @@ class PlantSim(LoopNode):
             else:
                 silent_since = None
             if time.monotonic() - t0 > limit:
-                self.abort(f"graph not connected after {limit:g} s: waited for "
-                           + "; ".join(missing))
+                self.abort(self.not_connected_text(limit, missing))
             self.inbox.wait(timing.HANDSHAKE_POLL_S, only=(self.SUB_READY,))
             self.service()
+        # published only now: a plant that refuses to start must not leave its scenario on a
+        # topic another graph's recorder may share
+        self.pub_scenario.publish(String(data=json.dumps(self.scenario_message)))
         self.started = True
         self.start_wall = time.monotonic()
         self.get_logger().info(f"graph connected after {self.start_wall - t0:.2f} s, "
@@ -269,7 +571,7 @@ class PlantSim(LoopNode):
     def run(self) -> int:
         try:
             self.wait_for_graph()
-            self.publish_fine([float(self.plant.output(self.x)[0])])   # y(0)
+            self.publish_fine(self.plant.output(self.x)[None, :])      # y(0)
             if self.lockstep:
                 self.run_lockstep()
             else:
@@ -280,7 +582,9 @@ class PlantSim(LoopNode):
 
     def run_lockstep(self):
         N, K = self.N, self.K
-        inbox, only_u, only_w = self.inbox, (self.SUB_U,), (self.SUB_W,)
+        siso, open_loop = self.inputs == 1, self.open_loop
+        u0, u_channels, u_applied = self.u_received, self.u_channels, self.u_applied
+        inbox, only_u, only_w = self.inbox, tuple(self.SUB_US), tuple(self.SUB_WS)
         self.publish_sample()
         last_progress = time.monotonic()
         while True:
@@ -292,7 +596,7 @@ class PlantSim(LoopNode):
             need_u = k                         # k = K: the answer to y_{K-1}
             need_w = (k + 1) * N + 1 if k < K else 0
             while True:
-                have_u = self.open_loop or len(self.u_received) >= need_u
+                have_u = open_loop or (len(u0) if siso else self.u_count) >= need_u
                 have_w = self.w_count >= need_w
                 if have_u and have_w:
                     break
@@ -303,8 +607,12 @@ class PlantSim(LoopNode):
                         self.input_timeout_abort(need_u, need_w)
             if k >= K:
                 self.finish()
-            if k and not self.open_loop:
-                self.u_applied[0] = self.u_received[k - 1]
+            if k and not open_loop:
+                if siso:
+                    u_applied[0] = u0[k - 1]
+                else:
+                    for j, values in enumerate(u_channels):
+                        u_applied[j] = values[k - 1]
             y_fine = self.integrate_interval()
             if self.k < K:
                 # y_{k+1} first, so the controller can start on it while the fine grid goes out
@@ -317,13 +625,16 @@ class PlantSim(LoopNode):
     def input_timeout_abort(self, need_u: int, need_w: int):
         k = self.k
         missing = []
-        if not self.open_loop and len(self.u_received) < need_u:
-            j = len(self.u_received)
-            missing.append(f"u_{j + 1} on {interfaces.U} from the controller (the answer to y_{j}; "
-                           f"received {j} inputs)")
-        if self.w_count < need_w:
-            missing.append(f"disturbance samples on {interfaces.W} up to fine index {need_w - 1} "
-                           f"(received {self.w_count})")
+        if not self.open_loop:
+            for values, topic in zip(self.u_channels, self.u_topics):
+                j = len(values)
+                if j < need_u:
+                    missing.append(f"u_{j + 1} on {self.name_of(topic)} from the controller "
+                                   f"(the answer to y_{j}; received {j} inputs)")
+        for count, topic in zip(self.w_counts, self.w_topics):
+            if count < need_w:
+                missing.append(f"disturbance samples on {self.name_of(topic)} up to fine "
+                               f"index {need_w - 1} (received {count})")
         self.abort(f"no input for {self.timeout:g} s (input_timeout) at step {k}/{self.K}: "
                    "waited for " + " and ".join(missing))
 
@@ -360,12 +671,7 @@ class PlantSim(LoopNode):
             inbox.take_all()
             t_take = time.monotonic()
             # interval k-1 needs w up to index k N
-            need_w = k * N + 1
-            if self.w_count < need_w:
-                self.counts["w_misses"] += 1
-                fill = self.w[self.w_count - 1] if self.w_count else 0.0
-                self.w[self.w_count:need_w] = fill
-                self.w_count = need_w
+            self.hold_missing_w(k * N + 1)
             y_fine = self.integrate_interval()            # with u_{k-1} (or what was held)
             t_int = time.monotonic()
             if k >= K:
@@ -375,16 +681,7 @@ class PlantSim(LoopNode):
             self.publish_fine(y_fine)
             t_pub = time.monotonic()
             if not self.open_loop:
-                # u_k answers y_{k-1}: u_received[k-1]; late -> keep the newest that arrived
-                n = len(self.u_received)
-                if n >= k:
-                    self.u_applied[0] = self.u_received[k - 1]
-                else:
-                    self.counts["deadline_misses"] += 1
-                    if len(self.miss_ticks) < 100:
-                        self.miss_ticks.append(k)
-                    if n:
-                        self.u_applied[0] = self.u_received[n - 1]
+                self.apply_realtime_input(k)
             self.service()
             end = time.monotonic()
             self.tick_work.append(end - now)
@@ -394,8 +691,39 @@ class PlantSim(LoopNode):
                     ("take", t_take - now), ("integrate", t_int - t_take),
                     ("publish", t_pub - t_int), ("service", end - t_pub))}
 
+    def hold_missing_w(self, need_w: int) -> None:
+        """Real time: a disturbance channel without the samples up to ``need_w - 1`` holds its
+        last sample (one ``w_misses`` per channel and tick)."""
+        for j, count in enumerate(self.w_counts):
+            if count >= need_w:
+                continue
+            self.counts["w_misses"] += 1
+            column = self.w if self.channels == 1 else self.w[:, j]
+            column[count:need_w] = column[count - 1] if count else 0.0
+            self.w_counts[j] = need_w
+        self.w_count = min(self.w_counts)
+
+    def apply_realtime_input(self, k: int) -> None:
+        """Real time: apply ``u_k`` (the answer to ``y_{k-1}``) on every input channel where it
+        has arrived; elsewhere the newest input that has stays applied (one deadline miss)."""
+        missed = False
+        for j, values in enumerate(self.u_channels):
+            n = len(values)
+            if n >= k:
+                self.u_applied[j] = values[k - 1]
+            else:
+                missed = True
+                if n:
+                    self.u_applied[j] = values[n - 1]
+        if missed:
+            self.counts["deadline_misses"] += 1
+            if len(self.miss_ticks) < 100:
+                self.miss_ticks.append(k)
+
     # --- shared --------------------------------------------------------------------------
-    def integrate_interval(self):
+    def integrate_interval(self) -> np.ndarray:
+        """Integrate interval k with ``u_k`` held; returns ``y(k T_s + j h)``, j = 1..N,
+        (N, p)."""
         k, N = self.k, self.N
         self.x, y_fine = self.plant.step(self.x, self.u_applied, self.w[k * N:(k + 1) * N + 1])
         self.k = k + 1
@@ -406,7 +734,7 @@ class PlantSim(LoopNode):
             if self.k == self.K or \
                     time.monotonic() - self._progress_sent >= timing.PROGRESS_PERIOD_S:
                 self.publish_progress("progress")
-        return y_fine[:, 0].tolist()
+        return y_fine
 
     def publish_progress(self, event: str) -> None:
         """Tell the launcher how far the run is (reads no state that the numerics use)."""
@@ -414,17 +742,32 @@ class PlantSim(LoopNode):
         self.pub_progress.publish(String(data=progress_message(event, self.k, self.K)))
 
     def publish_sample(self):
-        """``/clock`` = k T_s, then ``y_k``."""
-        msg = self.pub_clock.msg
-        msg.clock = _stamp(self.k * self.Ts)
-        self.pub_clock.publish(msg)
-        y = self.pub_y.msg
-        y.data = float(self.plant.output(self.x)[0])
-        self.pub_y.publish(y)
+        """``/clock`` = k T_s (lock-step), then the measurement ``y_k = y(k T_s) + v_k`` on
+        every output channel."""
+        if self.pub_clock is not None:
+            msg = self.pub_clock.msg
+            msg.clock = _stamp(self.k * self.Ts)
+            self.pub_clock.publish(msg)
+        y = self.plant.output(self.x)
+        if self.noisy:
+            y = self.noise.measure(self.k, y)
+        if self.outputs == 1:
+            msg = self.pub_y.msg
+            msg.data = float(y[0])
+            self.pub_y.publish(msg)
+        else:
+            for j, pub in enumerate(self.pub_ys):
+                pub.msg.data = float(y[j])
+                pub.publish(pub.msg)
         self.y_pub_ns.append(time.time_ns())
 
-    def publish_fine(self, values):
-        self.pub_yf.publish_values(values)
+    def publish_fine(self, y_fine: np.ndarray) -> None:
+        """The true output on the intersample topics: ``y_fine`` is (points, p)."""
+        if self.outputs == 1:
+            self.pub_yf.publish_values(y_fine[:, 0].tolist())
+        else:
+            for j, pub in enumerate(self.pub_yfs):
+                pub.publish_values(y_fine[:, j].tolist())
 
     def stats(self) -> dict:
         wall = (time.monotonic() - self.start_wall) if self.start_wall else 0.0
@@ -445,9 +788,13 @@ class PlantSim(LoopNode):
                 out["steal_ms_before_late_ticks"] = {int(k): v for k, v in
                                                       self.steal_at_late.items()}
             out["slow_tick_phases_ms"] = {int(k): v for k, v in self.slow_ticks.items()}
-        n = min(len(self.u_recv_ns), len(self.y_pub_ns))
+        n = min([len(t) for t in self.u_recv_ns] + [len(self.y_pub_ns)])
         if n:
-            recv = np.asarray(self.u_recv_ns[:n], dtype=float)
+            # an input vector is received when its last channel is
+            recv = np.max([np.asarray(t[:n], dtype=float) for t in self.u_recv_ns], axis=0)
+            if self.inputs > 1:
+                have = np.min([np.asarray(t[:n], dtype=float) for t in self.u_recv_ns], axis=0)
+                recv[have <= 0] = 0.0
             sent = np.asarray(self.y_pub_ns[:n], dtype=float)
             ok = recv > 0
             out["loop_ms"] = percentiles_ms((recv[ok] - sent[ok]) * 1e-9)
@@ -459,8 +806,10 @@ class PlantSim(LoopNode):
         # the recorder must have everything before we go (a dropped sample is repaired on the
         # writer's next heartbeat); a dead peer still counts as matched until its lease expires
         # and must not hold us long: y last, its reader is the controller
-        flush_publishers(self.pub_stats, self.pub_yf.publisher, self.pub_clock.publisher,
-                         self.pub_y.publisher,
+        clock = [] if self.pub_clock is None else [self.pub_clock.publisher]
+        flush_publishers(self.pub_stats, self.pub_scenario,
+                         *(pub.publisher for pub in self.pub_yfs), *clock,
+                         *(pub.publisher for pub in self.pub_ys),
                          timeout_s=timing.PLANT_ABORT_FLUSH_S if event == "abort"
                          else timing.FINAL_FLUSH_S, node=self)
 
@@ -480,7 +829,7 @@ class PlantSim(LoopNode):
 
 
 def main(args=None):
-    import sys
+    PlantSim.argv = list(args) if args is not None else None
     sys.exit(run_node(PlantSim, args))
 
 

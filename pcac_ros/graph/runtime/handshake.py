@@ -4,6 +4,10 @@ DDS matches a writer and a reader separately on each side; a message published b
 *reader's* side has matched the writer is lost for a volatile reader, and the writer cannot see
 that. So the plant starts only when every peer reports both sides matched (docs/graph.md,
 "Start and stop").
+
+The announcements go to the node's namespace (``/pcac/ready`` in the root namespace,
+``/robot1/pcac/ready`` with ``-r __ns:=/robot1``), and their keys are resolved topic names
+(``pub:/robot1/pcac/w``), so graphs in different namespaces of one domain never mix.
 """
 from __future__ import annotations
 
@@ -15,19 +19,26 @@ from std_msgs.msg import String
 from pcac_ros.core import interfaces
 from pcac_ros.graph.qos import for_topic
 
-#: readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded)
+#: readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded);
+#: created with :func:`ready_topic` so that the node's namespace moves it
 READY_TOPIC = interfaces.READY
 #: transient-local: the plant gets every node's latest announcement whenever it matches
 READY_QOS = for_topic(interfaces.READY)
 
 
+def ready_topic() -> str:
+    """The name a node creates its ``/pcac/ready`` endpoint with (relative: namespaced)."""
+    return interfaces.node_relative(READY_TOPIC)
+
+
 class ReadyAnnouncer:
     """Publishes ``{"node", "role", "matched": {"pub:<topic>": n, "sub:<topic>": n}}`` (its
-    writers' matched subscriptions, its readers' matched publishers) whenever a count changes."""
+    writers' matched subscriptions, its readers' matched publishers, keyed by their resolved
+    names) whenever a count changes."""
 
     def __init__(self, node: Node, role: str, publishers=(), subscriptions=()):
         self.node, self.role = node, role
-        self.pub = node.create_publisher(String, READY_TOPIC, READY_QOS)
+        self.pub = node.create_publisher(String, ready_topic(), READY_QOS)
         self.counters = {}
         for pub in publishers:
             self.counters[f"pub:{pub.topic_name}"] = pub.get_subscription_count

@@ -1,0 +1,312 @@
+"""Tests of plant_sim and disturbance as ROS 2 citizens: namespaces, one /clock per domain, the
+resolved scenario on /pcac/scenario, sensor noise and MIMO channel topics, each against the
+in-process engine bit for bit.
+
+Processes are started from the ament prefix (``install/pcac_ros/lib/pcac_ros/<node>``) in a
+ROS domain of the test's own (helpers of test/test_graph.py).
+"""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import exit_code, logs
+from test_graph import (LIB, PY, in_process, locked_domain, node_cmd, params_file, start,
+                        start_fake, start_recorder, stop_recorder, wait_until)
+
+from pcac_ros.core import interfaces, scenario
+from pcac_ros.core.interfaces import channel_topics, in_namespace
+from pcac_ros.offline import bag as B
+
+pytestmark = pytest.mark.skipif(not LIB.is_dir(),
+                                reason="no ament prefix: run scripts/bootstrap.sh")
+
+
+@pytest.fixture
+def env():
+    with locked_domain() as e:
+        yield e
+
+
+def recorded_topics(p: int, m: int, lw: int, namespace: str = "/", closed_loop: bool = True):
+    """The recorder's ``topics`` parameter for a run with p outputs, m inputs, l_w channels."""
+    names = [interfaces.CLOCK]
+    names += channel_topics(interfaces.Y_INTERSAMPLE, p) + channel_topics(interfaces.W, lw)
+    if closed_loop:
+        names += channel_topics(interfaces.Y, p) + channel_topics(interfaces.U, m)
+    names.append(interfaces.STATS)
+    return "[" + ",".join(in_namespace(t, namespace) for t in names) + "]"
+
+
+# --------------------------------------------------------------------------- one /clock per domain
+
+def test_second_lockstep_plant_refuses_to_start(tmp_path, env, procs):
+    """A lock-step plant refuses to start (exit 2) while another plant publishes /clock in its
+    domain, whatever its namespace, and names it and the domain; it publishes no end of run, so
+    the running graph's nodes go on."""
+    pfile, _ = params_file(tmp_path, "open_loop_ts0.25", controller="lqg", duration=10.0,
+                           score_window=10.0, input_timeout=60.0)
+    # the first graph runs and then waits: its stand-in controller answers y_0 only after 60 s
+    fake, _out, _ = start_fake(procs, tmp_path, env, "controller",
+                               {"values": [0.0] * 40, "subscribers": 1, "delays": {"0": 60}})
+    dist = start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    first_log = tmp_path / "p1.log"
+    first = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, first_log)
+    wait_until(lambda: "graph connected" in first_log.read_text(errors="replace"), 60,
+               "first plant running", first)
+    second_log = tmp_path / "p2.log"
+    second = start(procs, node_cmd("plant_sim", "--params-file", pfile, "-r", "__ns:=/robot2"),
+                   env, second_log)
+    assert exit_code(procs, second, 60) == 2, logs(procs)
+    text = second_log.read_text()
+    assert "[plant_sim] error: another node publishes /clock in ROS domain " \
+        f"{env['ROS_DOMAIN_ID']} (ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']})" in text, text
+    assert "discovery range LOCALHOST: /plant_sim." in text, text
+    assert "Two lock-step graphs cannot share /clock" in text
+    assert "graph connected" not in text and "statistics:" not in text
+    # the first graph is untouched: its plant and disturbance still run; stopped, it ends
+    assert first.poll() is None and dist.poll() is None, logs(procs)
+    first.send_signal(signal.SIGINT)
+    assert exit_code(procs, first, 30) == 0, logs(procs)
+    assert exit_code(procs, dist, 30) == 0, logs(procs)
+    fake.kill()
+
+
+# --------------------------------------------------------------------------- sensor noise
+
+def test_lockstep_with_sensor_noise_equals_in_process(tmp_path, env, procs):
+    """y carries y(k T_s) + v_k (what the controller sees), y_intersample the true y(t); the
+    graph equals the engine bit for bit."""
+    K = 80
+    pfile, params = params_file(tmp_path, "sensor_noise_ts0.25", duration=K * 0.25,
+                                score_window=10.0, wait_for_recorder=True)
+    bag = tmp_path / "noise.mcap"
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag)
+    ctrl = start(procs, node_cmd("pcac_controller", "--params-file", pfile), env,
+                 tmp_path / "c.log")
+    start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    assert exit_code(procs, ctrl, 60) == 0, logs(procs)
+    stop_recorder(procs, rec)
+    ref = in_process(params)
+    assert not np.array_equal(ref.y_measured, ref.y)           # the noise is there
+    data = B.read_bag(bag)
+    assert np.array_equal(data.values(interfaces.Y), ref.y_measured[:, 0])
+    assert np.array_equal(data.values(interfaces.U), ref.u_command[:, 0])
+    assert np.array_equal(data.values(interfaces.Y_INTERSAMPLE), ref.y_fine[:, 0])
+    assert np.array_equal(data.values(interfaces.W), ref.w_fine[:, 0])
+    assert data.stats["plant_sim"]["steps"] == K
+
+
+# --------------------------------------------------------------------------- scenario message
+
+SCENARIO_LISTENER = textwrap.dedent('''
+    import json, os, sys, time
+    import rclpy
+    from std_msgs.msg import String
+    from pcac_ros.diagnostics import dump_stacks_on_sigusr1
+    from pcac_ros.graph.qos import LATCHED_QOS
+
+    dump_stacks_on_sigusr1()
+    out_path, topic = sys.argv[1], sys.argv[2]
+    rclpy.init()
+    node = rclpy.create_node("scenario_listener")
+    got = []
+    sub = node.create_subscription(String, topic, lambda m: got.append(m.data), LATCHED_QOS)
+    print("listening", flush=True)
+    matched = False
+    end = time.monotonic() + 90
+    while not got and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if not matched and sub.get_publisher_count() > 0:
+            matched = True
+            print("matched", flush=True)
+    open(out_path, "w").write(got[0] if got else "")
+    # stay until the test is done with the run: a participant leaving mid-run is not what is
+    # tested here
+    while not os.path.exists(out_path + ".stop") and time.monotonic() < end:
+        time.sleep(0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+''')
+
+
+def listen_for_scenario(procs, tmp_path, env, topic=interfaces.SCENARIO):
+    """A subscriber to the scenario topic in its own process; it writes the message it gets to
+    the returned path and exits once ``stop_listener`` is called."""
+    script = tmp_path / "scenario_listener.py"
+    script.write_text(SCENARIO_LISTENER)
+    out, log = tmp_path / "scenario.json", tmp_path / "listener.log"
+    listener = start(procs, [PY, script, out, topic], env, log)
+    wait_until(lambda: "listening" in log.read_text(), 60, "listener up", listener)
+    return listener, out, log
+
+
+def stop_listener(procs, listener, out) -> dict:
+    Path(f"{out}.stop").touch()
+    assert exit_code(procs, listener, 60) == 0, logs(procs)
+    return json.loads(out.read_text())
+
+
+def test_plant_publishes_the_whole_scenario(tmp_path, env, procs):
+    """The scenario message holds every parameter, also those of the other nodes' sections
+    (internal_model of lqg_controller), with the derived defaults and the -p overrides."""
+    pfile, params = params_file(tmp_path, "lqg_im_ts0.25", duration=10.0, score_window=10.0)
+    listener, out, log = listen_for_scenario(procs, tmp_path, env)
+    extra = ["-p", "noise_seed:=7"]
+    start(procs, node_cmd("disturbance", "--params-file", pfile, *extra), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile, *extra), env,
+                  tmp_path / "p.log")
+    # the plant publishes when the graph is connected: the listener is matched by then
+    wait_until(lambda: "matched" in log.read_text(), 60, "listener matched", listener)
+    ctrl = start(procs, node_cmd("lqg_controller", "--params-file", pfile, *extra), env,
+                 tmp_path / "c.log")
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    assert exit_code(procs, ctrl, 60) == 0, logs(procs)
+    message = stop_listener(procs, listener, out)
+    assert message["node"] == "plant_sim" and message["complete"] is True
+    assert message["namespace"] == "/"
+    assert message["params_files"] == [str(pfile)]
+    got = message["scenario"]
+    assert set(got) == set(scenario.PARAMETERS)
+    want = dict(params, noise_seed=7)
+    assert got == {k: want[k] for k in got}
+    assert got["internal_model"] is True and got["controller"] == "lqg"
+    assert got["frequency"] == params["frequency"]               # derived default w_p
+
+
+def test_scenario_without_params_file_is_incomplete():
+    """Without a params file the message holds what the plant has, and says so."""
+    from pcac_ros.graph import ros_env
+    ros_env.apply()
+    from pcac_ros.graph.nodes.plant_sim import resolve_scenario, ros_parameter_arguments
+    argv = ["plant_sim", "--ros-args", "-r", "__ns:=/x", "-p", "controller:=lqg",
+            "--params-file", "a.yaml", "--", "-p", "not:=ros"]
+    assert ros_parameter_arguments(argv) == [("param", "controller", "lqg"),
+                                             ("file", "a.yaml", "")]
+    own = {s.name: scenario.defaults()[s.name] for s in scenario.parameters_for_node("plant_sim")}
+    own["controller"] = "lqg"
+    message = resolve_scenario(own, ["plant_sim", "--ros-args", "-p", "internal_model:=true"])
+    assert message["complete"] is False and "no --params-file" in message["reason"]
+    assert message["params_files"] == []
+    assert message["scenario"]["internal_model"] is True          # the -p value (/**)
+    assert message["scenario"]["controller"] == "lqg"
+    json.dumps(message)
+
+
+# --------------------------------------------------------------------------- MIMO
+
+def _mimo_graph(tmp_path, env, procs, controller: str):
+    K = 40
+    pfile, params = params_file(tmp_path, "mimo_2x2_ts0.25", controller=controller,
+                                duration=K * 0.25, score_window=5.0, wait_for_recorder=True)
+    closed = controller != "open_loop"
+    bag = tmp_path / "mimo.mcap"
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag,
+                            extra=["-p", f"topics:={recorded_topics(2, 2, 2, closed_loop=closed)}"])
+    ctrl = None
+    if closed:
+        node = "lqg_controller" if controller == "lqg" else "pcac_controller"
+        ctrl = start(procs, node_cmd(node, "--params-file", pfile), env, tmp_path / "c.log")
+    start(procs, node_cmd("disturbance", "--params-file", pfile), env, tmp_path / "d.log")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile), env, tmp_path / "p.log")
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    if ctrl is not None:
+        assert exit_code(procs, ctrl, 60) == 0, logs(procs)
+    stop_recorder(procs, rec)
+    return params, B.read_bag(bag), K
+
+
+def test_mimo_open_loop_lockstep_equals_in_process(tmp_path, env, procs):
+    """2 outputs, 2 disturbance channels: one topic per channel, each equal to the engine's."""
+    params, data, K = _mimo_graph(tmp_path, env, procs, "open_loop")
+    ref = in_process(params)
+    for j in range(2):
+        assert np.array_equal(data.values(f"{interfaces.Y_INTERSAMPLE}_{j + 1}"),
+                              ref.y_fine[:, j])
+        assert np.array_equal(data.values(f"{interfaces.W}_{j + 1}"), ref.w_fine[:, j])
+    assert not np.array_equal(ref.w_fine[:, 0], ref.w_fine[:, 1])    # gains 1 and 0.5
+    stats = data.stats["plant_sim"]
+    assert stats["steps"] == K and stats["nonfinite_w"] == 0
+    assert data.count(interfaces.CLOCK) == K
+
+
+@pytest.mark.skip(reason="needs the MIMO controller node (one u topic per input channel), "
+                         "being built in the controller node")
+@pytest.mark.parametrize("controller", ["lqg", "pcac"])
+def test_mimo_closed_loop_lockstep_equals_in_process(tmp_path, env, procs, controller):
+    params, data, K = _mimo_graph(tmp_path, env, procs, controller)
+    ref = in_process(params)
+    for j in range(2):
+        assert np.array_equal(data.values(f"{interfaces.Y}_{j + 1}"), ref.y_measured[:, j])
+        assert np.array_equal(data.values(f"{interfaces.U}_{j + 1}"), ref.u_command[:, j])
+        assert np.array_equal(data.values(f"{interfaces.Y_INTERSAMPLE}_{j + 1}"),
+                              ref.y_fine[:, j])
+        assert np.array_equal(data.values(f"{interfaces.W}_{j + 1}"), ref.w_fine[:, j])
+    assert data.stats["plant_sim"]["steps"] == K
+
+
+# --------------------------------------------------------------------------- namespaces
+
+def test_namespaced_lockstep_open_loop_run(tmp_path, env, procs):
+    """``-r __ns:=/robot1`` on every node: the run's topics are under /robot1 (the handshake
+    with resolved names), /clock stays global, and the run equals the engine."""
+    K = 40
+    pfile, params = params_file(tmp_path, "open_loop_ts0.25", duration=K * 0.25,
+                                score_window=5.0, wait_for_recorder=True)
+    ns = ["-r", "__ns:=/robot1"]
+    bag = tmp_path / "ns.mcap"
+    topics = recorded_topics(1, 1, 1, "/robot1", closed_loop=False)
+    rec, _ = start_recorder(procs, tmp_path, env, pfile, bag, extra=[*ns, "-p",
+                                                                     f"topics:={topics}"])
+    listener, out, log = listen_for_scenario(procs, tmp_path, env, "/robot1/pcac/scenario")
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile, *ns), env,
+                  tmp_path / "p.log")
+    wait_until(lambda: "matched" in log.read_text(), 60, "listener matched", listener)
+    start(procs, node_cmd("disturbance", "--params-file", pfile, *ns), env, tmp_path / "d.log")
+    assert exit_code(procs, plant, 120) == 0, logs(procs)
+    stop_recorder(procs, rec)
+    assert stop_listener(procs, listener, out)["namespace"] == "/robot1"
+    data = B.read_bag(bag)
+    ref = in_process(params)
+    assert np.array_equal(data.values("/robot1/pcac/y_intersample"), ref.y_fine[:, 0])
+    assert np.array_equal(data.values("/robot1/pcac/w"), ref.w_fine[:, 0])
+    assert data.count(interfaces.CLOCK) == K
+    nodes = {json.loads(s)["node"] for s in data.strings("/robot1/pcac/stats")}
+    assert nodes >= {"plant_sim", "disturbance"}
+    assert "namespace /robot1" in (tmp_path / "p.log").read_text()
+
+
+def test_realtime_graphs_in_two_namespaces_run_side_by_side(tmp_path, env, procs):
+    """Real time publishes no /clock: two open-loop graphs in /robot1 and /robot2 of one domain
+    run at once, each disturbance ticking on its own plant's y (no cross-talk: every fine point
+    once, no w held)."""
+    K = 16
+    pfile, _ = params_file(tmp_path, "open_loop_ts0.25", duration=K * 0.25, score_window=2.0,
+                           clock_mode="realtime")
+    plants = []
+    for robot in ("robot1", "robot2"):
+        ns = ["-r", f"__ns:=/{robot}"]
+        start(procs, node_cmd("disturbance", "--params-file", pfile, *ns), env,
+              tmp_path / f"d_{robot}.log")
+        plants.append(start(procs, node_cmd("plant_sim", "--params-file", pfile, *ns), env,
+                            tmp_path / f"p_{robot}.log"))
+    for plant in plants:
+        assert exit_code(procs, plant, 120) == 0, logs(procs)
+    for robot in ("robot1", "robot2"):
+        text = (tmp_path / f"p_{robot}.log").read_text()
+        stats = json.loads(text.split("statistics: ", 1)[1].splitlines()[0])
+        assert stats["steps"] == K and stats["w_misses"] == 0, text
+        d_text = (tmp_path / f"d_{robot}.log").read_text()
+        d_stats = json.loads(d_text.split("statistics: ", 1)[1].splitlines()[0])
+        assert d_stats["samples"] == K * 50 + 1, d_text
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
