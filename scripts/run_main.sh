@@ -5,7 +5,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 "$ROOT/scripts/bootstrap.sh"
 cd "$ROOT"
-# pcac_ros.graph.ros_env applies the DDS policy (LOCALHOST discovery, a free locked ROS_DOMAIN_ID,
-# rmw_fastrtps_cpp, AMENT_PREFIX_PATH += install/pcac_ros) unless already set, and holds the
-# domain-id lock for the lifetime of the command.
+# The demo starts whole graphs, so pcac_ros.graph.ros_env applies the graph policy unless already
+# set: LOCALHOST discovery, a private free ROS_DOMAIN_ID (flock-locked, held for the lifetime of
+# the command; a node started on its own keeps ROS's default 0 instead), rmw_fastrtps_cpp,
+# AMENT_PREFIX_PATH += install/pcac_ros.
 exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/graph/ros_env.py" -- "$ROOT/.venv/bin/pcac-ros" demo "$@"

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Bootstrap if needed (scripts/bootstrap.sh), then run the test suite:
 #   .venv/bin/python -m pytest test/ -q [ARGS...]
-# DDS stays on this machine: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID that no
-# other pcac_ros process holds are exported unless already set (the tests apply the same policy).
+# DDS stays on this machine: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a private ROS_DOMAIN_ID
+# that no other pcac_ros process holds are exported for the whole session unless already set (the
+# graph policy of pcac_ros.graph.ros_env; the graph tests lock a domain of their own per test).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 "$ROOT/scripts/bootstrap.sh"
@@ -10,6 +11,6 @@ cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
 # ros_env picks and locks a free ROS_DOMAIN_ID (1..101) unless set, exports it (and
-# RMW_IMPLEMENTATION, AMENT_PREFIX_PATH), and execs pytest holding the lock.
+# RMW_IMPLEMENTATION, AMENT_PREFIX_PATH, PCAC_ROS_POLICY), and execs pytest holding the lock.
 exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/graph/ros_env.py" --announce -- \
     "$ROOT/.venv/bin/python" -m pytest test/ -q "$@"

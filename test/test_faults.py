@@ -129,6 +129,20 @@ class Launcher:
             time.sleep(0.05)
         raise AssertionError(f"run not started within {timeout} s: {self.stderr()}")
 
+    def wait_for_data(self, timeout: float = 30.0) -> None:
+        """Until the recorder has flushed samples of y to the bag (read while it is written)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.bag.exists():
+                try:
+                    if B.read_bag(self.bag, warn=False).count(interfaces.Y) > 0:
+                        return
+                except B.BagError:
+                    pass                            # header not complete yet
+            assert self.proc.poll() is None, self.stderr()
+            time.sleep(0.1)
+        raise AssertionError(f"no y in the bag within {timeout} s: {self.stderr()}")
+
     def finish(self, timeout: float) -> int:
         try:
             self.proc.communicate(timeout=timeout)
@@ -171,7 +185,7 @@ def test_node_fault_under_launcher(tmp_path, env, mode, node, sig):
     launcher = Launcher(tmp_path, env, config, extra + COMMON)
     try:
         launcher.wait_for_run()
-        time.sleep(0.5)                      # mid-run, with data flushed to the bag
+        launcher.wait_for_data()             # mid-run, with data flushed to the bag
         os.kill(node_pid(launcher.tag, node), getattr(signal, sig))
         t_fault = time.monotonic()
         code = launcher.finish(EXIT_LIMIT_S + 30)

@@ -122,7 +122,8 @@ class Graph:
 
     def error_message(self, node: str, lines: int = 3) -> str:
         """The node's own error message: its last error lines (else its last lines)."""
-        text = [ln.strip() for ln in self.log_text(node).strip().splitlines() if ln.strip()]
+        text = [ln.strip() for ln in self.log_text(node).strip().splitlines() if ln.strip()
+                and not ln.startswith(f"[{node}] ROS_DOMAIN_ID=")]     # the policy line
         errors = [ln for ln in text if "error" in ln.lower() and not ln.startswith("File ")
                   and "statistics: {" not in ln]
         picked = (errors or text)[-lines:]
@@ -169,9 +170,23 @@ class Graph:
         self.progress.node.create_subscription(String, interfaces.STATS, on_stats,
                                                for_topic(interfaces.STATS))
 
+    def plant_stats(self) -> dict:
+        """The plant's final statistics: from /pcac/stats, else from its log (it logs them as it
+        publishes them; the launcher's subscription may match late on a busy machine)."""
+        if "plant_sim" in self.stats:
+            return self.stats["plant_sim"]
+        marker = "]: statistics: "
+        for line in reversed(self.log_text("plant_sim").splitlines()):
+            if "[plant_sim]" in line and marker in line:
+                with contextlib.suppress(ValueError):
+                    info = json.loads(line.split(marker, 1)[1])
+                    if isinstance(info, dict):
+                        return info
+        return {}
+
     def plant_event(self) -> str | None:
-        """The plant's end-of-run event (``end``, ``abort``, ``stopped``) once it arrived."""
-        event = self.stats.get("plant_sim", {}).get("event")
+        """The plant's end-of-run event (``end``, ``abort``, ``stopped``) once it is out."""
+        event = self.plant_stats().get("event")
         return event if isinstance(event, str) else None
 
     def run_started(self) -> bool:
@@ -379,7 +394,7 @@ def _score(graph: Graph, config: str) -> dict:
 
 def _plant_stop_text(graph: Graph) -> str | None:
     """``stopped by SIGTERM at step 12/400`` if the plant ended by a stop signal, else None."""
-    info = graph.stats.get("plant_sim", {})
+    info = graph.plant_stats()
     if info.get("event") == "stopped":
         return (f"stopped by {info.get('signal') or 'a signal'} at step "
                 f"{info.get('steps', '?')}/{info.get('steps_planned', '?')}")
@@ -396,17 +411,17 @@ def _early_exit(graph: Graph, name: str, stop: _StopFlag) -> bool:
     reaction to the missing node (its ``input_timeout``), so the node ended the run."""
     if name == "recorder":
         return True                     # it ends only when the launcher asks it to
-    if graph.plant_event() is not None:
-        return False
     plant = graph.procs["plant_sim"]
+    if graph.plant_event() is not None or plant.poll() is not None:
+        return False
     end = time.monotonic() + EARLY_EXIT_GRACE_S
     while graph.plant_event() is None and plant.poll() is None and not stop \
             and time.monotonic() < end:
         graph.poll_progress()
         time.sleep(LAUNCHER_POLL_S)
     event = graph.plant_event()
-    if event is None and plant.poll() == 0:      # its message not seen: its log says
-        return _plant_stop_text(graph) is not None
+    if event is None and plant.poll() == 0:
+        return False        # the plant ended first (its own outcome is reported, not this exit)
     return event != "end"
 
 
@@ -424,9 +439,10 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s, stop: _
                     graph.done.add(name)
                     continue
                 k = graph.progress.step if graph.progress is not None else 0
-                text = (f"node {name} ended before the end of the run (exit 0, near step {k}: "
-                        "a node exits 0 early only when stopped by a signal, e.g. SIGTERM); "
-                        "the run ended early")
+                at = f", the plant past step {k}" if k else ""
+                text = (f"node {name} ended before the end of the run (exit 0{at}: a node exits "
+                        "0 early only when stopped by a signal, e.g. SIGTERM); the run ended "
+                        "early")
                 if plant.poll() not in (None, 0):
                     text += (f"\nplant_sim {describe_exit(plant.returncode)}: "
                              f"{graph.error_message('plant_sim', 1)}")
