@@ -326,11 +326,23 @@ def test_node_on_its_own_uses_the_ros_default_domain(tmp_path):
     finally:
         plant.send_signal(signal.SIGINT)
         plant.wait(30)
-    # the user's choice is kept and named as such
-    r = subprocess.run([str(LIB / "plant_sim"), "--ros-args", "-p", "sample_interval:=-1"],
-                       env={**env, "ROS_DOMAIN_ID": "77", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
-                       capture_output=True, text=True, timeout=60)
-    assert "[plant_sim] ROS_DOMAIN_ID=77 (set by you), discovery SUBNET (set by you)" in r.stderr
+    # the user's choice is kept and named as such (discovery OFF: nothing leaves the process)
+    log = tmp_path / "plant77.log"
+    with open(log, "wb") as fh:
+        plant = subprocess.Popen([str(LIB / "plant_sim")], cwd=REPO, stdout=fh,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 env={**env, "ROS_DOMAIN_ID": "77",
+                                      "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"})
+    try:
+        line = "[plant_sim] ROS_DOMAIN_ID=77 (set by you), discovery OFF (set by you)"
+        end = time.monotonic() + 60
+        while line not in log.read_text(errors="replace") and time.monotonic() < end:
+            assert plant.poll() is None, log.read_text(errors="replace")
+            time.sleep(0.1)
+        assert line in log.read_text(errors="replace")
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(30)
 
 
 def test_launcher_runs_in_a_private_domain(tmp_path):

@@ -63,13 +63,14 @@ def run_node(factory, args=None) -> int:
     name = getattr(factory, "node_name", getattr(factory, "__name__", "node"))
     if not init_or_report(name, args):
         return EXIT_USAGE
-    log_dds_policy(name)
     node = None
     code = EXIT_OK
     take_partial_node()
     try:
         node = factory()
         take_partial_node()
+        # once built: a node refused for a bad parameter says that in one line, nothing else
+        log_dds_policy(name)
         freeze_heap()          # after the imports and the controller's warm-up step
         code = node.run()
     except ParameterError as exc:
