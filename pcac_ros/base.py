@@ -11,6 +11,22 @@ import sys
 from pathlib import Path
 
 
+#: BLAS/OpenMP thread-count variables limited to one thread (:func:`limit_blas_threads`)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def limit_blas_threads() -> None:
+    """One BLAS thread per process unless the user chose otherwise; call before numpy loads.
+
+    The matrices are small (tens to a few hundred rows): extra BLAS threads buy nothing and,
+    on a busy machine, busy-waiting workers stall a step by hundreds of milliseconds
+    (docs/graph.md). Results do not change: each output element is computed by one thread.
+    """
+    import os
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
+
 #: Exit codes of ``pcac-ros`` and of every node (docs/DESIGN.md).
 EXIT_OK = 0
 #: a run-time failure: a failed design, a node that died, a bad bag

@@ -65,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse, run one subcommand, turn its errors into one line and an exit code."""
     try:
+        from .base import limit_blas_threads
+        limit_blas_threads()           # before numpy is imported (the subcommands import it)
         from .diagnostics import dump_stacks_on_sigusr1
         dump_stacks_on_sigusr1()       # as the nodes do: one "where are you" across the graph
         ap = build_parser()
