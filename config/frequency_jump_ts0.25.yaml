@@ -3,7 +3,8 @@
 # Run 500 s, RMS over the last 100 s. Compare controllers with --param controller=... (docs/plants.md).
 # ROS 2 parameters file, read by every node (`ros2 run pcac_ros <node> --ros-args --params-file
 # config/frequency_jump_ts0.25.yaml`) and by `pcac-ros sim|run`.
-# Parameters under /** are shared; node sections hold that node's parameters only.
+# Parameters under /** are shared; /**/<node> sections hold that node's parameters only (in
+# any namespace: -r __ns:=/NS keeps them).
 /**:
   ros__parameters:
     controller: pcac
@@ -14,21 +15,21 @@
     damping_ratio: 0.01                    # zeta (51)
     substeps: 0                            # 0: N = max(10, ceil(T_s / 0.005 s))
     clock_mode: lockstep
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     # frequency: omitted -> the plant's peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
     change_time: 200.0
     change_frequency: 5.02604556578384     # 0.8 w_p
-lqg_controller:
+/**/lqg_controller:
   ros__parameters:
     internal_model: true                   # designed for the old frequency w_p
     model_frequency_factor: 1.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20                        # n_hat
     horizon: 50                            # ell

@@ -27,22 +27,22 @@
     plant_C: [1.0, 0.0, 0.0, 0.0,
               0.0, 1.0, 0.0, 0.0]
     plant_D1: []                           # empty: D1 = B (matched)
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     frequency: 6.2825569572298             # first mode: w_1 sqrt(1 - 2 zeta_1^2)
     amplitude: 1.0
     phase: 0.0
     channel_gains: [1.0, 0.5]              # on mass 1 and mass 2
     channel_phases: [0.0, 0.0]
-lqg_controller:
+/**/lqg_controller:
   ros__parameters:
     internal_model: true
     internal_model_frequency: 6.2825569572298
     model_frequency_factor: 1.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20
     horizon: 50

@@ -22,20 +22,20 @@
     plant_B: [0.0, 0.0, 0.0, 39.47841760435743]
     plant_C: [1.0, 0.0, 0.0, 0.0]
     plant_D1: []                            # empty: D1 = B (matched)
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     frequency: 6.2825569572298              # w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
-lqg_controller:
+/**/lqg_controller:
   ros__parameters:
     internal_model: false
     internal_model_frequency: 6.2825569572298   # w_p
     model_frequency_factor: 1.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20
     horizon: 50

@@ -13,20 +13,20 @@
     # descending powers of s; w_n = 2 pi rad/s, zeta = 0.01; the disturbance is matched
     plant_num: [39.47841760435743]
     plant_den: [1.0, 0.12566370614359174, 39.47841760435743, 0.0, 0.0]
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     frequency: 6.2825569572298              # w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
-lqg_controller:
+/**/lqg_controller:
   ros__parameters:
     internal_model: false
     internal_model_frequency: 6.2825569572298   # w_p
     model_frequency_factor: 1.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20
     horizon: 50

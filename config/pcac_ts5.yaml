@@ -2,7 +2,8 @@
 # Paper: Richards et al., "PCAC for harmonic disturbance rejection", Section V, with the
 # project defaults of docs/conventions.md. ROS 2 parameters file, read by every node
 # (`ros2 run pcac_ros <node> --ros-args --params-file config/pcac_ts5.yaml`) and by `pcac-ros sim|run`.
-# Parameters under /** are shared; node sections hold that node's parameters only.
+# Parameters under /** are shared; /**/<node> sections hold that node's parameters only (in
+# any namespace: -r __ns:=/NS keeps them).
 /**:
   ros__parameters:
     controller: pcac
@@ -13,15 +14,15 @@
     damping_ratio: 0.01                    # zeta (51)
     substeps: 0                            # 0: N = max(10, ceil(T_s / 0.005 s))
     clock_mode: lockstep
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     # frequency: omitted -> the plant's peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20                        # n_hat
     horizon: 50                            # ell

@@ -4,7 +4,8 @@
 # has this std). Compare forgetting: --param forgetting=vrf|constant|none (docs/plants.md).
 # ROS 2 parameters file, read by every node (`ros2 run pcac_ros <node> --ros-args --params-file
 # config/sensor_noise_ts0.25.yaml`) and by `pcac-ros sim|run`.
-# Parameters under /** are shared; node sections hold that node's parameters only.
+# Parameters under /** are shared; /**/<node> sections hold that node's parameters only (in
+# any namespace: -r __ns:=/NS keeps them).
 /**:
   ros__parameters:
     controller: pcac
@@ -17,15 +18,15 @@
     clock_mode: lockstep
     sensor_noise_std: 0.001
     noise_seed: 1
-plant_sim:
+/**/plant_sim:
   ros__parameters:
     input_timeout: 10.0
-disturbance:
+/**/disturbance:
   ros__parameters:
     # frequency: omitted -> the plant's peak-amplification frequency w_p = w_n sqrt(1 - 2 zeta^2)
     amplitude: 1.0
     phase: 0.0
-pcac_controller:
+/**/pcac_controller:
   ros__parameters:
     model_order: 20                        # n_hat
     horizon: 50                            # ell

@@ -166,16 +166,8 @@ class Launcher:
 
 # --------------------------------------------------------------------------- the fault matrix
 
-#: the disturbance looks at its stop flag only when no tick is waiting (runtime.loop.service in
-#: its idle branch), so while the plant runs it does not stop on SIGTERM (lock-step: only once a
-#: full history makes publish_blocking look; real time: never); fixed in disturbance.py
-_DISTURBANCE_IGNORES_SIGTERM = pytest.mark.xfail(
-    reason="disturbance.run() checks the stop flag only when idle", strict=False)
-CASES = [pytest.param(mode, node, sig, id=f"{mode}-{node}-{sig}",
-                      marks=[_DISTURBANCE_IGNORES_SIGTERM]
-                      if (node, sig) == ("disturbance", "SIGTERM") else [])
+CASES = [pytest.param(mode, node, sig, id=f"{mode}-{node}-{sig}")
          for mode in SCENARIOS for node in NODES for sig in ("SIGKILL", "SIGTERM")]
-
 
 @pytest.mark.parametrize("mode, node, sig", CASES)
 def test_node_fault_under_launcher(tmp_path, env, mode, node, sig):

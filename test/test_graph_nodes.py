@@ -51,7 +51,7 @@ def for_every_namespace(pfile):
     section only to the node of that name in the root namespace."""
     doc = yaml.safe_load(pfile.read_text())
     out = pfile.with_name(pfile.stem + "_any_ns.yaml")
-    out.write_text(yaml.safe_dump({k if k == "/**" else f"/**/{k}": v for k, v in doc.items()},
+    out.write_text(yaml.safe_dump({k if k.startswith("/**") else f"/**/{k}": v for k, v in doc.items()},
                                   sort_keys=False))
     return out
 

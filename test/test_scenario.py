@@ -9,7 +9,7 @@ import yaml
 from pcac_ros.core.registry import controller_label
 from pcac_ros.core.scenario import (PARAMETERS, ScenarioError, defaults,
                                     dump_scenario_yaml, load_scenario_file, parse_value,
-                                    read_yaml_sections, validate)
+                                    read_yaml_sections, section_applies, validate)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 CONFIG_FILES = sorted(CONFIG.glob("*.yaml"))
@@ -78,7 +78,7 @@ def test_dump_round_trip_non_default_values(tmp_path):
     text = dump_scenario_yaml(params)
     sections = read_yaml_sections(write(tmp_path, text))
     # node-specific parameters land in their node's section
-    assert "internal_model" in sections["lqg_controller"]
+    assert "internal_model" in sections["/**/lqg_controller"]
     assert "sample_interval" in sections["/**"]
     assert load_scenario_file(tmp_path / "scenario.yaml") == params
 
@@ -239,3 +239,27 @@ def test_parse_value():
     with pytest.raises(ScenarioError) as e:
         parse_value("sample_interval", "[0.5")
     assert_message(e, "sample_interval")
+
+
+@pytest.mark.parametrize("key, node, namespace, applies", [
+    ("/**", "plant_sim", "/robot1", True),
+    ("/**/plant_sim", "plant_sim", "/robot1", True),
+    ("/**/plant_sim", "plant_sim", "/", True),
+    ("/**/plant_sim", "disturbance", "/", False),
+    ("plant_sim", "plant_sim", "/", True),
+    ("/plant_sim", "plant_sim", "/", True),
+    ("plant_sim", "plant_sim", "/robot1", False),          # rcl: a bare name is the root's
+    ("/robot1/plant_sim", "plant_sim", "/robot1", True),
+    ("/robot1/plant_sim", "plant_sim", "/robot2", False),
+    ("/robot1/plant_sim", "plant_sim", "/", False),
+])
+def test_section_applies_as_rcl_reads_the_key(key, node, namespace, applies):
+    assert section_applies(key, node, namespace) is applies
+
+
+def test_wildcard_node_sections_load(tmp_path):
+    text = ("/**:\n  ros__parameters:\n    controller: lqg\n"
+            "/**/lqg_controller:\n  ros__parameters:\n    internal_model: true\n")
+    p = load_scenario_file(write(tmp_path, text))
+    assert p["internal_model"] is True and p["controller"] == "lqg"
+

@@ -463,14 +463,44 @@ def read_yaml_sections(path: str | Path) -> dict[str, dict[str, Any]]:
         values = body["ros__parameters"] or {}
         if not isinstance(values, dict):
             raise ScenarioError(f"{path}: '{node}: ros__parameters' is not a mapping")
-        sections[str(node).lstrip("/") if str(node) != "/**" else "/**"] = values
+        sections[str(node)] = values
     return sections
 
 
+def section_node(key: str) -> tuple[str, str]:
+    """``(namespace, node)`` a params-file section is for, as rcl reads its key: ``/**`` is
+    ``("**", "")`` (every node), ``/**/plant_sim`` ``("**", "plant_sim")`` (that node in any
+    namespace), ``/robot1/plant_sim`` ``("/robot1", "plant_sim")``, and a bare ``plant_sim``
+    or ``/plant_sim`` ``("/", "plant_sim")`` (the root namespace only)."""
+    key = str(key)
+    if key == SHARED:
+        return "**", ""
+    if key.startswith("/**/"):
+        return "**", key[len("/**/"):]
+    parts = key.strip("/").rsplit("/", 1)
+    return ("/" + parts[0], parts[1]) if len(parts) == 2 else ("/", parts[0])
+
+
+def section_applies(key: str, node: str, namespace: str = "/") -> bool:
+    """Whether the section ``key`` of a params file holds parameters of ``node`` started in
+    ``namespace`` (the shared ``/**`` section applies to every node)."""
+    ns, name = section_node(key)
+    if name == "":
+        return True
+    return name == node and (ns == "**" or ns == ("/" + namespace.strip("/")).rstrip("/")
+                             or (ns == "/" and namespace.strip("/") == ""))
+
+
 def load_scenario_file(path: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Read, flatten and validate a scenario file; ``overrides`` win over the file."""
+    """Read, flatten and validate a scenario file; ``overrides`` win over the file.
+
+    A node's section may be written ``plant_sim:`` (the node in the root namespace, as ROS
+    applies it) or ``/**/plant_sim:`` (the node in any namespace, what the shipped scenarios
+    use so that ``-r __ns:=/NS`` keeps them); both are read as that node's section here.
+    """
     flat: dict[str, Any] = {}
-    for node, values in read_yaml_sections(path).items():
+    for key, values in read_yaml_sections(path).items():
+        node = SHARED if key == SHARED else section_node(key)[1]
         for name, value in values.items():
             if name in ("use_sim_time",):
                 continue
@@ -492,11 +522,13 @@ def load_scenario_file(path: str | Path, overrides: dict[str, Any] | None = None
 
 
 def dump_scenario_yaml(params: dict[str, Any]) -> str:
-    """Write a flat parameter dict as a sectioned ROS 2 params file (inverse of loading)."""
+    """Write a flat parameter dict as a sectioned ROS 2 params file (inverse of loading); node
+    sections are written ``/**/<node>`` so that they apply in any namespace."""
     sections: dict[str, dict[str, Any]] = {}
     for name, value in params.items():
         if value is None or name not in PARAMETERS:
             continue
         sections.setdefault(PARAMETERS[name].section, {})[name] = value
-    doc = {sec: {"ros__parameters": vals} for sec, vals in sections.items()}
+    doc = {(sec if sec == SHARED else f"/**/{sec}"): {"ros__parameters": vals}
+           for sec, vals in sections.items()}
     return yaml.safe_dump(doc, sort_keys=False)

@@ -41,8 +41,8 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from pcac_ros.base import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                           CommandError, format_value, load_params)
+from pcac_ros.base import (EXIT_ABORTED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
+                           EXIT_TERMINATED, EXIT_USAGE, CommandError, format_value, load_params)
 from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.registry import CONTROLLER_NODES, controller_label, nodes_for
 from pcac_ros.core.scenario import dump_scenario_yaml
@@ -409,8 +409,6 @@ def _early_exit(graph: Graph, name: str, stop: _StopFlag) -> bool:
     answered the plant's end-of-run message. The plant's ``end`` may reach the launcher a moment
     after the node's exit; an ``abort`` or ``stop`` that comes only after the exit is the plant's
     reaction to the missing node (its ``input_timeout``), so the node ended the run."""
-    if name == "recorder":
-        return True                     # it ends only when the launcher asks it to
     plant = graph.procs["plant_sim"]
     if graph.plant_event() is not None or plant.poll() is not None:
         return False
@@ -447,6 +445,9 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s, stop: _
                     text += (f"\nplant_sim {describe_exit(plant.returncode)}: "
                              f"{graph.error_message('plant_sim', 1)}")
                 return name, text
+            if name == "recorder" and code == EXIT_ABORTED and graph.plant_event() == "abort":
+                graph.done.add(name)      # the recorder ends with the plant's abort: reported
+                continue                  # as the plant's
             started = graph.run_started()
             what = "died" if started else "failed to start"
             text = f"node {name} {what} ({describe_exit(code)}): {graph.error_message(name)}"

@@ -178,10 +178,14 @@ def resolve_scenario(own: dict, argv: list[str], namespace: str = "/") -> dict:
             files.append(os.path.abspath(name))
             try:
                 for sec, values in scenario.read_yaml_sections(name).items():
-                    # "/robot1/lqg_controller" and "/**/lqg_controller" are lqg_controller's
-                    target = wildcard if sec == scenario.SHARED else \
-                        sections.setdefault(sec.rsplit("/", 1)[-1], {})
-                    target.update(values)
+                    if sec == scenario.SHARED:
+                        wildcard.update(values)
+                        continue
+                    # the node's section as rcl applies it to a node in this namespace
+                    # ("/**/lqg_controller", "/robot1/lqg_controller", a bare name in the root)
+                    node = scenario.section_node(sec)[1]
+                    if scenario.section_applies(sec, node, namespace):
+                        sections.setdefault(node, {}).update(values)
             except scenario.ScenarioError as exc:
                 reason = str(exc)
         elif name in scenario.PARAMETERS:
