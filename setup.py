@@ -49,7 +49,7 @@ setup(
     maintainer_email="maintainers@pcac-ros.invalid",
     packages=find_packages(exclude=["test", "test.*"]),
     # the Fast DDS profile that pcac_ros.graph.ros_env points FASTDDS_DEFAULT_PROFILES_FILE to
-    package_data={"pcac_ros.graph": ["fastdds_profiles.xml"]},
+    package_data={"pcac_ros.graph": ["fastdds_profiles.xml", "fastrtps_profiles.xml"]},
     data_files=_data_files(),
     python_requires=">=3.10",
     # Versions are the ones tested (constraints.txt pins every transitive dependency). ROS client

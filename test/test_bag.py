@@ -248,12 +248,25 @@ def test_schema_texts_are_rosbag2_ros2msg():
     assert T.SCHEMAS[interfaces.FLOAT64].rstrip().endswith('float64 data')
     assert T.SCHEMAS[interfaces.STRING].rstrip().endswith('string data')
     assert '# It is deprecated as of Foxy' in T.SCHEMAS[interfaces.FLOAT64]
-    # the hard-coded fallback equals what the installed wheels ship
-    assert T.SCHEMAS == T.BUILTIN_SCHEMAS
-    for t in (interfaces.FLOAT64, interfaces.STRING, interfaces.CLOCK_TYPE):
-        path = T.find_msg_file(t)
-        if path is not None:
-            assert Path(path).read_text() == T.BUILTIN_MSG_TEXTS[t]
+    # the hard-coded fallback (Kilted's texts) has the fields of what the installed wheels
+    # ship; the texts are equal on Kilted (Jazzy's comments differ: a bag records the installed
+    # texts, as rosbag2 of that distro does)
+    def fields(text):
+        return [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith('#')]
+    for t in T.SCHEMAS:
+        assert fields(T.SCHEMAS[t]) == fields(T.BUILTIN_SCHEMAS[t]), t
+    import importlib.metadata
+    try:
+        importlib.metadata.version('ros-kilted-rclpy')
+        kilted = True
+    except importlib.metadata.PackageNotFoundError:
+        kilted = False
+    if kilted:
+        assert T.SCHEMAS == T.BUILTIN_SCHEMAS
+        for t in (interfaces.FLOAT64, interfaces.STRING, interfaces.CLOCK_TYPE):
+            path = T.find_msg_file(t)
+            if path is not None:
+                assert Path(path).read_text() == T.BUILTIN_MSG_TEXTS[t]
 
 
 def test_topics_and_bag_do_not_import_rclpy():

@@ -817,20 +817,22 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
     3 s, see pcac_ros/graph/fastdds_profiles.xml) unless the user set a profile file; Fast DDS itself
     loads it without a parser error."""
     import xml.etree.ElementTree as ET
-    profile = ros_env.FASTDDS_PROFILES_FILE
+    variable, profile = ros_env.fastdds_profile()        # by the installed Fast DDS major
+    other = ("FASTRTPS_DEFAULT_PROFILES_FILE" if variable == "FASTDDS_DEFAULT_PROFILES_FILE"
+             else "FASTDDS_DEFAULT_PROFILES_FILE")
+    element = "heartbeat_period" if ros_env.fastdds_major() >= 3 else "heartbeatPeriod"
     base = {k: v for k, v in os.environ.items()
             if k not in ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")}
-    assert ros_env.ros_environ(base)["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
-    assert ros_env.ros_environ({**base, "FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"})[
-        "FASTDDS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
-    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in ros_env.ros_environ(
-        {**base, "FASTRTPS_DEFAULT_PROFILES_FILE": "/old.xml"})
+    assert ros_env.ros_environ(base)[variable] == str(profile)
+    assert other not in ros_env.ros_environ(base)
+    assert ros_env.ros_environ({**base, variable: "/mine.xml"})[variable] == "/mine.xml"
+    assert variable not in ros_env.ros_environ({**base, other: "/old.xml"})
     ns = {"d": "http://www.eprosima.com"}
     period = ET.parse(profile).getroot().find(
-        "d:profiles/d:data_writer[@is_default_profile='true']/d:times/d:heartbeat_period", ns)
+        f"d:profiles/d:data_writer[@is_default_profile='true']/d:times/d:{element}", ns)
     assert float(period.find("d:sec", ns).text) + 1e-9 * float(period.find("d:nanosec", ns).text) \
         == pytest.approx(0.01)
-    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(profile)
+    assert env[variable] == str(profile)
     # the real parser: an unknown element would print "XMLPARSER Error" when a node starts
     code = ("import rclpy; from std_msgs.msg import Float64; rclpy.init(); "
             "n = rclpy.create_node('profile_probe'); n.create_publisher(Float64, 'probe', 10); "
@@ -839,10 +841,11 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
                        timeout=60)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
     assert "XMLPARSER" not in r.stdout + r.stderr
-    bad = tmp_path / "bad.xml"
-    bad.write_text(profile.read_text().replace("heartbeat_period", "heartbeatPeriod"))
-    r = subprocess.run([sys.executable, "-c", code], env={**env, "FASTDDS_DEFAULT_PROFILES_FILE":
-                                                           str(bad)},
+    assert "deprecated" not in (r.stdout + r.stderr).lower()
+    bad = tmp_path / "bad.xml"             # the other major version's spelling
+    wrong = "heartbeatPeriod" if element == "heartbeat_period" else "heartbeat_period"
+    bad.write_text(profile.read_text().replace(element, wrong))
+    r = subprocess.run([sys.executable, "-c", code], env={**env, variable: str(bad)},
                        capture_output=True, text=True, timeout=60)
     assert "XMLPARSER" in r.stdout + r.stderr     # the check above can fail
 

@@ -73,6 +73,30 @@ DEFAULT_DISCOVERY_RANGE = "LOCALHOST"
 DEFAULT_RMW = "rmw_fastrtps_cpp"
 #: the Fast DDS XML profile of the package (heartbeat period of the writers)
 FASTDDS_PROFILES_FILE = Path(__file__).resolve().with_name("fastdds_profiles.xml")
+#: the same profile in Fast DDS 2.x's spelling (ROS 2 Jazzy), which reads only
+#: FASTRTPS_DEFAULT_PROFILES_FILE and names the element ``heartbeatPeriod``
+FASTRTPS_PROFILES_FILE = Path(__file__).resolve().with_name("fastrtps_profiles.xml")
+
+
+def fastdds_major() -> int:
+    """Major version of the installed Fast DDS (3: Kilted's ``ros-fastdds``; 2: Jazzy's
+    ``ros-fastrtps``), from the package metadata, without importing rclpy; 3 when unknown
+    (a ROS install without these wheels: ROS_DISTRO decides)."""
+    import importlib.metadata
+    for dist, major in (("ros-fastdds", 3), ("ros-fastrtps", 2)):
+        try:
+            importlib.metadata.version(dist)
+            return major
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return 2 if os.environ.get("ROS_DISTRO", "") in ("humble", "iron", "jazzy") else 3
+
+
+def fastdds_profile() -> tuple[str, Path]:
+    """The environment variable and the profile file the installed Fast DDS reads."""
+    if fastdds_major() >= 3:
+        return "FASTDDS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILES_FILE
+    return "FASTRTPS_DEFAULT_PROFILES_FILE", FASTRTPS_PROFILES_FILE
 
 _MARKER = Path("share", "ament_index", "resource_index", "packages", PACKAGE)
 #: what the policy chose itself (``KEY=value;...``), so a node can tell it from the user's choice
@@ -280,10 +304,11 @@ def ros_environ(environ: Mapping[str, str] | None = None, *,
         env["RMW_IMPLEMENTATION"] = DEFAULT_RMW
     if not (_is_set(env, "FASTDDS_DEFAULT_PROFILES_FILE")
             or _is_set(env, "FASTRTPS_DEFAULT_PROFILES_FILE")):
-        if FASTDDS_PROFILES_FILE.is_file():
-            env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILES_FILE)
+        variable, profile = fastdds_profile()
+        if profile.is_file():
+            env[variable] = str(profile)
         else:   # an install without the package data: say so, the graph still runs
-            warnings.warn(f"pcac_ros: {FASTDDS_PROFILES_FILE} is missing; Fast DDS keeps its 3 s "
+            warnings.warn(f"pcac_ros: {profile} is missing; Fast DDS keeps its 3 s "
                           "writer heartbeat (lock-step stalls of seconds, docs/graph.md)",
                           RuntimeWarning, stacklevel=2)
     ament = extended_ament_prefix_path(env)
@@ -417,7 +442,8 @@ def find_executable(node_name: str) -> str:
 # --------------------------------------------------------------------------- command line
 
 _POLICY_VARS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "RMW_IMPLEMENTATION",
-                "FASTDDS_DEFAULT_PROFILES_FILE", "AMENT_PREFIX_PATH", POLICY_MARKER)
+                "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE",
+                "AMENT_PREFIX_PATH", POLICY_MARKER)
 
 
 def _shell_quote(value: str) -> str:

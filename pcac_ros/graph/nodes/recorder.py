@@ -602,12 +602,26 @@ class Recorder(LoopNode):
         """Name of the node whose publisher sent a message (from its GID), or ''."""
         gid = (info.get("publisher_gid") or {}).get("data")
         if not gid:
-            return ""
+            # rclpy of Jazzy gives no publisher_gid: the node is known when the topic has had a
+            # single named publisher
+            return self._sole_publisher_node(topic)
         gid = bytes(gid)
         for attempt in range(2):          # the remembered publishers, then the graph now
             for ep_gid, (node_name, _qos) in self._seen_publishers.get(topic, {}).items():
                 if ep_gid[:len(gid)] == gid[:len(ep_gid)] and node_name:
                     return node_name
+            if attempt == 0:
+                self._seen_counts.pop(topic, None)
+                self.note_publishers()
+        return ""
+
+    def _sole_publisher_node(self, topic: str) -> str:
+        """The name of the only named publisher seen on ``topic``, or '' (none, or several)."""
+        for attempt in range(2):          # the remembered publishers, then the graph now
+            names = {name for name, _qos in self._seen_publishers.get(topic, {}).values()
+                     if name}
+            if len(names) == 1:
+                return names.pop()
             if attempt == 0:
                 self._seen_counts.pop(topic, None)
                 self.note_publishers()
