@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Bootstrap if needed (scripts/bootstrap.sh), then run the main job:
 #   .venv/bin/pcac-ros demo [ARGS...]
+# on the ROS 2 distro PCAC_ROS_DISTRO (jazzy by default, or kilted): the bootstrap points .venv
+# and install at that distro's venv and colcon build.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 "$ROOT/scripts/bootstrap.sh"

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Bootstrap if needed (scripts/bootstrap.sh), then run the test suite:
 #   .venv/bin/python -m pytest test/ -q [ARGS...]
+# on the ROS 2 distro PCAC_ROS_DISTRO (jazzy by default, or kilted): the bootstrap points .venv
+# and install at that distro's venv and colcon build.
 # DDS stays on this machine: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID that no
 # other pcac_ros process holds are exported unless already set (the tests apply the same policy).
 set -euo pipefail
