@@ -1,4 +1,6 @@
 """Fixtures and helpers shared by the test modules that start processes."""
+import importlib.metadata
+import os
 import signal
 import subprocess
 import time
@@ -61,6 +63,38 @@ GROUPS = {
 SLOW_GROUPS = ("graph",)
 
 
+def ros_distro() -> str | None:
+    """The ROS 2 distro of the installed rclpy (the ``ros-<distro>-rclpy`` wheel of
+    ``scripts/bootstrap.sh``), else ``$ROS_DISTRO`` (a ROS install), else None."""
+    for distro in ("jazzy", "kilted"):
+        try:
+            importlib.metadata.version(f"ros-{distro}-rclpy")
+            return distro
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return os.environ.get("ROS_DISTRO") or None
+
+
+#: test (file::name) -> (distro, reason): fails on that distro for a known difference of its
+#: rclpy / Fast DDS / message packages from kilted's, to be fixed in pcac_ros (graph, offline) or
+#: the test. Marked xfail(strict): the test still runs, and once the fix lands it XPASSes, which
+#: fails the run until its entry here is removed.
+DISTRO_KNOWN_FAILURES = {
+    "test_bag.py::test_recorder_sigint_finalizes": (
+        "jazzy", "rclpy 7 (jazzy) take_message info has no 'publisher_gid': the recorder cannot "
+        "name the node of a statistics message without a 'node' field"),
+    "test_bag.py::test_recorder_keeps_qos_and_name_of_publisher_gone_before_its_message_is_taken": (
+        "jazzy", "rclpy 7 (jazzy) take_message info has no 'publisher_gid': the recorder cannot "
+        "name the node of a statistics message without a 'node' field"),
+    "test_bag.py::test_schema_texts_are_rosbag2_ros2msg": (
+        "jazzy", "jazzy's builtin_interfaces/msg/Time.msg has a longer nanosec comment than the "
+        "kilted text hard-coded in pcac_ros/offline/schemas.py (same fields)"),
+    "test_graph.py::test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses": (
+        "jazzy", "Fast DDS 2.14 (jazzy) reads FASTRTPS_DEFAULT_PROFILES_FILE, not "
+        "FASTDDS_DEFAULT_PROFILES_FILE, and does not report an unknown XML element"),
+}
+
+
 def pytest_configure(config):
     for name, text in (("core", "numerical core: ROS-free, fast"),
                        ("offline", "bags, scoring, replay, figures, command line"),
@@ -71,7 +105,11 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
+    distro = ros_distro()
     for item in items:
+        known = DISTRO_KNOWN_FAILURES.get(item.nodeid.rsplit("/", 1)[-1])
+        if known is not None and known[0] == distro:
+            item.add_marker(pytest.mark.xfail(strict=True, reason=f"ROS 2 {distro}: {known[1]}"))
         group = GROUPS.get(item.module.__name__.rsplit(".", 1)[-1])
         if group is None:
             continue
