@@ -90,8 +90,9 @@ DISTRO_KNOWN_FAILURES = {
         "jazzy", "jazzy's builtin_interfaces/msg/Time.msg has a longer nanosec comment than the "
         "kilted text hard-coded in pcac_ros/offline/schemas.py (same fields)"),
     "test_graph.py::test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses": (
-        "jazzy", "Fast DDS 2.14 (jazzy) reads FASTRTPS_DEFAULT_PROFILES_FILE, not "
-        "FASTDDS_DEFAULT_PROFILES_FILE, and does not report an unknown XML element"),
+        "jazzy", "Fast DDS 2.14 (jazzy) reads only FASTRTPS_DEFAULT_PROFILES_FILE (so the "
+        "package's profile is not loaded at all) and spells the element heartbeatPeriod, which "
+        "is the test's 'unknown' one (heartbeat_period is Fast DDS 3's)"),
 }
 
 
