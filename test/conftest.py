@@ -55,9 +55,11 @@ def exit_code(procs, proc: subprocess.Popen, timeout: float) -> int:
 GROUPS = {
     "test_architecture": "core", "test_plant": "core", "test_lqg": "core", "test_rls": "core",
     "test_pcac": "core", "test_realization_qp": "core", "test_scenario": "core",
+    "test_plants": "core", "test_qp_lsq": "core",
     "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
-    "test_cli": "offline",
-    "test_graph": "graph",
+    "test_cli": "offline", "test_identification": "offline",
+    "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",
+    "test_faults": "graph",
 }
 #: groups that take minutes rather than seconds
 SLOW_GROUPS = ("graph",)
@@ -111,9 +113,11 @@ def pytest_collection_modifyitems(config, items):
         known = DISTRO_KNOWN_FAILURES.get(item.nodeid.rsplit("/", 1)[-1])
         if known is not None and known[0] == distro:
             item.add_marker(pytest.mark.xfail(strict=True, reason=f"ROS 2 {distro}: {known[1]}"))
-        group = GROUPS.get(item.module.__name__.rsplit(".", 1)[-1])
-        if group is None:
-            continue
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        group = GROUPS.get(module)
+        if group is None:       # every test module belongs to a group, or -m core misses it
+            raise pytest.UsageError(f"test module {module} is in no group of test/conftest.py "
+                                    "GROUPS")
         item.add_marker(getattr(pytest.mark, group))
         if group in SLOW_GROUPS:
             item.add_marker(pytest.mark.slow)

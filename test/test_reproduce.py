@@ -1,14 +1,16 @@
 """``pcac-ros reproduce``: figure files, CSV data against independent recomputation, the
-claims' verdicts against the numbers, and Dask == local processes.
+claims' verdicts against the numbers (also from the CSV files of an earlier call), and
+Dask == local processes.
 
 The sweeps use small grids (Fig. 3 with the quick 61 alphas, Fig. 4 at four sample intervals)
-so the module runs in about a minute on two cores.
+to keep the module short.
 """
 from __future__ import annotations
 
 import filecmp
 import math
 import re
+import shutil
 import sys
 
 import numpy as np
@@ -20,9 +22,11 @@ from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.lqg import LQGController, design_for_paper_plant
 from pcac_ros.core.plant import peak_frequency
 from pcac_ros.core.scenario import validate
-from pcac_ros.offline.reproduce import (NEAR_ALPHA, NEAR_ANGLE, NEAR_CIRCLE, NEAR_ZERO, PAPER_TS,
-                                SUPPRESS_FRACTION, Grids, ReproduceError, Runner,
-                                open_loop_point, read_csv, reproduce)
+from pcac_ros.offline.reproduce import (DEFAULT_ENSEMBLE, FIGURES, NEAR_ALPHA, NEAR_ANGLE,
+                                        NEAR_CIRCLE, NEAR_ZERO, PAPER_TS, SUPPRESS_FRACTION,
+                                        Grids, ReproduceError, Runner, claim4, judge_claims,
+                                        open_loop_point, read_csv, reproduce)
+from pcac_ros.offline.reproduce import command as reproduce_command
 
 TEST_GRIDS = Grids(fig3_alphas=Grids.quick().fig3_alphas, fig3_ts=PAPER_TS,
                    fig4_ts=(0.05, 0.25, 1.0, 5.0), star_ts=PAPER_TS, fig5_ts=PAPER_TS,
@@ -64,7 +68,7 @@ def _verdicts(out) -> dict:
 
 # --- files ---------------------------------------------------------------------------------
 def test_files_exist(repro):
-    out, data = repro
+    out, _ = repro
     for name in FIGS:
         png = out / f"{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -150,7 +154,7 @@ def test_open_loop_point_equals_engine():
 def test_fig4_csv_matches_recomputed(repro, pcac_runs):
     out, _ = repro
     for ts in (1.0, 5.0):
-        (r,) = _rows(out, "fig4", controller="pcac", sample_interval=ts)
+        (r,) = _rows(out, "fig4", controller="pcac", sample_interval=ts, n_hat_rule="paper")
         res = pcac_runs(ts)
         assert r["rms"] == res.rms and r["rms_sampled"] == res.rms_sampled     # bit for bit
         assert r["u_max_abs"] == float(np.max(np.abs(res.u_applied)))
@@ -161,8 +165,12 @@ def test_fig4_csv_matches_recomputed(repro, pcac_runs):
         params = _lqg_params(r["sample_interval"], 1.0, True)
         res = engine.run_scenario(params)
         assert res.rms == pytest.approx(r["rms"], rel=1e-8, abs=1e-12)
-    pc = _rows(out, "fig4", controller="pcac")
+    pc = _rows(out, "fig4", controller="pcac", n_hat_rule="paper")
     assert [r["sample_interval"] for r in pc] == sorted(TEST_GRIDS.pcac_ts_grid())
+    # the window rule changes no n_hat on this grid (T_s >= 0.05): the same runs
+    win = _rows(out, "fig4", controller="pcac", n_hat_rule="window")
+    assert [(r["rms"], r["model_order"]) for r in win] == [(r["rms"], 20.0) for r in pc]
+    assert {r["member"] for r in pc + win} == {0.0}
     assert {r["sample_interval"] for r in pc if r["star"] == "true"} == set(PAPER_TS)
 
 
@@ -193,7 +201,7 @@ def test_fig6_csv_matches_recomputed(repro, pcac_runs):
     assert np.allclose(np.sort_complex(by_roots), np.sort_complex(poles), atol=1e-6)
     (d,) = _rows(out, "fig6", kind="disturbance")
     assert d["angle"] == peak_frequency(2 * math.pi, 0.01) * 0.25
-    assert abs(d["angle"] - math.pi / 2) < 1e-3                  # NOTES.md: w_p T_s ~ pi/2
+    assert abs(d["angle"] - math.pi / 2) < 1e-3        # docs/conventions.md: w_p T_s ~ pi/2
 
 
 # --- the claims, recomputed from the CSVs -------------------------------------------------
@@ -219,7 +227,8 @@ def _independent_verdicts(out) -> dict:
     v[2] = ok
     v[3] = all(min(r["rms"] for r in rows(5.0, c) if r["status"] == "stable")
                >= SUPPRESS_FRACTION * ol[5.0] for c in ("lqg", "lqg_im"))
-    f4 = [r for r in read_csv(out / "fig4.csv") if r["controller"] == "pcac"]
+    f4 = [r for r in read_csv(out / "fig4.csv") if r["controller"] == "pcac"
+          and r["n_hat_rule"] == "paper"]
     sup = {r["sample_interval"]: r["rms"] < SUPPRESS_FRACTION * r["rms_open_loop"] for r in f4}
     bounded = all(math.isfinite(r["rms"]) and math.isfinite(r["max_abs_y"])
                   and r["rms"] < r["rms_open_loop"] for r in f4)
@@ -245,11 +254,8 @@ def test_claim_verdicts_follow_from_the_numbers(repro):
 
 
 def test_claim_verdicts_of_this_implementation(repro):
-    """What the paper claims and what this reproduction finds (docs/reproduction.md).
-
-    Claim 3 does not reproduce under the 10 % criterion: at T_s = 5 the exact-model LQG is at
-    8.4 % of the (drift-dominated) open-loop RMS and a detuned one reaches 2.7 %.
-    """
+    """What the paper claims and what this reproduction finds: claim 3 does not reproduce
+    under the 10 % criterion (docs/reproduction.md, "What did not reproduce")."""
     out, _ = repro
     v = _verdicts(out)
     assert v[1] == v[2] == v[4] == v[5] == "HOLDS"
@@ -260,6 +266,35 @@ def test_claim_verdicts_of_this_implementation(repro):
     (b,) = [r for r in f3 if r["sample_interval"] == 0.25 and r["grid"] == "alpha1"
             and r["controller"] == "lqg_im"]
     assert b["rms"] < 0.01 * a["rms"]       # the internal model wins by orders of magnitude
+
+
+def test_claims_judged_from_the_csv_files_alone(repro, tmp_path):
+    """The CSVs of an earlier call give the same verdicts and numbers as the call itself;
+    only the open-loop max |y| (not in fig4.csv) is left out of claim 4."""
+    out, data = repro
+    for name in ("fig3.csv", "fig4.csv", "fig6.csv"):
+        shutil.copy(out / name, tmp_path / name)
+    again = {c.number: c for c in judge_claims(tmp_path, (), None)}
+    source = {1: "fig3.csv", 2: "fig3.csv", 3: "fig3.csv", 4: "fig4.csv", 5: "fig6.csv"}
+    for c in data["claims"]:
+        r = again[c.number]
+        assert r.verdict == c.verdict and r.source == source[c.number]
+        if c.number == 4:
+            assert r.numbers == [re.sub(r" \(open loop [^)]*\)$", "", n) for n in c.numbers]
+            assert r.numbers != c.numbers
+        else:
+            assert r.numbers == c.numbers
+    assert [c.source for c in data["claims"]] == [""] * 5        # computed in that call
+
+
+def test_unreadable_earlier_csv_leaves_its_claims_unevaluated(tmp_path):
+    (tmp_path / "fig4.csv").write_text("controller,sample_interval\npcac,zero\n")
+    (tmp_path / "fig6.csv").write_text("")
+    claims = {c.number: c for c in judge_claims(tmp_path, (), None)}
+    assert {n: c.verdict for n, c in claims.items()} == {n: "NOT EVALUATED" for n in range(1, 6)}
+    for n in (4, 5):
+        assert "could not be judged" in claims[n].numbers[0] and not claims[n].source
+    assert not claims[1].numbers
 
 
 # --- Dask and the command line ------------------------------------------------------------
@@ -308,3 +343,110 @@ def test_cli_quick_fig3(capsys, tmp_path):
     assert len([r for r in read_csv(tmp_path / "fig3.csv") if r["grid"] == "sweep"]) == 366
     code = cli.main(["reproduce", "fig3", "--workers", "0", "--out", str(tmp_path)])
     assert code == 2
+
+
+def test_cli_later_figure_keeps_earlier_claims(capsys, tmp_path):
+    """``reproduce fig6`` after ``reproduce fig3`` into the same folder: summary.md still
+    judges claims 1-3 from fig3.csv, with the same verdicts and numbers."""
+    args = ["--quick", "--out", str(tmp_path), "--workers", "1", "--no-progress"]
+    assert cli.main(["reproduce", "fig3", *args]) == 0
+    first = (tmp_path / "summary.md").read_text()
+    v3 = _verdicts(tmp_path)
+    assert v3[4] == v3[5] == "NOT EVALUATED" and "NOT EVALUATED" not in {v3[1], v3[2], v3[3]}
+    capsys.readouterr()
+    assert cli.main(["reproduce", "fig6", *args]) == 0
+    out = capsys.readouterr().out
+    v6 = _verdicts(tmp_path)
+    assert {n: v6[n] for n in (1, 2, 3)} == {n: v3[n] for n in (1, 2, 3)}
+    assert v6[5] == "HOLDS" and v6[4] == "NOT EVALUATED"
+    assert f"claim 1: {v3[1]}" in out and "claim 5: HOLDS" in out
+    second = (tmp_path / "summary.md").read_text()
+
+    def section(text, n):
+        return re.search(rf"^### Claim {n}:.*?(?=^### |^## )", text,
+                         re.MULTILINE | re.DOTALL).group(0)
+    for n in (1, 2, 3):
+        evidence = [ln for ln in section(first, n).splitlines() if ln.startswith("- ")]
+        assert evidence and evidence == [ln for ln in section(second, n).splitlines()
+                                         if ln.startswith("- ")]
+        assert "Judged from `fig3.csv`" in section(second, n)
+    assert (tmp_path / "fig3.png").exists() and (tmp_path / "fig6.png").exists()
+
+
+# --- the Fig. 4 ensemble and the window rule ----------------------------------------------
+ENSEMBLE_GRIDS = Grids(fig3_alphas=(1.0,), fig4_ts=(0.0125, 1.0), star_ts=(5.0,), duration=6.0,
+                       score_window=3.0, ensemble=3, name="ensemble")
+
+
+def test_fig4_ensemble_and_window_rule(tmp_path):
+    """Every member in the CSV (member j: theta_0 (1 + 1e-6 j)), the band of the plot holds the
+    members with the median as its curve, the window rule's n_hat where it differs from 20."""
+    data = reproduce(["fig4"], tmp_path, ENSEMBLE_GRIDS, workers=2, progress=False)
+    rows = _rows(tmp_path, "fig4", controller="pcac")
+    tss = ENSEMBLE_GRIDS.pcac_ts_grid()
+    keys = sorted((r["n_hat_rule"], r["sample_interval"], r["member"]) for r in rows)
+    assert keys == sorted((rule, ts, float(j)) for rule in ("paper", "window") for ts in tss
+                          for j in range(3))
+    for r in rows:
+        assert r["theta0"] == 1e-10 * (1.0 + 1e-6 * r["member"])
+        window = r["n_hat_rule"] == "window" and r["sample_interval"] == 0.0125
+        assert r["model_order"] == (26.0 if window else 20.0)      # ceil(0.32 / 0.0125) = 26
+        assert r["steps"] == int(6.0 / r["sample_interval"] + 1e-9)
+    # where the rule keeps n_hat = 20 it is the paper's run, not a new one
+    for ts in (1.0, 5.0):
+        p = sorted(_rows(tmp_path, "fig4", sample_interval=ts, n_hat_rule="paper"),
+                   key=lambda r: r["member"])
+        w = sorted(_rows(tmp_path, "fig4", sample_interval=ts, n_hat_rule="window"),
+                   key=lambda r: r["member"])
+        assert [r["rms"] for r in p] == [r["rms"] for r in w]
+    for (rule, ts), (med, lo, hi) in data["fig4_bands"].items():
+        v = [r["rms"] for r in rows if r["n_hat_rule"] == rule and r["sample_interval"] == ts]
+        assert len(v) == 3 and lo == min(v) and hi == max(v) and med == float(np.median(v))
+        assert all(lo <= x <= hi for x in v)
+    # 3 x 3 paper runs + 3 window-rule runs at T_s = 0.0125, nothing duplicated
+    assert len(data["pcac"]) == 12
+
+
+def _fig4_row(ts, rms, member=0, rule="paper", n=20):
+    return {"controller": "pcac", "sample_interval": ts, "n_hat_rule": rule, "member": member,
+            "model_order": n, "rms": rms, "rms_open_loop": 55.9, "max_abs_y": 1.0,
+            "star": ts in PAPER_TS}
+
+
+def test_claim4_needs_every_member():
+    """One member above the bar at one T_s fails claim 4 although the median passes; the
+    window rule is judged beside it, and a file from before the ensemble still reads."""
+    rows = [_fig4_row(ts, 0.01 * (1 + j), j) for ts in (0.01, 0.05, 0.25, 1.0, 5.0)
+            for j in range(3)]
+    assert claim4(rows).verdict == "HOLDS"
+    rows[0] = _fig4_row(0.01, 80.0, 0)        # member 0 at T_s = 0.01: above the open loop
+    c = claim4(rows)
+    assert c.verdict == "DOES NOT HOLD"
+    assert any("by the median member it would be HOLDS" in n for n in c.numbers)
+    assert any("not suppressed at T_s = 0.01" in n for n in c.numbers)
+    assert any("all finite and below open loop: False" in n for n in c.numbers)
+    assert any("from T_s = 0.05 to 5" in n for n in c.numbers)
+    rows += [_fig4_row(ts, 0.01, j, "window", 32 if ts == 0.01 else 20)
+             for ts in (0.01, 0.05, 0.25, 1.0, 5.0) for j in range(3)]
+    (w,) = [n for n in claim4(rows).numbers if n.startswith("window rule")]
+    assert "HOLDS" in w and "T_s = 0.01 (n_hat 32" in w
+    old = [{k: v for k, v in r.items() if k not in ("n_hat_rule", "member")}
+           for r in rows if r["member"] == 0 and r["n_hat_rule"] == "paper"]
+    assert claim4(old).verdict == "DOES NOT HOLD"
+
+
+def test_cli_ensemble_and_figure_names(monkeypatch, tmp_path):
+    assert "identification" in FIGURES
+    seen = {}
+
+    def fake(figures, out, grids, **kw):
+        seen.update(figures=figures, grids=grids)
+        return {"files": [], "claims": [], "timing": {"total_s": 0.0}}
+    monkeypatch.setattr(reproduce_command, "reproduce", fake)
+    assert cli.main(["reproduce", "fig4", "identification", "--ensemble", "5", "--out",
+                     str(tmp_path)]) == 0
+    assert seen["figures"] == ["fig4", "identification"] and seen["grids"].ensemble == 5
+    assert cli.main(["reproduce", "fig4", "--quick", "--out", str(tmp_path)]) == 0
+    assert seen["grids"].ensemble == DEFAULT_ENSEMBLE and seen["grids"].name == "quick"
+    assert Grids.full().ensemble == DEFAULT_ENSEMBLE
+    assert cli.main(["reproduce", "fig4", "--ensemble", "0", "--out", str(tmp_path)]) == 2

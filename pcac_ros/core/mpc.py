@@ -1,32 +1,36 @@
-"""Receding-horizon QP (47)-(50) of PCAC, solved with OSQP and finished by an active-set method.
+"""Receding-horizon QP (47)-(50) of PCAC, solved and verified in least-squares form.
 
 With the prediction (43) ``Y = Gamma x_{1|k} + T U`` and ``Delta U = D U - E u_k`` (47), the cost
-(48) with tracking weight ``Q = q I`` and move weight ``R = r I`` is, up to a constant,
-``U^T H U + 2 g^T U`` with::
+(48) with tracking weight ``Q = q I`` and move weight ``R = r I`` is ``|M U - b|^2`` with::
 
-    H = q T^T T + r D^T D,    g = q T^T (Gamma x_{1|k} - R_ref) - r D^T E u_k
+    M = [sqrt(q) T; sqrt(r) D],    b = [sqrt(q) (R_ref - Gamma x_{1|k}); sqrt(r) E u_k]
 
-subject to (49) ``U_min <= U <= U_max`` and (50) ``dU_min <= D U - E u_k <= dU_max``.
+(:meth:`MPCQP.least_squares_data`), subject to (49) ``U_min <= U <= U_max`` and (50)
+``dU_min <= D U - E u_k <= dU_max``. Its Hessian form ``U^T H U + 2 g^T U``, ``H = M^T M``,
+``g = -M^T b`` (:meth:`MPCQP.hessian_gradient`), has cond(H) = cond(M)^2, up to 1e15 and more
+on the PCAC QPs: a solution computed or checked on ``H`` is not the minimizer to working
+precision (docs/qp_accuracy.md). So the applied plan always comes from
+:class:`~pcac_ros.core.lsq.LeastSquaresQP`, a primal active-set method whose subproblems are
+solved by QR of ``M Z`` and whose optimality check is that of the least-squares problem. The
+solvers on ``H`` only supply its starting working set:
 
-Why not OSQP alone: these QPs are ill-conditioned (cond(H) from 1e5 up to ~1e11, NOTES.md), and at
-the tolerances at which OSQP still converges in its iteration limit, the first move it returns can
-be off by more than we accept (docs/qp_accuracy.md). So every step OSQP (set up once, matrix values
-updated, warm-started with the shifted previous plan) runs a bounded number of
-ADMM iterations, and its primal-dual point is *finished* by an active-set method, which gives the
-QP's solution to round-off; the result is then checked against the KKT conditions
-(:meth:`MPCQP.kkt_satisfied`), independently of the solver that produced it.
+1. DAQP (dense dual active set, C) warm-started with the previous step's multipliers shifted
+   by one step; the least-squares finish starts from DAQP's final working set.
+2. Only if DAQP fails or the finish does not verify: OSQP (set up once, its matrix values
+   updated, warm-started with the shifted previous plan and multipliers, at most 50 ADMM
+   iterations), DAQP from OSQP's multipliers, and the finish again from that working set.
+
 Status of every step (one of :data:`STATUSES`):
 
-``exact``      the point satisfies the KKT conditions to round-off. It comes from DAQP, a dense
-               dual active-set solver in C warm-started with OSQP's active set (the normal case),
-               or, if DAQP's point does not pass the check, from a primal active-set iteration on
-               the KKT system started from OSQP's point (:meth:`MPCQP.active_set_refine`);
-``active_set`` neither passed the check (the Hessian is numerically singular, T_s >= 1: DAQP
-               then meets stationarity only to ~1e-7, or needs its proximal regularization);
-               DAQP's feasible point is used;
-``osqp``       no feasible active-set point: OSQP's point is used, projected onto the bounds;
-``fallback``   OSQP failed or returned non-finite values; the previous plan is shifted one step
-               and projected onto the bounds (hold ``u_k`` if there is none).
+``exact``      the plan is verified optimal: the KKT conditions of the least-squares QP hold to
+               round-off (:meth:`~pcac_ros.core.lsq.LeastSquaresQP.kkt`);
+``active_set`` applied but NOT verified optimal: the finish stopped (iteration limit, or a
+               subproblem not solved to round-off) at a feasible plan, the cheapest one found,
+               or, with no least-squares form (:meth:`MPCQP.solve_qp` with an ``H`` that is
+               not positive definite), DAQP's feasible point;
+``osqp``       no feasible active-set point: OSQP's point, projected onto the bounds;
+``fallback``   non-finite data, or nothing usable: the previous plan shifted one step and
+               projected onto the bounds (hold ``u_k`` if there is none).
 
 In every case the returned first move satisfies (49)-(50) exactly and is finite.
 """
@@ -38,32 +42,30 @@ import numpy as np
 import daqp
 import osqp
 import scipy.sparse as sp
+from scipy.linalg import solve_triangular
+
+from .lsq import LeastSquaresQP
 
 STATUSES = ("exact", "active_set", "osqp", "fallback")
+#: ``QPResult.osqp_status`` of a step that stage 1 (DAQP + least-squares finish) completed
+OSQP_NOT_RUN = "not run"
 
-#: OSQP settings. OSQP only has to bring the active set close: the active-set finish makes the
-#: solution exact whatever OSQP's accuracy, so its ADMM iterations are capped (``max_iter``) to
-#: bound the step time. An iteration count, not a time limit, so that a run stays deterministic.
-#: At T_s = 0.05, 0.25 a cap of 50 changes the applied move by <= 1.2e-10 against 4000 while the
-#: QP's p99 time drops from ~0.85 to ~0.55 ms (measured with Ruiz scaling, docs/qp_accuracy.md).
-#: Polishing is left to the finish, which also runs when no constraint is active (OSQP skips
-#: polish then).
-#: No Ruiz scaling (``scaling=0``): :meth:`MPCQP.solve_qp` already scales the cost to an O(1)
-#: Hessian and the constraint rows ``[I; D]`` have entries +-1, while OSQP would recompute its
-#: equilibration (10 passes over P and A) on every update of P: at T_s = 0.05 that was 50 us of a
-#: 75 us ``update``, and without it OSQP needs fewer iterations (median 30 instead of 40) and
-#: reports ``solved`` more often (87 % instead of 73-74 %; docs/qp_accuracy.md).
+#: OSQP settings (stage 2). OSQP only has to bring the working set close: the least-squares
+#: finish makes the answer independent of where OSQP stopped, so its ADMM iterations are capped
+#: (``max_iter``, a count, not a time limit, so that a run stays deterministic). Polishing is
+#: left to the finish. No Ruiz scaling (``scaling=0``): the cost is scaled to an O(1) Hessian
+#: and the rows ``[I; D]`` have entries +-1, while OSQP would recompute its equilibration on
+#: every update of P (docs/qp_accuracy.md).
 DEFAULT_OSQP_SETTINGS = dict(
     verbose=False, warm_starting=True, polishing=False, eps_abs=1e-4, eps_rel=1e-4,
     max_iter=50, adaptive_rho=True, check_termination=10, scaling=0,
 )
 
-#: DAQP settings for the finish: primal feasibility to 1e-9 (the KKT check allows ~1e-9 relative).
+#: DAQP settings: primal feasibility to 1e-9; DAQP's point is only a guess of the working set.
 DAQP_SETTINGS = dict(primal_tol=1e-9)
 #: the last DAQP attempt when the others fail: automatic proximal regularization, for Hessians
 #: that are numerically singular (cond ~1e23 early in a run at T_s = 5, where DAQP without it
-#: stops with exit flag -2); its point is then checked like any other (in that recorded case it
-#: passes: ``exact``), and if it does not pass it is still a feasible plan (``active_set``)
+#: stops with exit flag -2)
 DAQP_SINGULAR_SETTINGS = dict(primal_tol=1e-9, eps_prox=-1)
 
 
@@ -91,7 +93,7 @@ class MPCQP:
 
     def __init__(self, horizon: int, p: int, m: int, output_weight: float, move_weight: float,
                  u_min, u_max, du_min, du_max, osqp_settings: dict | None = None,
-                 max_refine_iterations: int = 5):
+                 max_refine_iterations: int | None = None):
         self.ell, self.p, self.m = int(horizon), int(p), int(m)
         nU = self.ell * self.m
         self.nU = nU
@@ -107,7 +109,9 @@ class MPCQP:
         self.rDtE = self.r * D.T[:, :m]                       # r D^T E
         self.A_con = np.vstack([np.eye(nU), D])
         self._D_rows = np.ascontiguousarray(D)
-        self.max_refine_iterations = int(max_refine_iterations)
+        self.sqrt_q, self.sqrt_r = np.sqrt(self.q), np.sqrt(self.r)
+        self.sqrt_r_D = self.sqrt_r * D
+        self.lsq = LeastSquaresQP(self.ell, self.m, max_refine_iterations)
         # full upper triangle as the sparsity pattern, so every entry of H can be updated
         rows, cols = np.triu_indices(nU)
         order = np.lexsort((rows, cols))                      # CSC order: by column, then row
@@ -140,12 +144,25 @@ class MPCQP:
 
     def hessian_gradient(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
                          reference: np.ndarray | None = None):
-        """``H`` and ``g`` of the cost; ``free_response = Gamma x_{1|k}``."""
+        """``H`` and ``g`` of the cost (48); ``free_response = Gamma x_{1|k}``."""
         e = free_response if reference is None else free_response - reference
         qTt = self.q * T.T
         H = qTt @ T + self.rDtD
         g = qTt @ e - self.rDtE @ u_k
         return H, g
+
+    def least_squares_data(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
+                           reference: np.ndarray | None = None):
+        """``M, b`` with (48) ``= |M U - b|^2`` + const; ``free_response = Gamma x_{1|k}``.
+
+        ``M = [sqrt(q) T; sqrt(r) D]``, ``b = [sqrt(q) (R_ref - Gamma x_{1|k}); sqrt(r) E u_k]``,
+        so ``M^T M = H`` and ``M^T b = -g`` of :meth:`hessian_gradient`.
+        """
+        e = -free_response if reference is None else reference - free_response
+        M = np.vstack([self.sqrt_q * T, self.sqrt_r_D])
+        b = np.concatenate([self.sqrt_q * e, np.zeros(self.nU)])
+        b[T.shape[0]:T.shape[0] + self.m] = self.sqrt_r * u_k
+        return M, b
 
     def project_first_move(self, u1, u_k):
         """Nearest first move that satisfies (49)-(50) given ``u_k``."""
@@ -155,6 +172,16 @@ class MPCQP:
 
     def project_plan(self, U, u_k):
         """Make a whole plan feasible by clipping moves and levels sequentially."""
+        if self.m == 1:
+            # scalar loop: ~20x faster than 2 ell calls of np.clip on 1-element arrays
+            lo, hi = float(self.u_min[0]), float(self.u_max[0])
+            dlo, dhi = float(self.du_min[0]), float(self.du_max[0])
+            prev = float(np.asarray(u_k, float).reshape(-1)[0])
+            out = []
+            for v in np.asarray(U, float).tolist():
+                prev = min(max(min(max(v, prev + dlo), prev + dhi), lo), hi)
+                out.append(prev)
+            return np.array(out)
         out = np.empty_like(U)
         prev = np.asarray(u_k, float)
         for i in range(self.ell):
@@ -166,54 +193,123 @@ class MPCQP:
 
     def solve(self, free_response: np.ndarray, T: np.ndarray, u_k: np.ndarray,
               reference: np.ndarray | None = None) -> QPResult:
+        """Solve (47)-(50) for the prediction (43) ``Y = free_response + T U``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
-        H, g = self.hessian_gradient(free_response, T, u_k, reference)
-        return self.solve_qp(H, g, u_k)
+        M, b = self.least_squares_data(free_response, T, u_k, reference)
+        return self.solve_lsq(M, b, u_k)
+
+    def solve_lsq(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray) -> QPResult:
+        """Solve ``min |M U - b|^2`` s.t. (49)-(50) for the current ``u_k``."""
+        u_k = np.asarray(u_k, float).reshape(self.m)
+        if not (np.isfinite(M).all() and np.isfinite(b).all()):
+            return self._fallback(u_k, "non-finite problem data")
+        # the squared form only feeds the fast guess (OSQP, DAQP); the answer is M's
+        Mt = M.T
+        return self._solve(Mt @ M, -(Mt @ b), u_k, M, b)
 
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
-        """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50) for the current ``u_k``."""
+        """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50): the Hessian form, for callers that have
+        only ``H, g``. A positive definite ``H`` is brought to least-squares form by Cholesky
+        (``H = R^T R``, ``M = R``, ``b = -R^{-T} g``), which inherits cond(H); otherwise the plan
+        is at best DAQP's unverified point (``active_set``)."""
         u_k = np.asarray(u_k, float).reshape(self.m)
         if not (np.isfinite(H).all() and np.isfinite(g).all()):
             return self._fallback(u_k, "non-finite problem data")
+        M = b = None
+        try:
+            R = np.linalg.cholesky(H).T
+            b = solve_triangular(R, -g, trans="T")
+            if np.isfinite(b).all():
+                M = R
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+        return self._solve(H, g, u_k, M, b)
+
+    def _shift_rows(self, lam):
+        """Multipliers of the rows ``[I; D]`` one step on (receding horizon), 0 appended."""
+        n, m = self.nU, self.m
+        out = np.zeros_like(lam)
+        out[:n - m], out[n:2 * n - m] = lam[m:n], lam[n + m:]
+        return out
+
+    def _solve(self, H, g, u_k, M, b) -> QPResult:
         # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
-        # factorization from reporting a numerically indefinite P when q T^T T is ~1e8
+        # and DAQP's factorizations from reporting a numerically indefinite P when q T^T T ~ 1e8
         cost_scale = float(H.diagonal().max())
-        if cost_scale > 0 and np.isfinite(cost_scale):
-            H, g = H / cost_scale, g / cost_scale
+        if not (cost_scale > 0 and np.isfinite(cost_scale)):
+            cost_scale = 1.0
+        H, g = H / cost_scale, g / cost_scale
         lo, hi = self._bounds(u_k)
-        self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
+        shifted = dual = None
         if self.last_U is not None:
-            # warm start with the previous plan shifted by one step (receding horizon)
-            xs = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
-            self.solver.warm_start(x=xs, y=self.last_y)
+            shifted = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
+        if self.last_y is not None:
+            dual = self._shift_rows(self.last_y)
+        starts = lambda *pts: (lambda: [self.project_plan(v, u_k) for v in
+                                        (*pts, shifted, np.tile(u_k, self.ell)) if v is not None])
+        # stage 1: DAQP warm-started with the previous step's working set, LSQ finish
+        U_d, lam_d = self.dense_active_set_solve(H, g, lo, hi, dual_start=dual)
+        best = None                                  # (cost, LSQSolution) of unverified plans
+        if M is not None and U_d is not None:
+            sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d))
+            if sol is not None:
+                if sol.verified:
+                    return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
+                                        OSQP_NOT_RUN, 0, sol.iterations, sol.reason)
+                best = (self.lsq.cost(sol.U[self.lsq.perm]), sol)
+        # stage 2 (DAQP failed, or its working set could not be completed): OSQP, set up once and
+        # updated here, warm-started; DAQP from OSQP's multipliers; LSQ finish from that
+        self.solver.update(Px=H.take(self._triu_flat), q=g, l=lo, u=hi)
+        if shifted is not None:
+            self.solver.warm_start(x=shifted, y=dual if dual is not None else
+                                   np.zeros(2 * self.nU))
         res = self.solver.solve(raise_error=False)
         osqp_status = str(res.info.status)
         iters = int(res.info.iter)
         x, y = res.x, res.y
         usable = (x is not None and int(res.info.status_val) in self._usable_status
-                  and np.isfinite(x).all())
+                  and np.isfinite(x).all() and np.isfinite(y).all())
         if usable:
-            U_daqp, verified = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
-            if verified:
-                return self._accept(U_daqp, y, u_k, "exact", osqp_status, iters, 0)
-            U, n_ref = self.active_set_refine(H, g, lo, hi, x, y)
-            if U is not None:
-                return self._accept(U, y, u_k, "exact", osqp_status, iters, n_ref)
-            if U_daqp is not None:
-                return self._accept(U_daqp, y, u_k, "active_set", osqp_status, iters, n_ref)
+            U_o, lam_o = self.dense_active_set_solve(H, g, lo, hi, dual_start=y)
+            if U_o is not None:
+                U_d, lam_d = U_o, lam_o
+        if M is not None and (usable or U_d is not None):
+            if lam_d is not None:
+                guess = np.sign(lam_d)
+            else:
+                guess = np.where(abs(y) > 1e-9 * max(float(abs(y).max()), 1e-300), np.sign(y), 0)
+            sol = self.lsq.solve(M, b, lo, hi, guess,
+                                 starts(U_d, np.asarray(x, float) if usable else None))
+            if sol is not None:
+                if sol.verified:
+                    return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact", osqp_status,
+                                        iters, sol.iterations, sol.reason)
+                c = self.lsq.cost(sol.U[self.lsq.perm])
+                if best is None or c < best[0]:
+                    best = (c, sol)
+        if best is not None:
+            sol = best[1]
+            return self._accept(sol.U, sol.lam / cost_scale, u_k, "active_set", osqp_status,
+                                iters, sol.iterations, sol.reason)
+        if U_d is not None:
+            return self._accept(U_d, lam_d, u_k, "active_set", osqp_status, iters, 0)
+        if usable:
             return self._accept(self.project_plan(np.asarray(x, float), u_k), y, u_k, "osqp",
-                                osqp_status, iters, n_ref)
+                                osqp_status, iters, 0)
         return self._fallback(u_k, osqp_status, iters)
 
-    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref) -> QPResult:
-        # the KKT/feasibility checks allow ~1e-9 relative slack; the move actually applied must
+    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref, lsq_reason="") -> QPResult:
+        # the feasibility checks allow ~1e-10 relative slack; the move actually applied must
         # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
         U = np.array(U, dtype=float)
         if not np.isfinite(U).all():       # never reached in tests; the last line of defence
             return self._fallback(u_k, f"non-finite {status} solution", iters)
         U[:self.m] = self.project_first_move(U[:self.m], u_k)
+        if y is None:
+            y = np.zeros(self.A_con.shape[0])
         self.last_U, self.last_y = U, y
-        return QPResult(U, status, osqp_status, iters, n_ref)
+        return QPResult(U, status, osqp_status, iters, n_ref,
+                        {"lsq": lsq_reason} if lsq_reason else {})
 
     def _fallback(self, u_k, osqp_status, iters: int = 0) -> QPResult:
         if self.last_U is not None:
@@ -227,11 +323,13 @@ class MPCQP:
         return QPResult(U, "fallback", str(osqp_status), iters, 0)
 
     def dense_active_set_solve(self, H, g, lo, hi, dual_start=None):
-        """Solve the QP with DAQP; returns ``(U, verified)``.
+        """DAQP's solution of the Hessian form: ``(U, lam)``, or ``(None, None)``.
 
-        ``U`` is None unless DAQP reports success and ``U`` is primal feasible (1e-8 relative);
-        ``verified`` says whether it also passes :meth:`kkt_satisfied`. ``dual_start`` (OSQP's
-        multipliers, same sign convention) sets DAQP's initial active set.
+        Only a guess for the least-squares finish (its Hessian is squared, so its point is not
+        trusted): returned when DAQP reports success and ``U`` is primal feasible (1e-8
+        relative). ``lam`` is DAQP's final working set's multipliers, in the order of the rows
+        of ``[I; D]``, ``> 0`` on upper and ``< 0`` on lower bounds (as OSQP's). ``dual_start``
+        (OSQP's multipliers) sets DAQP's initial active set.
         """
         nU = self.nU
         # a failed warm start is retried cold, and then with regularization
@@ -242,8 +340,7 @@ class MPCQP:
             try:
                 # DAQP writes its final working set into ``sense``: pass a fresh one
                 # bounds on U as DAQP's simple bounds (the first nU entries of lo/hi), only
-                # D U as general rows: a quarter less work than the dense [I; D]; the
-                # multipliers come in the same order as the rows of [I; D]
+                # D U as general rows: a quarter less work than the dense [I; D]
                 U, _, flag, info = daqp.solve(H, g, self._D_rows, hi, lo,
                                               np.zeros(2 * nU, dtype=np.int32), **kw)
             except Exception:  # noqa: BLE001 - any solver failure falls through to the next stage
@@ -252,115 +349,15 @@ class MPCQP:
             if flag == 1 and np.isfinite(U).all():
                 break
         else:
-            return None, False
-        if self.kkt_satisfied(H, g, lo, hi, U, np.asarray(info["lam"], float)):
-            return U, True
+            return None, None
         AU = self._apply_A(U)
         feas_tol = 1e-8 * (1.0 + np.abs(lo) + np.abs(hi))
         if (AU < lo - feas_tol).any() or (AU > hi + feas_tol).any():
-            return None, False
-        return U, False
+            return None, None
+        return U, np.asarray(info["lam"], float)
 
     def _apply_A(self, U):
         """``[I; D] U`` without the dense product: ``D U`` is the move sequence."""
         dU = U.copy()
         dU[self.m:] -= U[:-self.m]
         return np.concatenate([U, dU])
-
-    def _apply_AT(self, lam):
-        """``[I; D]^T lam`` with the structure of ``D``."""
-        n, m = self.nU, self.m
-        out = lam[:n] + lam[n:]
-        out[:-m] -= lam[n + m:]
-        return out
-
-    def kkt_satisfied(self, H, g, lo, hi, U, lam) -> bool:
-        """KKT conditions of ``min 1/2 U^T H U + g^T U`` s.t. ``lo <= A U <= hi``, to round-off.
-
-        Stationarity ``H U + g + A^T lam = 0`` to 1e-10 relative to the size of its terms, primal
-        feasibility to 1e-9 relative, and ``lam > 0`` only on upper, ``lam < 0`` only on lower
-        bounds that hold with equality to the same tolerance (sign and complementarity). Non-finite
-        ``U`` or ``lam`` fail (every comparison with NaN is false).
-        """
-        AU, ATlam = self._apply_A(U), self._apply_AT(lam)
-        residual = H @ U
-        residual += g
-        residual += ATlam
-        # the largest |H_ij| of a positive semidefinite H is on its diagonal (|H_ij| <= sqrt(H_ii
-        # H_jj)): no pass over all of H. Were H indefinite the size would only come out smaller,
-        # i.e. the test stricter
-        size = (abs(H.diagonal()).max() * abs(U).max() + abs(g).max() + abs(ATlam).max())
-        if not abs(residual).max() <= 1e-10 * size:
-            return False
-        feas_tol = 1e-9 * (1.0 + abs(lo) + abs(hi))
-        above_lo, below_hi = AU - lo, hi - AU
-        # feasible: both gaps >= -tol; complementary: a positive multiplier sits on its upper
-        # bound, a negative one on its lower bound (gap <= tol)
-        gap = np.where(lam > 0, below_hi, np.where(lam < 0, above_lo, 0.0))
-        bad = (np.minimum(above_lo, below_hi) < -feas_tol) | (gap > feas_tol)
-        return not bad.any()
-
-    def active_set_refine(self, H, g, lo, hi, x0, y0):
-        """Primal active-set iterations on the KKT system, started from OSQP's point.
-
-        Returns ``(U, iterations)``; ``U`` is None when the KKT conditions could not be met within
-        ``max_refine_iterations``. Convention as in OSQP: ``H U + g + A_W^T nu = 0`` with
-        ``nu <= 0`` on active lower bounds and ``nu >= 0`` on active upper bounds.
-        """
-        A = self.A_con
-        ncon = A.shape[0]
-        Ax = A @ x0
-        span = hi - lo
-        tol_active = 1e-6 * (1.0 + span)
-        ydual = np.zeros(ncon) if y0 is None else np.asarray(y0, float)
-        scale_h = max(1.0, float(np.max(np.abs(np.diag(H)))))
-        ytol = 1e-9 * scale_h
-        # side: -1 lower active, +1 upper active, 0 inactive
-        side = np.zeros(ncon, dtype=int)
-        side[(ydual < -ytol) | (Ax - lo < tol_active)] = -1
-        side[((ydual > ytol) | (hi - Ax < tol_active)) & (side == 0)] = 1
-        feas_tol = 1e-9 * (1.0 + np.abs(lo) + np.abs(hi))
-        for it in range(self.max_refine_iterations + 1):
-            W = np.flatnonzero(side)
-            U, nu = self._kkt_solve(H, g, A[W], np.where(side[W] < 0, lo[W], hi[W]), scale_h)
-            if U is None:
-                return None, it
-            AU = A @ U
-            viol = np.maximum(lo - AU, AU - hi)
-            viol[W] = 0.0
-            wrong = side[W] * nu                      # must be >= 0
-            worst_dual = int(np.argmin(wrong)) if W.size else -1
-            dual_bad = W.size > 0 and wrong[worst_dual] < -ytol
-            worst_primal = int(np.argmax(viol - feas_tol))
-            primal_bad = viol[worst_primal] > feas_tol[worst_primal]
-            if not dual_bad and not primal_bad:
-                return U, it
-            if primal_bad:
-                side[worst_primal] = -1 if AU[worst_primal] < lo[worst_primal] else 1
-            else:
-                side[W[worst_dual]] = 0
-        return None, self.max_refine_iterations
-
-    @staticmethod
-    def _kkt_solve(H, g, A_w, b_w, scale):
-        n = H.shape[0]
-        k = A_w.shape[0]
-        if k == 0:
-            try:
-                sol = np.linalg.solve(H, -g)
-            except np.linalg.LinAlgError:
-                return None, None
-            return (sol, np.zeros(0)) if np.isfinite(sol).all() else (None, None)
-        # constraint rows scaled by ||H|| to balance the KKT matrix
-        K = np.zeros((n + k, n + k))
-        K[:n, :n] = H
-        K[:n, n:] = scale * A_w.T
-        K[n:, :n] = scale * A_w
-        rhs = np.concatenate([-g, scale * b_w])
-        try:
-            sol = np.linalg.solve(K, rhs)
-        except np.linalg.LinAlgError:
-            return None, None
-        if not np.all(np.isfinite(sol)):
-            return None, None
-        return sol[:n], scale * sol[n:]
