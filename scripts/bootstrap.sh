@@ -20,7 +20,7 @@
 #
 # Idempotent and fast: a stamp in .venv-<distro> records a hash of everything that affects that
 # install (the distro, requirements.txt, requirements/ros-<distro>.txt, constraints/<distro>.txt,
-# setup.py, setup.cfg, package.xml, this script, the names of the launch/config/resource files,
+# setup.py, setup.cfg, package.xml, this script, the names of the launch/config/resource/layouts files,
 # python version, repo path); when it matches and the products exist, nothing is reinstalled and
 # only the two symlinks are (re)pointed. Python sources need no reinstall (both installs point at
 # them). One distro is selected at a time per checkout: a command started after a bootstrap for
@@ -98,8 +98,9 @@ stamp_key() {
         echo "root=$ROOT"
         echo "distro=$DISTRO"
         "$PY" -c 'import sys; print("python=" + sys.version.split()[0])' 2>/dev/null || echo "python=none"
-        sha256sum requirements.txt "$REQ_ROS" "$CONSTRAINTS" setup.py setup.cfg package.xml scripts/bootstrap.sh scripts/venv_ament_prefix.py
-        ls -1 launch/*.launch.py config/*.yaml resource/* 2>/dev/null || true
+        sha256sum requirements.txt "$REQ_ROS" "$CONSTRAINTS" setup.py setup.cfg package.xml scripts/bootstrap.sh scripts/venv_ament_prefix.py scripts/pcac-ros
+        # the installed data files (setup.py's data_files): a new one needs a rebuild
+        ls -1 launch/*.launch.py config/*.yaml resource/* layouts/*.json 2>/dev/null || true
     } | sha256sum | cut -d' ' -f1
 }
 
