@@ -28,8 +28,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!--
-    Pure-PyPI dependencies, pinned in requirements.txt / constraints.txt and installed with
-    `pip install -r requirements.txt -c constraints.txt` (rosdep has no verified keys for them):
+    Pure-PyPI dependencies, pinned in requirements.txt / constraints/<distro>.txt and installed by
+    scripts/bootstrap.sh (rosdep has no verified keys for them):
       osqp==1.1.3              (rosdep pip-style key would be python3-osqp-pip)
       daqp==0.11.0             (python3-daqp-pip)
       mcap==1.6.0              (python3-mcap-pip)

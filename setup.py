@@ -52,9 +52,9 @@ setup(
     package_data={"pcac_ros.graph": ["fastdds_profiles.xml"]},
     data_files=_data_files(),
     python_requires=">=3.10",
-    # Versions are the ones tested (constraints.txt pins every transitive dependency). ROS client
-    # libraries (rclpy, std_msgs, rosgraph_msgs) are not listed: they come from the ROS install
-    # (package.xml) or, here, from the ros-kilted-* wheels in requirements.txt.
+    # Versions are the ones tested (constraints/<distro>.txt pins every transitive dependency).
+    # ROS client libraries (rclpy, std_msgs, rosgraph_msgs) are not listed: they come from the ROS
+    # install (package.xml) or, here, from the ros-<distro>-* wheels in requirements/ros-<distro>.txt.
     install_requires=[
         "numpy>=1.24",
         "scipy>=1.10",
