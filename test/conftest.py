@@ -1,4 +1,6 @@
 """Fixtures and helpers shared by the test modules that start processes."""
+import importlib.metadata
+import os
 import signal
 import subprocess
 import time
@@ -63,6 +65,25 @@ GROUPS = {
 SLOW_GROUPS = ("graph",)
 
 
+def ros_distro() -> str | None:
+    """The ROS 2 distro of the installed rclpy (the ``ros-<distro>-rclpy`` wheel of
+    ``scripts/bootstrap.sh``), else ``$ROS_DISTRO`` (a ROS install), else None."""
+    for distro in ("jazzy", "kilted"):
+        try:
+            importlib.metadata.version(f"ros-{distro}-rclpy")
+            return distro
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return os.environ.get("ROS_DISTRO") or None
+
+
+#: test (file::name) -> (distro, reason): fails on that distro for a known difference of its
+#: rclpy / Fast DDS / message packages from kilted's, to be fixed in pcac_ros (graph, offline) or
+#: the test. Marked xfail(strict): the test still runs, and once the fix lands it XPASSes, which
+#: fails the run until its entry here is removed.
+DISTRO_KNOWN_FAILURES: dict[str, tuple[str, str]] = {}
+
+
 def pytest_configure(config):
     for name, text in (("core", "numerical core: ROS-free, fast"),
                        ("offline", "bags, scoring, replay, figures, command line"),
@@ -73,7 +94,11 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
+    distro = ros_distro()
     for item in items:
+        known = DISTRO_KNOWN_FAILURES.get(item.nodeid.rsplit("/", 1)[-1])
+        if known is not None and known[0] == distro:
+            item.add_marker(pytest.mark.xfail(strict=True, reason=f"ROS 2 {distro}: {known[1]}"))
         module = item.module.__name__.rsplit(".", 1)[-1]
         group = GROUPS.get(module)
         if group is None:       # every test module belongs to a group, or -m core misses it
