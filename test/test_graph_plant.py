@@ -237,8 +237,6 @@ def test_mimo_open_loop_lockstep_equals_in_process(tmp_path, env, procs):
     assert data.count(interfaces.CLOCK) == K
 
 
-@pytest.mark.skip(reason="needs the MIMO controller node (one u topic per input channel), "
-                         "being built in the controller node")
 @pytest.mark.parametrize("controller", ["lqg", "pcac"])
 def test_mimo_closed_loop_lockstep_equals_in_process(tmp_path, env, procs, controller):
     params, data, K = _mimo_graph(tmp_path, env, procs, controller)
