@@ -40,6 +40,20 @@ def use_realtime_priority(node: Node, boost: int = 0) -> str:
     return f"SCHED_FIFO {prio}"
 
 
+def leave_realtime_priority() -> None:
+    """Every thread back to normal scheduling (SCHED_OTHER), before the middleware is torn
+    down: a SCHED_FIFO thread that waits by spinning can keep a thread of the same priority
+    from running on its core, and the teardown joins the middleware's threads."""
+    if not hasattr(os, "sched_setscheduler"):
+        return
+    for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+        try:
+            if os.sched_getscheduler(tid) == os.SCHED_FIFO:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+
+
 def steal_ms() -> float | None:
     """CPU time the hypervisor took from this (virtual) machine since boot, all CPUs, in ms
     (``steal`` of ``/proc/stat``); None where there is no such file. A real-time tick that is

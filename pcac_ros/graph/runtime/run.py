@@ -11,7 +11,7 @@ from pcac_ros.base import EXIT_FAILURE, EXIT_OK, EXIT_USAGE
 from pcac_ros.graph.runtime.loop import FinishRun, take_partial_node
 from pcac_ros.graph.runtime.parameters import ParameterError
 from pcac_ros.graph.runtime.process import dds_policy_line
-from pcac_ros.graph.runtime.realtime import freeze_heap
+from pcac_ros.graph.runtime.realtime import freeze_heap, leave_realtime_priority
 from pcac_ros.graph.runtime.signals import StopRequested, install_stop_handlers
 from pcac_ros.graph.runtime.teardown import teardown_guard
 
@@ -92,6 +92,7 @@ def run_node(factory, args=None) -> int:
             # a node whose __init__ failed is destroyed before the context shuts down too:
             # left to the interpreter's exit, the middleware's threads may still run
             node = take_partial_node()
+        leave_realtime_priority()
         with teardown_guard(name, lambda: code):
             if node is not None:
                 fails = getattr(node, "shutdown_errors_fail", False)
