@@ -23,7 +23,8 @@ y_intersample, stats, ready, progress and scenario under ``/robot1``; ``/clock``
 Everything the plant compares or announces uses the resolved names.
 
 Start: the plant waits until the graph is connected -- the disturbance (and the controller)
-publish to it and subscribe to what it publishes; with ``wait_for_recorder`` also the recorder
+publish to it and subscribe to what it publishes; with ``wait_for_recorder`` (or when a recorder
+has announced itself on the ready topic) also the recorder
 subscribes to every topic -- and until its own publishers are matched (DDS) with all of them.
 A lock-step plant refuses to start (exit 2, nothing published but the scenario) while another
 node publishes ``/clock`` in its ROS domain: ``/clock`` is global, two lock-step graphs in one
@@ -394,10 +395,17 @@ class PlantSim(LoopNode):
         n = 0 if self.open_loop else 1
         return n + (1 if i == 0 and not self.lockstep else 0)
 
+    def waits_for_recorder(self) -> bool:
+        """With ``wait_for_recorder``, or when a recorder has announced itself on the ready
+        topic (one started by hand beside the nodes): the run starts only when it is matched,
+        so it records the run from its first message."""
+        return bool(self.params["wait_for_recorder"]) or any(
+            r.get("role") == "recorder" for r in self.ready.values())
+
     def expected_peers(self) -> dict:
         """(kind, topic) -> how many endpoints the ROS graph must show (subscriber counts
         include our own subscriptions)."""
-        rec = 1 if self.params["wait_for_recorder"] else 0
+        rec = 1 if self.waits_for_recorder() else 0
         want = {}
         if self.lockstep:
             want[("sub", interfaces.CLOCK)] = 1 + rec          # disturbance (+ recorder)
@@ -428,7 +436,7 @@ class PlantSim(LoopNode):
             if have < n:
                 what = "subscriber" if kind == "sub" else "publisher"
                 missing.append(f"{n} {what}(s) of {topic} in the ROS graph (found {have})")
-        rec = 1 if self.params["wait_for_recorder"] else 0
+        rec = 1 if self.waits_for_recorder() else 0
         N = self.name_of
         own = []
         if self.lockstep:
@@ -462,7 +470,7 @@ class PlantSim(LoopNode):
     def peer_requirements(self) -> dict:
         """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}, with
         resolved topic names (what the peers' announcers report)."""
-        rec = 1 if self.params["wait_for_recorder"] else 0
+        rec = 1 if self.waits_for_recorder() else 0
         N = self.name_of
         tick = interfaces.CLOCK if self.lockstep else self.y_topics[0]
         dist = {f"pub:{N(t)}": 1 + rec for t in self.w_topics}
