@@ -202,10 +202,11 @@ def test_scenario_without_params_file_is_incomplete():
 
 # --------------------------------------------------------------------------- MIMO
 
-def _mimo_graph(tmp_path, env, procs, controller: str):
+def _mimo_graph(tmp_path, env, procs, controller: str, **extra):
     K = 40
     pfile, params = params_file(tmp_path, "mimo_2x2_ts0.25", controller=controller,
-                                duration=K * 0.25, score_window=5.0, wait_for_recorder=True)
+                                duration=K * 0.25, score_window=5.0, wait_for_recorder=True,
+                                **extra)
     closed = controller != "open_loop"
     bag = tmp_path / "mimo.mcap"
     rec, _ = start_recorder(procs, tmp_path, env, pfile, bag,
@@ -239,7 +240,11 @@ def test_mimo_open_loop_lockstep_equals_in_process(tmp_path, env, procs):
 
 @pytest.mark.parametrize("controller", ["lqg", "pcac"])
 def test_mimo_closed_loop_lockstep_equals_in_process(tmp_path, env, procs, controller):
-    params, data, K = _mimo_graph(tmp_path, env, procs, controller)
+    """With sensor noise on both outputs (another level each): the controller sees y + v_k in
+    the graph exactly as in pcac-ros sim."""
+    params, data, K = _mimo_graph(tmp_path, env, procs, controller,
+                                  sensor_noise_std=[1e-3, 2e-3], noise_seed=5)
+    assert params["sensor_noise_std"] == [1e-3, 2e-3]
     ref = in_process(params)
     for j in range(2):
         assert np.array_equal(data.values(f"{interfaces.Y}_{j + 1}"), ref.y_measured[:, j])
