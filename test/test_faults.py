@@ -12,7 +12,6 @@ the launcher says about the bag is true (``read_bag``). The measured times are p
 from __future__ import annotations
 
 import os
-import random
 import re
 import signal
 import subprocess
@@ -25,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from pcac_ros.core import interfaces
+from test_graph import locked_domain
 from pcac_ros.graph import ros_env
 from pcac_ros.offline import bag as B
 
@@ -52,24 +52,11 @@ EXIT_LIMIT_S = 60.0
 
 @pytest.fixture
 def env():
-    """A domain of the test's own (ros_env's flock files, held while the test runs): a graph
-    whose nodes were killed can leave Fast DDS state behind (participants until their lease
-    expires, shared-memory ports), which the next test's graph must not meet."""
-    ids = list(range(ros_env.DOMAIN_ID_MIN, ros_env.DOMAIN_ID_MAX + 1))
-    random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
-    for domain in ids:
-        fd = ros_env._try_lock(domain)                       # noqa: SLF001
-        if fd is not None:
-            break
-    else:
-        pytest.skip("every ROS domain id is locked")
-    try:
-        base = {k: v for k, v in os.environ.items() if k not in ("ROS_STATIC_PEERS",
-                                                                 "ROS_LOCALHOST_ONLY")}
-        yield dict(ros_env.ros_environ({**base, "ROS_DOMAIN_ID": str(domain)}),
-                   PYTHONUNBUFFERED="1")
-    finally:
-        os.close(fd)
+    """A domain of the test's own: a graph whose nodes were killed can leave Fast DDS state
+    behind (participants until their lease expires, shared-memory ports), which the next test's
+    graph must not meet."""
+    with locked_domain() as e:
+        yield e
 
 
 def run_processes(tag: str) -> list[str]:

@@ -32,9 +32,8 @@ from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
 from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
-from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
-from pcac_ros.graph.runtime.stats import (flush_publishers, percentiles_ms, plant_end_event,
-                                          publish_stats)
+from pcac_ros.graph.runtime.signals import StopRequested
+from pcac_ros.graph.runtime.stats import percentiles_ms, plant_end_event, publish_final
 
 
 class ControllerNode(LoopNode):
@@ -202,13 +201,6 @@ class ControllerNode(LoopNode):
         return out
 
     def finish(self):
-        stats = self.stats()
-        if stop_requested():
-            stats.update(event="stopped", signal=stop_signal_name())
-        publish_stats(self, self.pub_stats, stats)
-        # the recorder must get everything (it may be seconds behind: back-pressure); after
-        # the plant's abort or a stop a dead peer may never acknowledge: do not hold it long
-        short = self.end_event == "abort" or stop_requested()
-        flush_publishers(self.pub_stats, *(pub.publisher for pub in self.pubs_u),
-                         timeout_s=timing.PEER_ABORT_FLUSH_S if short else timing.FINAL_FLUSH_S,
-                         node=self)
+        # the recorder must get everything (it may be seconds behind: back-pressure)
+        publish_final(self, self.pub_stats, self.stats(), [pub.publisher for pub in self.pubs_u],
+                      self.end_event)

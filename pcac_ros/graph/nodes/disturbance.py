@@ -40,8 +40,8 @@ from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
-from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
-from pcac_ros.graph.runtime.stats import flush_publishers, plant_end_event, publish_stats
+from pcac_ros.graph.runtime.signals import StopRequested, stop_requested
+from pcac_ros.graph.runtime.stats import plant_end_event, publish_final
 
 
 class DisturbanceNode(LoopNode):
@@ -128,16 +128,9 @@ class DisturbanceNode(LoopNode):
                     self.service()
         except StopRequested:
             pass
-        stats = {"event": "end", "samples": self.next_index, "scheduling": self.scheduling}
-        if stop_requested():
-            stats.update(event="stopped", signal=stop_signal_name())
-        publish_stats(self, self.pub_stats, stats)
-        # after an abort or a stop a reader may be dead (it counts as matched until its lease
-        # expires): a short bound, as for the plant's abort
-        short = self.end_event == "abort" or stop_requested()
-        flush_publishers(self.pub_stats, *(pub.publisher for pub in self.pub_ws),
-                         timeout_s=timing.PEER_ABORT_FLUSH_S if short else timing.FINAL_FLUSH_S,
-                         node=self)
+        publish_final(self, self.pub_stats, {"event": "end", "samples": self.next_index,
+                                             "scheduling": self.scheduling},
+                      [pub.publisher for pub in self.pub_ws], self.end_event)
         return self.exit_code
 
 

@@ -12,6 +12,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from pcac_ros.graph import timing
+from pcac_ros.graph.runtime.signals import stop_requested, stop_signal_name
 
 #: the plant's ``event`` values that end the run for the other nodes
 END_EVENTS = ("end", "abort", "stopped")
@@ -67,6 +68,20 @@ def flush_publishers(*publishers, timeout_s: float = timing.FINAL_FLUSH_S,
         node.get_logger().warning(f"not acknowledged by every subscriber within {timeout_s:g} s: "
                                   + ", ".join(pending))
     return not pending
+
+
+def publish_final(node: Node, stats_publisher, stats: dict, publishers,
+                  plant_event: str | None) -> None:
+    """A node's last act: its statistics (``event: stopped`` with the signal, if one stopped
+    it), then the flush of those and of ``publishers`` -- bounded short after the plant's abort
+    or a stop, when a reader may be dead (it counts as matched until its lease expires)."""
+    if stop_requested():
+        stats = {**stats, "event": "stopped", "signal": stop_signal_name()}
+    publish_stats(node, stats_publisher, stats)
+    short = plant_event == "abort" or stop_requested()
+    flush_publishers(stats_publisher, *publishers,
+                     timeout_s=timing.PEER_ABORT_FLUSH_S if short else timing.FINAL_FLUSH_S,
+                     node=node)
 
 
 def ignore_late_stops(code: int) -> int:
