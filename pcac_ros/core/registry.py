@@ -14,6 +14,10 @@ from typing import Any
 from collections.abc import Callable
 
 
+class ExternalControllerError(ValueError):
+    """A scenario's controller is not pcac_ros's, so pcac_ros cannot build it."""
+
+
 @dataclass(frozen=True)
 class ControllerKind:
     """One value of the scenario parameter ``controller``.
@@ -24,7 +28,8 @@ class ControllerKind:
         The value of ``controller``.
     builder : str
         ``"module:function"``; the function maps validated scenario parameters to a
-        :class:`pcac_ros.core.controller.Controller`.
+        :class:`pcac_ros.core.controller.Controller`. ``""``: not pcac_ros's controller (the
+        user's own node answers ``y_k``); it cannot run in-process or be replayed.
     executable : str
         The node that runs it in a ROS graph (``ros2 run pcac_ros <executable>``); ``""``: none.
     node_module : str
@@ -39,8 +44,23 @@ class ControllerKind:
     node_module: str = ""
     label: Callable[[dict], str] = lambda params: params["controller"]
 
+    @property
+    def in_process(self) -> bool:
+        """Whether pcac_ros can build this controller (sim, replay, the engine)."""
+        return bool(self.builder)
+
     def build(self, params: dict[str, Any], **options):
-        """The controller of a validated scenario (``options`` go to the builder)."""
+        """The controller of a validated scenario (``options`` go to the builder).
+
+        Raises
+        ------
+        ExternalControllerError
+            For a kind pcac_ros does not implement (``external``).
+        """
+        if not self.in_process:
+            raise ExternalControllerError(
+                f"controller {self.kind!r} is not pcac_ros's: it runs only as your own node in a "
+                "ROS graph (docs/your_controller.md), not in-process or in a replay")
         module, function = self.builder.split(":")
         return getattr(importlib.import_module(module), function)(params, **options)
 
@@ -55,6 +75,8 @@ CONTROLLERS: dict[str, ControllerKind] = {c.kind: c for c in (
                    "pcac_ros.graph.nodes.lqg_controller", _lqg_label),
     ControllerKind("pcac", "pcac_ros.core.pcac:from_params", "pcac_controller",
                    "pcac_ros.graph.nodes.pcac_controller"),
+    # the user's own controller node (docs/your_controller.md): the graph runs without one of ours
+    ControllerKind("external", ""),
 )}
 
 #: the nodes every run has, besides its controller's: executable -> module

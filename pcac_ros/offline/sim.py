@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcac_ros.base import EXIT_OK, CommandError, config_dir, format_value, load_params
+from pcac_ros.base import EXIT_OK, EXIT_USAGE, CommandError, config_dir, format_value, load_params
 
 
 # --- helpers -----------------------------------------------------------------------------------
@@ -49,13 +49,14 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     """Run a validated scenario in-process and return the JSON-able summary."""
     from pcac_ros.core.engine import build_disturbance, build_noise, build_plant, simulate
     from pcac_ros.core.grid import SampleGrid
-    from pcac_ros.core.registry import build_controller
     from pcac_ros.core.lqg import LQGDesignError
-    from pcac_ros.core.registry import controller_label
+    from pcac_ros.core.registry import ExternalControllerError, build_controller, controller_label
     t0 = time.perf_counter()
     plant = build_plant(params)
     try:
         controller = build_controller(params)
+    except ExternalControllerError as exc:
+        raise CommandError(f"{config or 'scenario'}: {exc}", EXIT_USAGE) from None
     except LQGDesignError as exc:
         raise CommandError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
     cb, close = progress_bar(SampleGrid.from_params(params).steps,
