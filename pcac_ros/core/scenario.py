@@ -183,8 +183,9 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- plant_sim -----------------------------------------------------------------------
     Param("input_timeout", float, 10.0, "lockstep: seconds the plant waits for u and w before "
           "it aborts the run", PLANT, POSITIVE),
-    Param("wait_for_recorder", bool, False, "lockstep: do not start until a recorder subscribes "
-          "to every topic of the run", PLANT),
+    Param("wait_for_recorder", bool, True, "the run is recorded: y_0 is published only once a "
+          "recorder's subscriptions to every topic of the run are matched (in any start order); "
+          "false: a run without a recorder", PLANT),
     # --- disturbance ---------------------------------------------------------------------
     Param("amplitude", float, 1.0, "disturbance amplitude", DIST, FINITE),
     Param("frequency", float, None, "disturbance frequency [rad/s]; default: the plant's "

@@ -42,6 +42,9 @@ TEARDOWN_TIMEOUT_S = 15.0
 # --- the recorder --------------------------------------------------------------------------------
 #: on a stop, the recorder's drain ends after this long without a message [s]
 RECORDER_QUIET_S = 0.3
+#: on a stop, the recorder records at most this long for the other nodes' final statistics
+#: (their flush is bounded by PLANT_ABORT_FLUSH_S after a stop) [s]
+RECORDER_STOP_DRAIN_S = PLANT_ABORT_FLUSH_S + 2.0
 #: how often the recorder spins its executor, announces its matches and looks at the graph [s]
 RECORDER_SERVICE_PERIOD_S = 0.05
 #: default of ``PCAC_ROS_RECORDER_BATCH_S``: while data keeps coming, sleep this long between

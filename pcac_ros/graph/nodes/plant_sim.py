@@ -22,14 +22,12 @@ Names: every data endpoint is created with a relative name
 y_intersample, stats, ready, progress and scenario under ``/robot1``; ``/clock`` stays global.
 Everything the plant compares or announces uses the resolved names.
 
-Start: the plant waits until the graph is connected -- the disturbance (and the controller)
-publish to it and subscribe to what it publishes; with ``wait_for_recorder`` (or when a recorder
-has announced itself on the ready topic) also the recorder
-subscribes to every topic -- and until its own publishers are matched (DDS) with all of them.
-A lock-step plant refuses to start (exit 2, nothing published but the scenario) while another
-node publishes ``/clock`` in its ROS domain: ``/clock`` is global, two lock-step graphs in one
-domain would drive each other's nodes. Given up after max(``input_timeout``, 30 s), the
-message names the ROS domain, the discovery range, the nodes found and what is missing (exit 3).
+Start: :class:`pcac_ros.graph.runtime.start_gate.StartGate` -- ``y_0`` and ``/clock`` 0 go out
+only when every connection of the run is matched on both DDS sides, including the recorder's
+subscriptions when the run is recorded (``wait_for_recorder``, the default; false: a run
+without a recorder). A lock-step plant refuses to start (exit 2) while another node publishes
+``/clock`` in its ROS domain. Given up after max(``input_timeout``, 30 s): the message names
+the ROS domain, the discovery range, the nodes found and what is missing (exit 3).
 
 ``clock_mode: lockstep`` (default)
     Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_k`` (the controller's
@@ -114,21 +112,14 @@ from pcac_ros.core.scenario import (plant_disturbance_count, plant_input_count,
 from pcac_ros.graph import timing
 from pcac_ros.graph.progress import progress_message
 from pcac_ros.graph.qos import LATCHED_QOS
-from pcac_ros.graph.runtime.handshake import READY_QOS, READY_TOPIC, ready_topic
 from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
-from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
+from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import steal_ms, use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.start_gate import StartGate
 from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
 from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publish_stats
 
-#: prefix of a missing peer that does not take part in the handshake (not a pcac_ros node)
-SILENT = "(silent) "
-#: what rmw reports for an endpoint whose node is not discovered yet
-_NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
-#: how long a /clock publisher of another node may stay nameless (its node not discovered yet)
-#: before the plant refuses to start without naming it [s]
-CLOCK_NAME_GRACE_S = 2.0
 #: ROS arguments that take one value and that the scenario does not need
 _ROS_FLAGS_WITH_VALUE = ("-r", "--remap", "-e", "--enclave", "--log-level", "--log-config-file")
 
@@ -275,8 +266,7 @@ class PlantSim(LoopNode):
         self.SUB_WS = [self.subscribe(Float64, node_relative(t), self._w_handler(j))
                        for j, t in enumerate(self.w_topics)]
         self.SUB_U, self.SUB_W = self.SUB_US[0], self.SUB_WS[0]
-        self.ready: dict = {}                        # node name -> its latest announcement
-        self.SUB_READY = self.subscribe(String, ready_topic(), self.on_ready, READY_QOS)
+        self.gate = StartGate(self, bool(p["wait_for_recorder"]))
         self.open_inbox()
 
         self.x = np.zeros(self.plant.plant.n)
@@ -294,7 +284,6 @@ class PlantSim(LoopNode):
         self.steal_at_late: dict[int, float] = {}    # real time: VM steal (ms) before late ticks
         self.slow_ticks: dict[int, dict] = {}         # real time: phases of slow ticks (ms)
         self._steal_start = self._steal_last = None
-        self._clock_conflict_since = None
         self._progress_every = max(1, self.K // 100)     # look at the clock every 1 % of K
         self._next_progress = self._progress_every
         self._progress_sent = 0.0
@@ -376,207 +365,22 @@ class PlantSim(LoopNode):
                 self.w_count = min(counts)
         return on_w_channel
 
-    def on_ready(self, msg: String, _info):
-        try:
-            info = json.loads(msg.data)
-            self.ready[str(info["node"])] = info
-        except (ValueError, KeyError, TypeError):
-            pass
-
     # --- graph start ---------------------------------------------------------------------
     def name_of(self, topic: str) -> str:
         """The resolved name of one of the run's topics (default name in; remapped,
         namespaced)."""
         return self.resolved(node_relative(topic))
 
-    def _y_subscribers(self, i: int) -> int:
-        """Subscribers output channel i must have besides the recorder's: the controller, and
-        in real time on the first channel the disturbance (its tick)."""
-        n = 0 if self.open_loop else 1
-        return n + (1 if i == 0 and not self.lockstep else 0)
-
-    def waits_for_recorder(self) -> bool:
-        """With ``wait_for_recorder``, or when a recorder has announced itself on the ready
-        topic (one started by hand beside the nodes): the run starts only when it is matched,
-        so it records the run from its first message."""
-        return bool(self.params["wait_for_recorder"]) or any(
-            r.get("role") == "recorder" for r in self.ready.values())
-
-    def expected_peers(self) -> dict:
-        """(kind, topic) -> how many endpoints the ROS graph must show (subscriber counts
-        include our own subscriptions)."""
-        rec = 1 if self.waits_for_recorder() else 0
-        want = {}
-        if self.lockstep:
-            want[("sub", interfaces.CLOCK)] = 1 + rec          # disturbance (+ recorder)
-        for t in self.yf_topics:
-            want[("sub", t)] = rec
-        for t in self.w_topics:
-            want[("pub", t)] = 1                                # disturbance
-            want[("sub", t)] = 1 + rec
-        for i, t in enumerate(self.y_topics):
-            n = self._y_subscribers(i) + (0 if self.open_loop else rec)
-            if n:
-                want[("sub", t)] = n                            # controller (+ recorder)
-        if not self.open_loop:
-            for t in self.u_topics:
-                want[("pub", t)] = 1                            # controller
-                want[("sub", t)] = 1 + rec
-        return want
-
-    def missing_peers(self) -> list[str]:
-        """What keeps the run from starting: endpoints the ROS graph does not show yet, and
-        DDS matches not yet made -- on our side (our writers' subscribers, our readers'
-        publishers) and on the peers' side (their /pcac/ready announcements)."""
-        missing = []
-        for (kind, topic), n in self.expected_peers().items():
-            topic = self.name_of(topic)
-            have = self.count_subscribers(topic) if kind == "sub" else \
-                self.count_publishers(topic)
-            if have < n:
-                what = "subscriber" if kind == "sub" else "publisher"
-                missing.append(f"{n} {what}(s) of {topic} in the ROS graph (found {have})")
-        rec = 1 if self.waits_for_recorder() else 0
-        N = self.name_of
-        own = []
-        if self.lockstep:
-            own.append((self.pub_clock.matched(), 1 + rec, f"pub:{N(interfaces.CLOCK)}"))
-        own += [(pub.matched(), rec, f"pub:{N(t)}") for pub, t in zip(self.pub_yfs,
-                                                                       self.yf_topics)]
-        own += [(self.subscription(s).get_publisher_count(), 1, f"sub:{N(t)}")
-                for s, t in zip(self.SUB_WS, self.w_topics)]
-        for i, (pub, t) in enumerate(zip(self.pub_ys, self.y_topics)):
-            n = self._y_subscribers(i) + (0 if self.open_loop else rec)
-            if n:
-                own.append((pub.matched(), n, f"pub:{N(t)}"))
-        if not self.open_loop:
-            own += [(self.subscription(s).get_publisher_count(), 1, f"sub:{N(t)}")
-                    for s, t in zip(self.SUB_US, self.u_topics)]
-        for have, want, key in own:
-            if have < want:
-                missing.append(f"plant_sim {key} matched {have} of {want}")
-        for role, want in self.peer_requirements().items():
-            peers = [r for r in self.ready.values() if r.get("role") == role]
-            if not peers:
-                missing.append(f"{SILENT}a {role} announcing itself on "
-                               f"{self.name_of(READY_TOPIC)}")
-            for r in peers:
-                got = r.get("matched", {})
-                for key, n in want.items():
-                    if got.get(key, 0) < n:
-                        missing.append(f"{r['node']} {key} matched {got.get(key, 0)} of {n}")
-        return missing
-
-    def peer_requirements(self) -> dict:
-        """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}, with
-        resolved topic names (what the peers' announcers report)."""
-        rec = 1 if self.waits_for_recorder() else 0
-        N = self.name_of
-        tick = interfaces.CLOCK if self.lockstep else self.y_topics[0]
-        dist = {f"pub:{N(t)}": 1 + rec for t in self.w_topics}
-        dist[f"sub:{N(tick)}"] = 1
-        need = {"disturbance": dist}
-        if not self.open_loop:
-            ctrl = {f"pub:{N(t)}": 1 + rec for t in self.u_topics}
-            ctrl.update({f"sub:{N(t)}": 1 for t in self.y_topics})
-            need["controller"] = ctrl
-        if rec:
-            recorded = ([interfaces.CLOCK] if self.lockstep else []) + self.yf_topics \
-                + self.w_topics
-            if not self.open_loop:
-                recorded += self.y_topics + self.u_topics
-            need["recorder"] = {f"sub:{N(t)}": 1 for t in recorded}
-        return need
-
-    def domain_text(self) -> str:
-        """``ROS domain 17 (ROS_DOMAIN_ID=17), discovery range LOCALHOST``: where this node
-        looks for its peers."""
-        env = os.environ.get("ROS_DOMAIN_ID", "")
-        domain = self.context.get_domain_id()
-        given = f"ROS_DOMAIN_ID={env}" if env else "ROS_DOMAIN_ID unset: ROS's default"
-        scope = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
-        scope = scope or "SUBNET (ROS_AUTOMATIC_DISCOVERY_RANGE unset: ROS's default)"
-        peers = os.environ.get("ROS_STATIC_PEERS", "")
-        return (f"ROS domain {domain} ({given}), discovery range {scope}"
-                + (f", static peers {peers}" if peers else ""))
-
-    def check_clock(self) -> None:
-        """Lock-step: refuse to start while another node publishes /clock in this domain (it
-        is global: that graph's nodes and ours would hear both plants). Raises
-        :class:`ParameterError` (exit 2): no statistics are published, since in a shared
-        namespace our ``event: abort`` would end the other graph's nodes."""
-        if self.count_publishers(interfaces.CLOCK) <= 1:
-            return
-        me = (self.get_name(), self.get_namespace())
-        others, own_seen = [], False
-        for info in self.get_publishers_info_by_topic(interfaces.CLOCK):
-            if (info.node_name, info.node_namespace) == me and not own_seen:
-                own_seen = True
-                continue
-            if info.node_name == _NODE_NAME_UNKNOWN:
-                others.append("a node not discovered yet")
-            else:
-                others.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
-        # discovery can list a writer before its node's name: give the name a moment
-        now = time.monotonic()
-        self._clock_conflict_since = self._clock_conflict_since or now
-        if "a node not discovered yet" in others and \
-                now - self._clock_conflict_since < CLOCK_NAME_GRACE_S:
-            return
-        raise ParameterError(
-            f"another node publishes {interfaces.CLOCK} in {self.domain_text()}: "
-            f"{', '.join(others)}. Two lock-step graphs cannot share {interfaces.CLOCK} (it is "
-            "global, whatever the namespace): start this graph with a ROS_DOMAIN_ID of its own "
-            "(every one of its nodes), or with clock_mode: realtime")
-
-    def not_connected_text(self, limit: float, missing: list[str]) -> str:
-        """The abort message of a graph that did not connect: where the plant looked, what it
-        found, what it waited for, and what every shell must share."""
-        me = (self.get_name(), self.get_namespace())
-        nodes = sorted(f"{ns.rstrip('/')}/{name}" for name, ns in
-                       self.get_node_names_and_namespaces() if (name, ns) != me)
-        announced = sorted(self.ready)
-        return (f"graph not connected after {limit:g} s in {self.domain_text()}, namespace "
-                f"{self.get_namespace()}: found nodes: {', '.join(nodes) or 'none'}; "
-                f"announced on {self.name_of(READY_TOPIC)}: {', '.join(announced) or 'nobody'}; "
-                "waited for: " + "; ".join(m.removeprefix(SILENT) for m in missing)
-                + ". Every node of the run must be started with the same ROS_DOMAIN_ID (in "
-                "every shell) and the same namespace (-r __ns:=...), and within the discovery "
-                "range of each other")
-
     def wait_for_graph(self):
-        t0 = time.monotonic()
-        limit = max(self.timeout, timing.GRAPH_TIMEOUT_S)
-        silent_since = None
-        while True:
-            if self.lockstep:
-                self.check_clock()
-            missing = self.missing_peers()
-            if not missing:
-                break
-            if all(m.startswith(SILENT) for m in missing):
-                # a node that does not take part in the handshake (not a pcac_ros node):
-                # everything else is connected; start on the ROS graph's word after a grace
-                silent_since = silent_since or time.monotonic()
-                if time.monotonic() - silent_since > timing.SILENT_GRACE_S:
-                    self.get_logger().warning(
-                        "starting without the readiness announcement of: "
-                        + ", ".join(m[len(SILENT):] for m in missing)
-                        + " (its first messages may be lost)")
-                    break
-            else:
-                silent_since = None
-            if time.monotonic() - t0 > limit:
-                self.abort(self.not_connected_text(limit, missing))
-            self.inbox.wait(timing.HANDSHAKE_POLL_S, only=(self.SUB_READY,))
-            self.service()
+        waited = self.gate.wait(max(self.timeout, timing.GRAPH_TIMEOUT_S))
         # published only now: a plant that refuses to start must not leave its scenario on a
         # topic another graph's recorder may share
         self.pub_scenario.publish(String(data=json.dumps(self.scenario_message)))
         self.started = True
         self.start_wall = time.monotonic()
-        self.get_logger().info(f"graph connected after {self.start_wall - t0:.2f} s, "
-                               "starting the run")
+        self.get_logger().info(f"graph connected after {waited:.2f} s, starting the run"
+                               + (" (recorded)" if self.gate.waits_for_recorder() else
+                                  " (wait_for_recorder false: not waiting for a recorder)"))
         self.publish_progress("started")
 
     # --- run -----------------------------------------------------------------------------

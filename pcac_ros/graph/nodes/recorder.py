@@ -9,21 +9,15 @@ Run::
     python -m pcac_ros.graph.nodes.recorder --ros-args -p bag_path:=bags/run.mcap \\
         [--params-file config/pcac_ts0.1.yaml] [-r __ns:=/robot1]
 
-Self-contained: given only ``bag_path``, the recorder writes a bag that scores, labels and
-replays like one from ``pcac-ros run``. The plant publishes the resolved scenario on
-``/pcac/scenario`` (latched) when the graph is connected; the recorder stores it as the bag's
-``pcac_ros.scenario`` record. **Precedence**: for every scenario parameter
-(:data:`pcac_ros.core.scenario.PARAMETERS`) outside the recorder's own section the plant's
-value wins over the recorder's params file and ``-p`` values; the recorder's own parameters
-(``bag_path``, the ones below) and anything that is not a scenario parameter come from the
-recorder. The record is written when the bag is opened, before any message (crash safety):
-the recorder opens the bag when the plant's scenario arrives, or -- none arriving -- falls back
-to its own parameters (a warning) once a recorded message has waited
-:data:`SCENARIO_AFTER_DATA_S`, or after :data:`SCENARIO_WAIT_S` (:data:`PLANT_SCENARIO_WAIT_S`
-while a publisher of ``/pcac/scenario`` is in the graph: the plant publishes it only once the
-graph is connected). Messages that arrive meanwhile are kept and written first. A scenario
-that arrives after the bag was opened is written as a second ``pcac_ros.scenario`` record
-(the recorder's parameters merged with it: readers take the last).
+Self-contained: given only a ``bag_path`` (or nothing: a new timestamped name), the recorder
+writes a bag that scores, labels and replays like one from ``pcac-ros run``. The plant
+publishes the resolved scenario on ``/pcac/scenario`` (latched) when the graph is connected,
+before ``y_0`` (a recorded run starts only once the recorder is matched: ``wait_for_recorder``,
+docs/graph.md); the recorder opens the bag with it as the ``pcac_ros.scenario`` record (the
+plant's value wins for every parameter outside the recorder's section). Data that arrives
+before any scenario opens the bag without a scenario record -- never one guessed from the
+recorder's own parameters -- and the plant's, should it come later, is written then (readers
+take the last record); without one, ``score`` and ``replay`` need ``--config``.
 
 Names: the default topics are created with relative names
 (:func:`pcac_ros.core.interfaces.node_relative`), so ``-r __ns:=/robot1`` records
@@ -32,8 +26,10 @@ Names: the default topics are created with relative names
 Parameters (all read-only; every other parameter of the params file is accepted too and
 stored, with these, in the ``pcac_ros.scenario`` metadata record at open):
 
-``bag_path`` (string, required)
-    output ``.mcap`` file.
+``bag_path`` (string, default: ``pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap`` in the working directory)
+    output ``.mcap`` file; an existing file is refused (exit 2, untouched) unless ``overwrite``.
+``overwrite`` (bool, default false)
+    replace an existing ``bag_path``.
 ``topics`` (string array, default the run's topics)
     topics to record; an entry may be ``name:pkg/msg/Type`` to give the type explicitly,
     otherwise :func:`pcac_ros.offline.schemas.type_for_topic` guesses it (``clock`` -> Clock,
@@ -49,10 +45,10 @@ stored, with these, in the ``pcac_ros.scenario`` metadata record at open):
     the plant's ``/clock`` (0 until the first ``/clock`` arrives).
 ``flush_interval_s`` (double, default 0.5)
     end chunk + fsync at least this often: a SIGKILL loses at most this much.
-``drain_s`` (double, default 1.0)
-    on SIGINT/SIGTERM keep receiving (to catch the other nodes' final ``stats``) until no
-    message arrived for 0.3 s or ``drain_s`` elapsed, then finalize; a second signal
-    finalizes at once.
+``drain_s`` (double, default 6.0)
+    on SIGINT/SIGTERM keep receiving until every node with a statistics publisher has sent
+    its final ``stats`` and then no message arrived for 0.3 s, at most ``drain_s``; then
+    finalize; a second signal finalizes at once.
 ``scenario_file`` (string, default '')
     if set, the YAML file is also stored (record ``pcac_ros.scenario_file``) and its
     parameters of every section are merged into ``pcac_ros.scenario``.
@@ -75,8 +71,8 @@ is written (like rosbag2's), falling back to the recorder's own profile.
 Runs on the nodes' runtime (:mod:`pcac_ros.graph.runtime`): SIGINT, SIGTERM and SIGHUP set the
 stop flag, the node drains, writes the ``pcac_ros.stats`` metadata record and the MCAP summary
 (before the bounded teardown, so never cut short), and exits 0 (3 if the plant had aborted the
-run); a missing ``bag_path`` or a malformed ROS argument exits 2 with one line, a bag file that
-cannot be created exits 1.
+run); an existing ``bag_path`` or a malformed ROS argument exits 2 with one line, a bag file
+that cannot be created exits 1.
 """
 from __future__ import annotations
 
@@ -96,7 +92,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from pcac_ros.base import EXIT_ABORTED
+from pcac_ros.base import EXIT_ABORTED, unique_bag_path
 from pcac_ros.core import interfaces
 from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA, SCENARIO_METADATA, node_relative
 from pcac_ros.graph import timing
@@ -120,13 +116,6 @@ _INFINITE_NS = 9223372036854775807
 BATCH_S = float(os.environ.get("PCAC_ROS_RECORDER_BATCH_S", str(timing.RECORDER_BATCH_S)))
 #: the node name rmw reports for a writer whose node is not known (yet)
 _NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
-#: no plant in the graph: how long after its start the recorder waits for a scenario [s]
-SCENARIO_WAIT_S = 5.0
-#: a plant is in the graph (a publisher of /pcac/scenario): how long the recorder waits for its
-#: scenario, which comes once the graph is connected (the plant gives up after 30 s) [s]
-PLANT_SCENARIO_WAIT_S = timing.GRAPH_TIMEOUT_S + 5.0
-#: a recorded message arrived but no scenario: the run started without one; wait this long [s]
-SCENARIO_AFTER_DATA_S = 0.5
 #: after the plant's end of the run: at most this long for the others' statistics and for the
 #: plant to leave the graph (longer than the plant's flush after an abort) [s]
 END_DRAIN_S = timing.PLANT_ABORT_FLUSH_S + 2.0
@@ -208,8 +197,14 @@ class Recorder(LoopNode):
                 self.declare_parameter(name, given.value)
         self._bag_closing = False
         self.writer: BagWriter | None = None     # opened once the scenario is known
+        if self.has_parameter("bag_path") and not self.get_parameter("bag_path").value:
+            # given empty: the default (still writable: declared from the overrides above)
+            self.set_parameters([Parameter("bag_path", Parameter.Type.STRING, unique_bag_path())])
         self.bag_path = str(self._param(
-            "bag_path", "", "Output MCAP file (required, non-empty)."))
+            "bag_path", unique_bag_path(),
+            "Output MCAP file; default: a new pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap here."))
+        self.overwrite = bool(self._param(
+            "overwrite", False, "Replace an existing bag_path (else: refuse, exit 2)."))
         topics = self._param("topics", Parameter.Type.STRING_ARRAY,
                              'Topics to record ("name" or "name:pkg/msg/Type"); default: the '
                              "run's topics.")
@@ -222,12 +217,10 @@ class Recorder(LoopNode):
         self.flush_interval_s = float(self._param(
             "flush_interval_s", 0.5, "Max seconds between chunk end + fsync."))
         self.drain_s = float(self._param(
-            "drain_s", 1.0, "Max seconds to keep receiving after a stop request."))
+            "drain_s", timing.RECORDER_STOP_DRAIN_S,
+            "Max seconds to keep receiving after a stop request (for the final statistics)."))
         scenario_file = str(self._param(
             "scenario_file", "", "Optional scenario YAML to store in the bag."))
-        if not self.bag_path:
-            raise ParameterError("parameter bag_path is required "
-                                 "(e.g. -p bag_path:=bags/run.mcap)")
         self._check_bag_path()
         if self.clock_mode == "lockstep":
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
@@ -241,7 +234,7 @@ class Recorder(LoopNode):
         self._plant_scenario: dict[str, Any] | None = None
         self._plant_info: dict[str, Any] = {}
         self._scenario_text = ""
-        self._scenario_source = "recorder parameters"
+        self._scenario_source = "scenario_file" if self._file_metadata is not None else "none"
         self._early: list[tuple[str, bytes, dict[str, Any], int]] = []   # before the bag opens
         self._early_since: float | None = None
 
@@ -285,7 +278,13 @@ class Recorder(LoopNode):
         self._constructed = True
 
     def _check_bag_path(self) -> None:
-        """Fail now, not when the bag opens, if the file cannot be created (exit 1)."""
+        """Fail now, not when the bag opens: an existing file (exit 2, untouched, unless
+        ``overwrite``) or one that cannot be created (exit 1)."""
+        if os.path.exists(self.bag_path) and not self.overwrite:
+            size = os.path.getsize(self.bag_path) if os.path.isfile(self.bag_path) else 0
+            raise ParameterError(
+                f"bag_path {self.bag_path} exists ({size} bytes): refusing to overwrite it; "
+                "give a new bag_path, or -p overwrite:=true to replace it")
         try:
             os.makedirs(os.path.dirname(os.path.abspath(self.bag_path)), exist_ok=True)
             existed = os.path.exists(self.bag_path)
@@ -299,9 +298,18 @@ class Recorder(LoopNode):
 
     # --- parameters ---------------------------------------------------------------------
     def _param(self, name: str, default: Any, description: str) -> Any:
-        """Declare (or adopt the auto-declared override of) a read-only parameter; ``default``
-        may be a ``Parameter.Type`` (declared by type, value None when not given)."""
+        """Declare (or adopt the auto-declared override of) a read-only parameter.
+
+        ``default`` may be ``Parameter.Type.STRING_ARRAY``: not given, its value is then ``[]``
+        (a parameter without a value would make ``ros2 param dump`` print nothing)."""
         desc = ParameterDescriptor(description=description, read_only=True)
+        if default == Parameter.Type.STRING_ARRAY and not self.has_parameter(name):
+            # writable until the value is in: rclpy refuses to set a read-only parameter
+            self.declare_parameter(name, default, ParameterDescriptor(description=description))
+            self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, [])])
+            desc.type = Parameter.Type.STRING_ARRAY.value
+            self.set_descriptor(name, desc)
+            return []
         if self.has_parameter(name):  # came from the command line / params file
             param = self.get_parameter(name)
             desc.type = param.type_.value
@@ -444,31 +452,33 @@ class Recorder(LoopNode):
                 return
             self._on_scenario_message(r[0], r[1])
 
-    def _scenario_metadata(self) -> dict[str, Any]:
+    def _scenario_metadata(self) -> dict[str, Any] | None:
+        """The scenario record: the plant's scenario (or the given ``scenario_file``) with the
+        recorder's own parameters; None without either (no guess from the recorder's)."""
+        if self._plant_scenario is None and self._file_metadata is None:
+            return None
         return scenario_record(self._own_metadata, self._plant_scenario)
 
     def _should_open(self) -> bool:
-        now = time.monotonic()
-        if self._plant_scenario is not None:
-            return True
-        if self._early_since is not None and now - self._early_since >= SCENARIO_AFTER_DATA_S:
-            return True
-        plant_seen = self.count_publishers(self._scenario_topic) > 0
-        limit = PLANT_SCENARIO_WAIT_S if plant_seen else SCENARIO_WAIT_S
-        return now - self._ready_at >= limit
+        """Open with the plant's scenario, or at the first recorded message without one (the
+        scenario record follows when it comes): never labelled with a guess, never data held
+        in memory only."""
+        return self._plant_scenario is not None or self._early_since is not None
 
     def open_bag(self) -> None:
         """Open the bag with its scenario record (the plant's, else the recorder's own), then
         write what arrived before."""
         if self.writer is not None:
             return
-        if self._plant_scenario is None:
+        if self._plant_scenario is None and self._file_metadata is None:
             self.get_logger().warning(
-                f"no scenario from the plant on {self._scenario_topic} within "
-                f"{time.monotonic() - self._ready_at:.1f} s: the bag's scenario is the "
-                "recorder's own parameters")
+                f"data before a scenario on {self._scenario_topic}: the bag opens without a "
+                "scenario record (one is written if the plant's arrives; else score and "
+                "replay need --config)")
+            self._scenario_source = "none"
         self.writer = BagWriter(self.bag_path, self._scenario_metadata(),
-                                flush_interval_s=self.flush_interval_s)
+                                flush_interval_s=self.flush_interval_s,
+                                overwrite=self.overwrite)
         self.writer.add_metadata(RECORDING_METADATA, {
             "node": self.get_fully_qualified_name(),
             "namespace": self.get_namespace(),
@@ -682,11 +692,14 @@ class Recorder(LoopNode):
         if self._end_event is not None and not stop_requested():
             self._drain_end()
         if stop_requested():
-            # drain: the other nodes publish their final statistics as they shut down
+            # drain: the other nodes publish their final statistics as they shut down (a
+            # Ctrl-C of ros2 launch reaches every node at once): until every node with a
+            # statistics publisher has reported, then until quiet; at most drain_s
             end = time.monotonic() + self.drain_s
             self.last_message_wall = max(self.last_message_wall, time.monotonic())
             while (self.context.ok() and stop_count() < 2 and time.monotonic() < end
-                   and time.monotonic() - self.last_message_wall < timing.RECORDER_QUIET_S):
+                   and (self._awaited_statistics() or time.monotonic() -
+                        self.last_message_wall < timing.RECORDER_QUIET_S)):
                 self.step(timing.RECORDER_SERVICE_PERIOD_S)
             if stop_count() < 2:
                 self.take_all()
@@ -721,6 +734,10 @@ class Recorder(LoopNode):
                     + ", ".join(self._end_waits_for()))
         if not stop_requested():
             self.take_all()
+
+    def _awaited_statistics(self) -> list[str]:
+        """The nodes with a publisher on a recorded statistics topic that have not reported."""
+        return [w for w in self._end_waits_for() if not w.endswith("to leave the graph")]
 
     def _end_waits_for(self) -> list[str]:
         """What the end of the run still waits for: statistics of nodes with a publisher on a

@@ -8,6 +8,7 @@ range and the relations between parameters.
 """
 from __future__ import annotations
 
+import math
 import sys
 
 import rclpy
@@ -48,7 +49,10 @@ def ranges(spec: scenario.Param) -> dict:
     return {}
 
 
-def descriptor(spec: scenario.Param, read_only: bool | None = None) -> ParameterDescriptor:
+def descriptor(spec: scenario.Param, read_only: bool | None = None,
+               nullable: bool = False) -> ParameterDescriptor:
+    """The ROS descriptor of ``spec``; ``nullable``: the value is NaN (does not apply), so the
+    descriptor carries no range (NaN is in none)."""
     # a list that also takes one number (scalar_ok) is dynamically typed: double or double[]
     dynamic = spec.type is list and spec.scalar_ok
     return ParameterDescriptor(
@@ -56,7 +60,8 @@ def descriptor(spec: scenario.Param, read_only: bool | None = None) -> Parameter
         dynamic_typing=dynamic,
         description=f"{spec.description} (valid: {spec.valid})",
         additional_constraints=spec.valid,
-        read_only=spec.read_only if read_only is None else read_only, **ranges(spec))
+        read_only=spec.read_only if read_only is None else read_only,
+        **({} if nullable else ranges(spec)))
 
 
 def declare_scenario_parameters(node: Node, node_name: str) -> dict:
@@ -65,25 +70,50 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict:
     Values come from ``--ros-args --params-file`` (sections ``/**`` and ``<node_name>``) or
     ``-p``. Unknown parameters in the node's sections, wrong types and out-of-range values raise
     :class:`ParameterError` naming the parameter, its value and its valid range.
+
+    Every parameter ends up with its effective value, derived defaults resolved (``frequency``
+    = w_p of the paper plant, ``[]`` for a list that does not apply): a parameter without a
+    value makes rclpy's ``get_parameters`` answer nothing for a whole batch, so ``ros2 param
+    dump`` would print ``{}``.
     """
     specs = scenario.parameters_for_node(node_name)
-    params = {}
-    for spec in specs:
-        value = _declare(node, spec, spec.default, descriptor(spec))
-        if value is not None:
-            params[spec.name] = value
-        # a parameter without a value (no default of its own, e.g. frequency = the plant's
-        # w_p, or an empty list) gets it from scenario.validate below
     declared = {s.name for s in specs} | {"use_sim_time", "start_type_description_service"}
     unknown = sorted(set(node._parameter_overrides) - declared)   # noqa: SLF001
     if unknown:
         raise ParameterError(
             f"unknown parameter(s) for node '{node_name}': {', '.join(unknown)} "
             f"(valid: {', '.join(sorted(s.name for s in specs))})")
+    params = {}
+    unset = []
+    for spec in specs:
+        # writable (and, without a default, range-free) until its effective value is set below
+        value = _declare(node, spec, spec.default,
+                         descriptor(spec, read_only=False, nullable=spec.default is None))
+        if value is None:
+            unset.append(spec)
+        else:
+            params[spec.name] = value
     try:
         checked = scenario.validate(params, node=node_name)
     except scenario.ScenarioError as exc:
         raise ParameterError(str(exc)) from None
+    Type = rclpy.parameter.Parameter.Type
+    not_applicable = set()
+    for spec in unset:
+        value = checked[spec.name]
+        if value is None and spec.type is not list:
+            # a number that does not apply (e.g. no internal model): NaN, in no range
+            not_applicable.add(spec.name)
+            value = math.nan
+        ros_type = Type.DOUBLE_ARRAY if spec.type is list else \
+            getattr(Type, _PARAMETER_TYPES[spec.type])
+        # the descriptor stays writable until the value is in: rclpy refuses to set a read-only
+        node.set_parameters([rclpy.parameter.Parameter(spec.name, ros_type,
+                                                       [] if value is None else value)])
+    for spec in specs:
+        if spec.read_only or spec in unset:
+            node.set_descriptor(spec.name,
+                                descriptor(spec, nullable=spec.name in not_applicable))
     return {s.name: checked[s.name] for s in specs}
 
 
