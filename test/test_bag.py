@@ -29,6 +29,7 @@ from mcap_ros2.decoder import DecoderFactory
 from pcac_ros.offline import bag as B
 from pcac_ros.offline import schemas as T
 from pcac_ros.core import interfaces
+from pcac_ros.core.record import decode_record
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -566,11 +567,9 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
     # publish times are the publishers' source timestamps (wall clock, in order)
     assert np.all(np.diff(bag.topics[interfaces.W].publish_time_ns) >= 0)
     assert abs(bag.topics[interfaces.W].publish_time_ns[0] / 1e9 - time.time()) < 300
-    # every parameter it was given, incl. the params file and (via scenario_file) plant_sim's
-    sc = bag.scenario
-    assert sc['T_s'] == '0.1' and sc['controller'] == 'pcac' and sc['horizon'] == '20'
-    assert sc['flush_interval_s'] == '0.25' and sc['use_sim_time'] == 'true'
-    assert sc['bag_path'] == str(bag_path) and sc['x0'] == '0.5'
+    # no pcac_ros node published its scenario section: no scenario record (never one guessed
+    # from the recorder's own parameters); the given scenario_file is kept as it was
+    assert bag.scenario == {}
     assert 'plant_sim' in bag.metadata['pcac_ros.scenario_file']['yaml']
     assert bag.metadata[B.RECORDING_METADATA]['ros_domain_id'] == env['ROS_DOMAIN_ID']
     assert bag.stats['testpub'] == {'node': 'testpub', 'samples': samples}
@@ -579,7 +578,7 @@ def test_recorder_sigterm_finalizes_and_both_readers_agree(tmp_path, procs):
 
     m = read_with_mcap(bag_path)
     assert m['header'].profile == 'ros2'
-    assert m['metadata'][B.SCENARIO_METADATA] == bag.scenario
+    assert B.SCENARIO_METADATA not in m['metadata']
     assert B.STATS_METADATA in m['metadata']
     for ch in m['summary'].channels.values():
         assert ch.message_encoding == 'cdr'
@@ -609,7 +608,7 @@ def test_recorder_sigint_finalizes(tmp_path, procs):
     bag = B.read_bag(bag_path)
     assert bag.complete
     assert bag.count(interfaces.W) == 200 and bag.count(interfaces.CLOCK) == 40
-    assert bag.scenario['controller'] == 'lqg'
+    assert bag.scenario == {}                # no section from a node: no guessed scenario
     # stats without a 'node' field are keyed by the publishing node's name
     assert bag.stats['testpub'] == {'samples': 40}
     assert read_with_rosbags(bag_path)['connections'][interfaces.W].msgtype == interfaces.FLOAT64
@@ -638,7 +637,7 @@ def test_recorder_sigkill_leaves_readable_prefix(tmp_path, procs):
     with pytest.warns(B.BagTruncatedWarning):
         bag = B.read_bag(bag_path)
     assert bag.truncated and not bag.complete and 'not finalized' in bag.warning
-    assert bag.scenario['T_s'] == '0.1' and bag.scenario['bag_path'] == str(bag_path)
+    assert bag.scenario == {}
     got = bag.count(interfaces.Y)
     # at most ~flush_interval (0.5 s) + loop slack of data is lost
     assert sent_before - 1.2 * rate <= got <= sent_after + 10, (got, sent_before, sent_after)
@@ -651,12 +650,28 @@ def test_recorder_sigkill_leaves_readable_prefix(tmp_path, procs):
         read_with_rosbags(bag_path)
 
 
-def test_recorder_requires_bag_path(tmp_path):
+def test_recorder_without_bag_path_names_a_new_bag(tmp_path, procs):
+    """Without bag_path the recorder writes pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap in its working
+    directory (as rosbag2 names its bags), a new name beside an existing one."""
+    import re
     env = ros_env()
-    r = subprocess.run([PY, '-m', 'pcac_ros.graph.nodes.recorder'], cwd=REPO, env=env,
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode != 0
-    assert 'bag_path' in r.stderr + r.stdout
+    taken = tmp_path / time.strftime('pcac_ros_%Y_%m_%d-%H_%M_%S.mcap')
+    taken.write_bytes(b'not to be touched')
+    log = tmp_path / 'rec.log'
+    with open(log, 'wb') as f:
+        rec = subprocess.Popen([PY, '-m', 'pcac_ros.graph.nodes.recorder'], cwd=tmp_path,
+                               env=env, stdout=f, stderr=subprocess.STDOUT)
+    rec.log_path, rec.dumps_on_usr1 = log, True
+    procs.append(rec)
+    wait_for_text(log, B_READY, 60, rec)
+    rec.send_signal(signal.SIGINT)
+    assert exit_code(procs, rec, 30) == 0, logs(procs)
+    bags = sorted(p.name for p in tmp_path.glob('pcac_ros_*.mcap'))
+    assert len(bags) == 2 and all(re.fullmatch(r'pcac_ros_\d{4}_\d\d_\d\d-\d\d_\d\d_\d\d(_\d+)?'
+                                               r'\.mcap', b) for b in bags), bags
+    assert taken.read_bytes() == b'not to be touched'
+    new = [tmp_path / b for b in bags if b != taken.name][0]
+    assert B.read_bag(new).complete
 
 
 GONE_PUBLISHER = textwrap.dedent('''
@@ -724,38 +739,35 @@ SEEN_PUBLISHERS = textwrap.dedent('''
     import json
     from types import SimpleNamespace as NS
     from rclpy.qos import QoSProfile
-    from pcac_ros.graph.nodes.recorder import Recorder
+    from pcac_ros.graph.runtime.publishers import PublisherLedger
 
-    rec = Recorder.__new__(Recorder)       # the bookkeeping alone, over a scripted graph
-    graph = {'topic': []}
+    graph = {'topic': []}                  # the ledger alone, over a scripted graph
     sub = NS(get_publisher_count=lambda: graph['count'])
-    rec._subs = {'/t': sub}
-    rec._seen_publishers, rec._seen_counts = {}, {}
-    rec.get_publishers_info_by_topic = lambda topic: graph['topic']
+    ledger = PublisherLedger({'/t': sub}, lambda topic: graph['topic'], QoSProfile(depth=1))
 
     def pub(gid, name):
         return NS(endpoint_gid=[gid] * 16, node_name=name, qos_profile=QoSProfile(depth=1))
 
     def node_of(gid):
-        return rec._publisher_node('/t', {'publisher_gid': {'data': [gid] * 16}})
+        return ledger.node_of('/t', {'publisher_gid': {'data': [gid] * 16}})
 
     out = {}
     # a writer listed before its node's name is known, then named, then gone
     graph.update(count=1, topic=[pub(1, '_NODE_NAME_UNKNOWN_')])
-    rec.note_publishers()
+    ledger.note()
     graph['topic'] = [pub(1, 'plant_sim')]
-    rec.note_publishers()                  # same matched count: looked up again, name learned
+    ledger.note()                  # same matched count: looked up again, name learned
     graph.update(count=0, topic=[])
-    rec.note_publishers()
+    ledger.note()
     out['named_after_leaving'] = node_of(1)
     # a new writer matched before the graph lists it; the count stays 1 while the graph catches up
     graph.update(count=1, topic=[])
-    rec.note_publishers()
+    ledger.note()
     graph['topic'] = [pub(2, 'pcac_controller')]
-    rec.note_publishers()
+    ledger.note()
     graph.update(count=0, topic=[])
     out['late_listed_writer'] = node_of(2)
-    out['qos_profiles'] = len(rec._seen_publishers['/t'])
+    out['qos_profiles'] = len(ledger.seen['/t'])
     print(json.dumps(out))
 ''')
 
@@ -898,10 +910,10 @@ def test_recorder_stores_the_plants_scenario_and_ends_with_the_run(tmp_path, pro
     assert exit_code(procs, rec, 30) == code, logs(procs)
     bag = B.read_bag(bag_path)
     assert bag.complete
-    assert bag.scenario['internal_model'] == 'true' and bag.scenario['output_count'] == '2'
-    assert bag.scenario['bag_path'] == str(bag_path) and 'change_frequency' not in bag.scenario
-    assert bag.metadata[B.RECORDING_METADATA]['scenario_source'] == 'plant'
-    assert bag.metadata[B.RECORDING_METADATA]['scenario_params_files'] == '/x.yaml'
+    got = decode_record(bag.scenario)
+    assert got['internal_model'] is True and got['output_count'] == 2
+    assert got['bag_path'] == str(bag_path) and got['plant_A'] == sc['plant_A']
+    assert json.loads(bag.scenario['sections']) == ['plant_sim']
     assert bag.values('/robot1/pcac/y_1').tolist() == [float(k) for k in range(20)]
     assert bag.values('/robot1/pcac/y_2').tolist() == [float(k + 1) for k in range(20)]
     assert '/robot1/pcac/y' not in bag.topics and '/robot1/pcac/u' in bag.topics
@@ -909,9 +921,9 @@ def test_recorder_stores_the_plants_scenario_and_ends_with_the_run(tmp_path, pro
 
 
 def test_recorder_writes_a_late_scenario_as_a_second_record(tmp_path, procs):
-    """Data before the scenario (no scenario within SCENARIO_AFTER_DATA_S of it): the bag
-    opens with the recorder's own parameters, and the plant's scenario, when it comes, is a
-    second record that wins (read_bag and the mcap reader take the last)."""
+    """Data before the scenario (none within SECTIONS_AFTER_DATA_S of it): the bag opens
+    without a scenario record -- not with the recorder's own parameters -- and the plant's,
+    when it comes, is the record."""
     env = ros_env()
     rec, bag_path, log = start_recorder(tmp_path, env, procs, extra=['controller:=pcac',
                                                                      'horizon:=20'])
@@ -920,14 +932,14 @@ def test_recorder_writes_a_late_scenario_as_a_second_record(tmp_path, procs):
     assert exit_code(procs, plant, 60) == 0, logs(procs)
     assert exit_code(procs, rec, 30) == 0, logs(procs)
     text = log.read_text()
-    assert 'no scenario from the plant' in text and 'second pcac_ros.scenario record' in text
+    assert 'opening the bag without the scenario sections' in text
     bag = B.read_bag(bag_path)
-    assert bag.scenario['controller'] == 'lqg' and bag.scenario['internal_model'] == 'true'
-    assert bag.scenario['horizon'] == '20'              # the recorder's own, kept
+    got = decode_record(bag.scenario)
+    assert got['controller'] == 'lqg' and got['internal_model'] is True
+    assert got['horizon'] == 50                  # the schema's, not the recorder's own 20
     with open(bag_path, 'rb') as f:
         records = [dict(m.metadata) for m in make_reader(f).iter_metadata()
                    if m.name == B.SCENARIO_METADATA]
-    assert len(records) == 2 and records[0]['controller'] == 'pcac'
-    assert records[1] == bag.scenario
-    assert bag.metadata[B.RECORDING_METADATA]['scenario_source'] == 'recorder parameters'
+    assert records == [bag.scenario]
+    assert bag.metadata[B.RECORDING_METADATA]['scenario_sections'] == ''
     assert bag.values(interfaces.Y).tolist() == [float(k) for k in range(20)]

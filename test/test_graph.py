@@ -29,6 +29,7 @@ import pytest
 import yaml
 from conftest import exit_code, logs
 
+from pcac_ros.core.record import decode_record
 from pcac_ros.offline import bag as B
 from pcac_ros.graph import ros_env
 from pcac_ros.offline import schemas as T
@@ -95,7 +96,10 @@ def node_cmd(node: str, *ros_args) -> list:
 
 
 def params_file(tmp_path: Path, config: str, **overrides) -> tuple[Path, dict]:
-    """The scenario ``config`` with overrides, resolved and written as a params file."""
+    """The scenario ``config`` with overrides, resolved and written as a params file. A graph
+    without a recorder must say so (``wait_for_recorder`` is true by default): the tests'
+    graphs do unless given ``wait_for_recorder=True``."""
+    overrides.setdefault("wait_for_recorder", False)
     params = scenario.load_scenario_file(CONFIG / f"{config}.yaml", overrides)
     path = tmp_path / f"{config}_resolved.yaml"
     # no bag_path in the file: a node section would win over the recorder's -p bag_path:=
@@ -437,7 +441,7 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     assert res["jitter_ms"]["median"] < 50.0         # nominal tick schedule kept
     assert 15 < res["steps_per_s"] < 21               # paced by the wall clock at 20 Hz
     bag = B.read_bag(bag_path)
-    assert bag.complete and bag.scenario["clock_mode"] == "realtime"
+    assert bag.complete and decode_record(bag.scenario)["clock_mode"] == "realtime"
     plant = bag.stats["plant_sim"]                    # metadata record pcac_ros.stats
     assert plant["deadline_misses"] == res["deadline_misses"]
     assert plant["jitter_ms"] == res["jitter_ms"]
@@ -807,7 +811,8 @@ def test_ros2_run_layout_and_direct_open_loop_run(tmp_path, env, procs):
     assert np.array_equal(data.values(interfaces.Y_INTERSAMPLE), ref.y_fine[:, 0])
     assert np.array_equal(data.values(interfaces.Y), ref.y[:, 0])
     assert data.count(interfaces.Y) == 2 and data.stats["plant_sim"]["steps"] == 2
-    assert data.scenario["duration"] == "10.0" and data.scenario["controller"] == "open_loop"
+    recorded = decode_record(data.scenario)
+    assert recorded["duration"] == 10.0 and recorded["controller"] == "open_loop"
 
 
 # --------------------------------------------------------------------------- 6. middleware profile

@@ -20,6 +20,7 @@ from test_graph import (CONFIG, LIB, in_process, locked_domain, node_cmd, params
 from pcac_ros.base import EXIT_ABORTED
 from pcac_ros.core import interfaces
 from pcac_ros.core.interfaces import channel_topics, in_namespace
+from pcac_ros.core.record import decode_record
 from pcac_ros.offline import bag as B
 from pcac_ros.offline.scoring import score_bag
 
@@ -83,7 +84,8 @@ def check_bag_equals_sim(env, bag, config, params, overrides, namespace="/"):
     the scenario's, and ``pcac-ros replay`` finds the recorded inputs identical."""
     data = B.read_bag(bag)
     assert data.complete
-    assert data.metadata[B.RECORDING_METADATA]["scenario_source"] == "plant"
+    sections = json.loads(data.scenario["sections"])     # the record is the nodes' own
+    assert {"plant_sim", "disturbance"} <= set(sections), sections
     ref = in_process(params)
     p, m = ref.y.shape[1], ref.u_command.shape[1]
     for j, t in enumerate(channel_topics(interfaces.Y, p)):
@@ -118,8 +120,8 @@ def test_recorder_with_only_bag_path_records_the_plants_scenario(tmp_path, env, 
     assert_all_exit(procs, graph)
     data, r = check_bag_equals_sim(env, bag, "lqg_im_ts0.25", params, SHORT)
     assert r["controller"] == "lqg_im"
-    assert data.scenario["internal_model"] == "true"
-    assert data.scenario["bag_path"] == str(bag)          # the recorder's own parameter
+    assert decode_record(data.scenario)["internal_model"] is True
+    assert decode_record(data.scenario)["bag_path"] == str(bag)   # the recorder's own
     assert {"plant_sim", "disturbance", "lqg_controller", "recorder"} <= set(data.stats)
     assert "the plant reported the end of the run (end)" in \
         (tmp_path / "recorder.log").read_text()

@@ -118,28 +118,31 @@ SCENARIO_LISTENER = textwrap.dedent('''
     rclpy.init()
     node = rclpy.create_node("scenario_listener")
     got = []
-    sub = node.create_subscription(String, topic, lambda m: got.append(m.data), LATCHED_QOS)
+    def on_message(m):
+        got.append(m.data)
+        print(f"got {len(got)}", flush=True)
+
+    sub = node.create_subscription(String, topic, on_message, LATCHED_QOS)
     print("listening", flush=True)
     matched = False
     end = time.monotonic() + 90
-    while not got and time.monotonic() < end:
+    # every message until the test is done with the run (a participant leaving mid-run is not
+    # what is tested here)
+    while not os.path.exists(out_path + ".stop") and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
         if not matched and sub.get_publisher_count() > 0:
             matched = True
             print("matched", flush=True)
-    open(out_path, "w").write(got[0] if got else "")
-    # stay until the test is done with the run: a participant leaving mid-run is not what is
-    # tested here
-    while not os.path.exists(out_path + ".stop") and time.monotonic() < end:
-        time.sleep(0.05)
+    rclpy.spin_once(node, timeout_sec=0.2)
+    open(out_path, "w").write(json.dumps(got))
     node.destroy_node()
     rclpy.try_shutdown()
 ''')
 
 
 def listen_for_scenario(procs, tmp_path, env, topic=interfaces.SCENARIO):
-    """A subscriber to the scenario topic in its own process; it writes the message it gets to
-    the returned path and exits once ``stop_listener`` is called."""
+    """A subscriber to the scenario topic in its own process; once ``stop_listener`` is called
+    it writes the messages it got (a JSON list) to the returned path and exits."""
     script = tmp_path / "scenario_listener.py"
     script.write_text(SCENARIO_LISTENER)
     out, log = tmp_path / "scenario.json", tmp_path / "listener.log"
@@ -148,56 +151,40 @@ def listen_for_scenario(procs, tmp_path, env, topic=interfaces.SCENARIO):
     return listener, out, log
 
 
-def stop_listener(procs, listener, out) -> dict:
+def stop_listener(procs, listener, out) -> list[str]:
     Path(f"{out}.stop").touch()
     assert exit_code(procs, listener, 60) == 0, logs(procs)
     return json.loads(out.read_text())
 
 
-def test_plant_publishes_the_whole_scenario(tmp_path, env, procs):
-    """The scenario message holds every parameter, also those of the other nodes' sections
-    (internal_model of lqg_controller), with the derived defaults and the -p overrides."""
-    pfile, params = params_file(tmp_path, "lqg_im_ts0.25", duration=10.0, score_window=10.0)
+def test_every_node_publishes_its_own_section(tmp_path, env, procs):
+    """Each node's message holds the parameters it owns (shared + its section), as declared,
+    derived defaults resolved and -p overrides applied; their union is the run's scenario."""
+    from pcac_ros.core import record
+    pfile, params = params_file(tmp_path, "lqg_im_ts0.25", duration=10.0, score_window=10.0,
+                                wait_for_recorder=False)
     listener, out, log = listen_for_scenario(procs, tmp_path, env)
     extra = ["-p", "noise_seed:=7"]
     start(procs, node_cmd("disturbance", "--params-file", pfile, *extra), env, tmp_path / "d.log")
-    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile, *extra), env,
-                  tmp_path / "p.log")
-    # the plant publishes when the graph is connected: the listener is matched by then
-    wait_until(lambda: "matched" in log.read_text(), 60, "listener matched", listener)
     ctrl = start(procs, node_cmd("lqg_controller", "--params-file", pfile, *extra), env,
                  tmp_path / "c.log")
+    # the listener is no recorder, which the plant would wait for: let it have both first
+    wait_until(lambda: "got 2" in log.read_text(), 60, "two sections heard", listener)
+    plant = start(procs, node_cmd("plant_sim", "--params-file", pfile, *extra), env,
+                  tmp_path / "p.log")
     assert exit_code(procs, plant, 120) == 0, logs(procs)
     assert exit_code(procs, ctrl, 60) == 0, logs(procs)
-    message = stop_listener(procs, listener, out)
-    assert message["node"] == "plant_sim" and message["complete"] is True
-    assert message["namespace"] == "/"
-    assert message["params_files"] == [str(pfile)]
-    got = message["scenario"]
-    assert set(got) == set(scenario.PARAMETERS)
+    messages = [record.parse_section_message(t) for t in stop_listener(procs, listener, out)]
+    by_section = {m["section"]: m for m in messages}
+    assert sorted(by_section) == ["disturbance", "lqg_controller", "plant_sim"]
     want = dict(params, noise_seed=7)
-    assert got == {k: want[k] for k in got}
-    assert got["internal_model"] is True and got["controller"] == "lqg"
-    assert got["frequency"] == params["frequency"]               # derived default w_p
-
-
-def test_scenario_without_params_file_is_incomplete():
-    """Without a params file the message holds what the plant has, and says so."""
-    from pcac_ros.graph import ros_env
-    ros_env.apply()
-    from pcac_ros.graph.nodes.plant_sim import resolve_scenario, ros_parameter_arguments
-    argv = ["plant_sim", "--ros-args", "-r", "__ns:=/x", "-p", "controller:=lqg",
-            "--params-file", "a.yaml", "--", "-p", "not:=ros"]
-    assert ros_parameter_arguments(argv) == [("param", "controller", "lqg"),
-                                             ("file", "a.yaml", "")]
-    own = {s.name: scenario.defaults()[s.name] for s in scenario.parameters_for_node("plant_sim")}
-    own["controller"] = "lqg"
-    message = resolve_scenario(own, ["plant_sim", "--ros-args", "-p", "internal_model:=true"])
-    assert message["complete"] is False and "no --params-file" in message["reason"]
-    assert message["params_files"] == []
-    assert message["scenario"]["internal_model"] is True          # the -p value (/**)
-    assert message["scenario"]["controller"] == "lqg"
-    json.dumps(message)
+    for section, message in by_section.items():
+        owned = {p.name for p in scenario.parameters_for_node(section)}
+        assert set(message["parameters"]) == owned and message["namespace"] == "/"
+        assert message["parameters"] == {k: want[k] for k in owned}
+    assert by_section["disturbance"]["parameters"]["frequency"] == params["frequency"]  # w_p
+    assert record.scenario_from_messages(json.loads(out.read_text())) == \
+        {**want, "bag_path": ""}
 
 
 # --------------------------------------------------------------------------- MIMO
@@ -275,7 +262,8 @@ def test_namespaced_lockstep_open_loop_run(tmp_path, env, procs):
     start(procs, node_cmd("disturbance", "--params-file", pfile, *ns), env, tmp_path / "d.log")
     assert exit_code(procs, plant, 120) == 0, logs(procs)
     stop_recorder(procs, rec)
-    assert stop_listener(procs, listener, out)["namespace"] == "/robot1"
+    messages = [json.loads(t) for t in stop_listener(procs, listener, out)]
+    assert messages and all(m["namespace"] == "/robot1" for m in messages), messages
     data = B.read_bag(bag)
     ref = in_process(params)
     assert np.array_equal(data.values("/robot1/pcac/y_intersample"), ref.y_fine[:, 0])

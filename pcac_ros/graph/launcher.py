@@ -44,7 +44,8 @@ from pathlib import Path
 from pcac_ros.base import (EXIT_ABORTED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
                            EXIT_TERMINATED, EXIT_USAGE, CommandError, format_value, load_params)
 from pcac_ros.core.grid import SampleGrid
-from pcac_ros.core.registry import CONTROLLER_NODES, controller_label, nodes_for
+from pcac_ros.core.registry import (CONTROLLER_NODES, controller_kind, controller_label,
+                                    nodes_for)
 from pcac_ros.core.scenario import dump_scenario_yaml
 from pcac_ros.graph import ros_env
 from pcac_ros.graph.timing import (ABORT_REPORT_MARGIN_S, EARLY_EXIT_GRACE_S, LAUNCHER_POLL_S,
@@ -299,6 +300,11 @@ def _run_nodes(params, config, bag, progress, wall_limit_s, stop: _StopFlag):
     """Start, supervise and stop the graph; returns (graph, failure or None). Signals only set
     ``stop``; whatever happens, no node outlives this function."""
     mode = params["clock_mode"]
+    if not controller_kind(params).in_process:
+        raise CommandError(
+            f"{config}: controller {params['controller']!r} is your own node: pcac-ros run "
+            "starts only pcac_ros's nodes; start plant_sim, disturbance and recorder with "
+            "ros2 run beside it (docs/your_controller.md)", EXIT_USAGE)
     bag = Path(bag) if bag else default_bag_path(config, mode)
     bag.parent.mkdir(parents=True, exist_ok=True)
     if bag.exists():

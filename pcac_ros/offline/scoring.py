@@ -32,10 +32,10 @@ from pcac_ros.offline.bag import (STATS_METADATA, BagData, BagError, BagWriter, 
                                   cdr_float64, read_bag, require_topics)
 from pcac_ros.core import metrics
 from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.record import decode_record
 from pcac_ros.core.registry import CONTROLLER_NODES, controller_label
-from pcac_ros.core.scenario import (PARAMETERS, ScenarioError, parse_value,
-                                    plant_disturbance_count, plant_input_count,
-                                    plant_output_count, validate)
+from pcac_ros.core.scenario import (ScenarioError, plant_disturbance_count, plant_input_count,
+                                    plant_output_count)
 
 
 #: relative tolerance for "at a bound" (the applied move is projected exactly onto the bounds)
@@ -49,15 +49,8 @@ def scenario_from_bag(bag: BagData) -> dict:
     if not raw:
         raise BagError(f"{bag.path}: no scenario metadata record (pcac_ros.scenario): "
                        "not a pcac_ros recording")
-    params = {}
     try:
-        for name, text in raw.items():
-            if name not in PARAMETERS:    # skip use_sim_time, recorder-only extras
-                continue
-            if text == "" and PARAMETERS[name].type is not str:
-                continue                  # no value (null): the schema's default
-            params[name] = parse_value(name, text)
-        return validate(params)
+        return decode_record(raw)
     except ScenarioError as exc:
         raise BagError(f"{bag.path}: scenario metadata is invalid: {exc}") from None
 

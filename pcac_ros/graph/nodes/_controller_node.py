@@ -28,7 +28,7 @@ from pcac_ros.core.interfaces import channel_topics, node_relative
 from pcac_ros.core.scenario import plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
-from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer, SectionPublisher
 from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
@@ -72,7 +72,10 @@ class ControllerNode(LoopNode):
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "controller",
                                         [pub.publisher for pub in self.pubs_u],
-                                        [self.subscription(i) for i in self.subs_y])
+                                        [self.subscription(i) for i in self.subs_y],
+                                        section=self.node_name)
+        self.section = SectionPublisher(self, self.node_name, p)
+        self.section.publish()
 
     def build(self, params):
         from pcac_ros.core.registry import build_controller

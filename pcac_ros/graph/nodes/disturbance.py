@@ -35,7 +35,7 @@ from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.scenario import plant_disturbance_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
-from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer, SectionPublisher
 from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
@@ -82,7 +82,9 @@ class DisturbanceNode(LoopNode):
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "disturbance",
                                         [pub.publisher for pub in self.pub_ws],
-                                        [self.subscription(sub_tick)])
+                                        [self.subscription(sub_tick)], section=self.node_name)
+        self.section = SectionPublisher(self, self.node_name, p)
+        self.section.publish()
         self.get_logger().info(f"disturbance: w(t) = {self.disturbance.amplitude} sin("
                                f"{self.disturbance.frequency} t + {self.disturbance.phase})")
 

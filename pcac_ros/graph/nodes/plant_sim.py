@@ -1,99 +1,22 @@
 """``plant_sim``: the sampled-data plant, and in lock-step mode the only time authority.
 
-Publishes ``/clock`` (sim time ``k T_s``; lock-step only), the measured sample ``y_k`` on
-``/pcac/y`` and the intersample output on ``/pcac/y_intersample`` (every fine point ``i h``
-once, in order, starting with ``y(0)``); subscribes to ``/pcac/u`` (``u_{k+1}``, one answer per
-``y_k``) and ``/pcac/w`` (the disturbance on the fine grid). The numerics are
-:class:`pcac_ros.core.plant.SampledPlant`.
-
-Sensor noise: the controller sees ``y_k = y(k T_s) + v_k`` (``sensor_noise_std``,
-``noise_seed``; :func:`pcac_ros.core.engine.build_noise`, added exactly as
-:func:`pcac_ros.core.engine.simulate` adds it), so ``/pcac/y`` carries the measurement while
-``/pcac/y_intersample`` stays the true output ``y(t)``.
-
-MIMO: with ``p`` outputs, ``m`` inputs and ``l_w`` disturbance channels every channel is its own
-Float64 topic (:func:`pcac_ros.core.interfaces.channel_topics`: ``/pcac/y_1 .. /pcac/y_p``,
-``/pcac/y_intersample_1 ..``, ``/pcac/u_1 .. /pcac/u_m``, ``/pcac/w_1 .. /pcac/w_lw``; one
-channel keeps the plain name). Sample k is complete when every input channel has its k-th
-value; the fine point i when every disturbance channel has it.
-
-Names: every data endpoint is created with a relative name
-(:func:`~pcac_ros.core.interfaces.node_relative`), so ``-r __ns:=/robot1`` moves y, u, w,
-y_intersample, stats, ready, progress and scenario under ``/robot1``; ``/clock`` stays global.
-Everything the plant compares or announces uses the resolved names.
-
-Start: :class:`pcac_ros.graph.runtime.start_gate.StartGate` -- ``y_0`` and ``/clock`` 0 go out
-only when every connection of the run is matched on both DDS sides, including the recorder's
-subscriptions when the run is recorded (``wait_for_recorder``, the default; false: a run
-without a recorder). A lock-step plant refuses to start (exit 2) while another node publishes
-``/clock`` in its ROS domain. Given up after max(``input_timeout``, 30 s): the message names
-the ROS domain, the discovery range, the nodes found and what is missing (exit 3).
-
-``clock_mode: lockstep`` (default)
-    Publish ``/clock`` = 0, ``y_0``; then per interval k: wait for ``u_k`` (the controller's
-    answer to ``y_{k-1}``; ``u_0 = 0``) and the disturbance samples of interval k; integrate the
-    interval with ``u_k`` held; publish ``/clock`` = (k+1) T_s and ``y_{k+1}`` first, then the
-    intersample output of interval k. The controller's answer to ``y_k`` is due only at the
-    start of interval k+1 (docs/conventions.md, timing; in real time it is due at tick k+1), so it computes
-    while the plant integrates and publishes interval k: plant and controller work in parallel.
-    At the end the plant waits for the answer to the last sample ``y_{K-1}`` too, so the
-    recorded ``u`` sequence is complete. No wall-clock timer decides anything, so the run is
-    deterministic and equals ``pcac-ros sim`` bit for bit (the recorder's log time of a ``u``
-    is the ``/clock`` it last received, normally ``k T_s`` or ``(k+1) T_s`` for ``u_{k+1}``,
-    possibly later for a repaired sample; bags are read in file order, not by log time). If an
-    input does not arrive within ``input_timeout`` seconds the plant aborts (exit code 3) and
-    says what it waited for.
-``clock_mode: realtime``
-    Tick k at wall time ``t_0 + k T_s`` (monotonic clock; a late tick is processed at once,
-    ticks are never skipped, so sim time stays ``k T_s``): take the inputs that have arrived;
-    integrate interval k-1 with the input held since tick k-1; publish ``y_k`` and the
-    intersample output; then apply ``u_k`` (the answer to ``y_{k-1}``) for interval k. No
-    ``/clock``: the nodes run on wall time, and real-time graphs in two namespaces of one
-    domain run side by side (the disturbance ticks on ``y_k``). If ``u_k`` has not arrived by
-    tick k on some input channel it is a *deadline miss* (one per tick): on that channel the
-    newest input that has arrived (normally ``u_{k-1}``, the one being held) stays applied; a
-    late ``u_k`` is still taken in order and may be applied at a later tick. Missing disturbance
-    samples hold the last sample (``w_misses``, summed over channels). Statistics:
-    ``deadline_misses``, ``w_misses``, ``late_ticks`` (processed more than one T_s late),
-    ``jitter_ms`` (|actual - nominal| tick time: median, p99, max), ``loop_ms`` (y_k published
-    -> u_{k+1} received on every input channel).
-
-Non-finite values on ``u`` or ``w`` never reach the integration: the last finite value of that
-channel is held and the event counted (``nonfinite_u``, ``nonfinite_w`` in the statistics,
-summed over channels).
-
-Scenario: when the graph is connected (before ``y_0``) the plant publishes the resolved
-scenario once on ``/pcac/scenario`` (std_msgs/String, latched: transient-local, so a subscriber
-that matches later still gets it). The text is JSON::
-
-    {"node": "plant_sim", "namespace": "/", "complete": true,
-     "params_files": ["/abs/path/scenario.yaml"],
-     "scenario": {"controller": "lqg", "sample_interval": 0.25, "internal_model": true, ...}}
-
-``scenario`` holds every parameter of :data:`pcac_ros.core.scenario.PARAMETERS`, validated,
-derived defaults filled in (``frequency = w_p`` ...), ``null`` where a parameter has no value
-(e.g. ``internal_model_frequency`` of a state-space plant without an internal model), lists as
-JSON arrays, floats exact (``repr`` round trip). The plant's own parameters (shared and
-``plant_sim``) are the values it declared; every other node's section comes from the params
-files the plant was started with (``--ros-args --params-file``, read again with the ROS rules:
-a node's own section wins over ``/**``, a later ``/**`` value and ``-p`` over an earlier one).
-``complete`` is false when no params file was given (the other nodes' parameters are then only
-the ``-p`` values and the schema's defaults) or when the whole scenario does not validate;
-``reason`` then says why.
-
-Progress: ``/pcac/progress`` (:mod:`pcac_ros.graph.progress`) says ``started`` once the graph is
-connected and ``progress`` now and then (at most every 1 % of K and every
-:data:`~pcac_ros.graph.timing.PROGRESS_PERIOD_S`); the launcher reads it, nothing waits for it.
-
-Stop: SIGINT/SIGTERM end the run early: statistics with ``event: stopped`` are published (the
-other nodes end on it), exit 0. The end of a run is announced by the statistics message
-(``event`` ``end``, ``abort`` or ``stopped``) on ``/pcac/stats``.
+Publishes ``/clock`` (sim time ``k T_s``; lock-step only), the measurement ``y_k = y(k T_s) +
+v_k`` on ``pcac/y`` and the true output on ``pcac/y_intersample`` (every fine point ``i h``
+once, in order, from ``y(0)``); takes ``u_{k+1}`` (one answer per ``y_k``) on ``pcac/u`` and
+``w`` on the fine grid on ``pcac/w``; MIMO: one topic per channel. The numerics are
+:class:`pcac_ros.core.plant.SampledPlant`. ``y_0`` goes out only through the start gate
+(:mod:`pcac_ros.graph.runtime.start_gate`; the recorder included unless ``wait_for_recorder``
+is false). Lock-step: per interval k wait for ``u_k`` and w, integrate with ``u_k`` held,
+publish ``y_{k+1}`` first (the controller computes while the fine grid goes out): equal to
+``pcac-ros sim`` bit for bit. Real time: tick k at ``t_0 + k T_s``, a missing ``u_k`` is a
+deadline miss (the held input stays), tick statistics in :mod:`pcac_ros.graph.runtime.ticks`.
+Non-finite u or w never reach the integration (the last finite value is held, counted). The
+end (``event`` ``end``, ``abort``, ``stopped``) is the statistics message on ``pcac/stats``.
+docs/graph.md: "Clock modes", "Start and stop", "Faults".
 """
 from __future__ import annotations
 
-import json
 import math
-import os
 import sys
 import time
 
@@ -103,7 +26,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from pcac_ros.base import EXIT_ABORTED
-from pcac_ros.core import interfaces, scenario
+from pcac_ros.core import interfaces
 from pcac_ros.core.engine import build_noise, build_plant
 from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.interfaces import channel_topics, node_relative
@@ -112,16 +35,15 @@ from pcac_ros.core.scenario import (plant_disturbance_count, plant_input_count,
 from pcac_ros.graph import timing
 from pcac_ros.graph.progress import progress_message
 from pcac_ros.graph.qos import LATCHED_QOS
+from pcac_ros.graph.runtime.handshake import SectionPublisher
 from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
 from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
-from pcac_ros.graph.runtime.realtime import steal_ms, use_realtime_priority
+from pcac_ros.graph.runtime.realtime import use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
 from pcac_ros.graph.runtime.start_gate import StartGate
+from pcac_ros.graph.runtime.ticks import TickStatistics
 from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
 from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publish_stats
-
-#: ROS arguments that take one value and that the scenario does not need
-_ROS_FLAGS_WITH_VALUE = ("-r", "--remap", "-e", "--enclave", "--log-level", "--log-config-file")
 
 
 def _stamp(t_seconds: float) -> Time:
@@ -129,94 +51,8 @@ def _stamp(t_seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-# --- the scenario the plant was started with ---------------------------------------------------
-def ros_parameter_arguments(argv: list[str]) -> list[tuple[str, str, str]]:
-    """The ``--params-file PATH`` and ``-p NAME:=VALUE`` of the ROS arguments in ``argv``, in
-    command-line order: ``("file", path, "")`` and ``("param", name, value text)``."""
-    out = []
-    inside = False
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a == "--ros-args":
-            inside = True
-        elif not inside:
-            pass
-        elif a == "--":
-            inside = False
-        elif a == "--params-file" and i + 1 < len(argv):
-            i += 1
-            out.append(("file", argv[i], ""))
-        elif a in ("-p", "--param") and i + 1 < len(argv):
-            i += 1
-            name, sep, value = argv[i].partition(":=")
-            if sep:
-                out.append(("param", name, value))
-        elif a in _ROS_FLAGS_WITH_VALUE:
-            i += 1
-        i += 1
-    return out
-
-
-def resolve_scenario(own: dict, argv: list[str], namespace: str = "/") -> dict:
-    """The scenario message's content (module docstring): ``own`` (the plant's validated
-    parameters) merged with every other node's section of the params files in ``argv``."""
-    wildcard: dict = {}                      # /** of the files and -p, later wins
-    sections: dict[str, dict] = {}           # node name -> its section, later file wins
-    files = []
-    reason = ""
-    for kind, name, value in ros_parameter_arguments(argv):
-        if kind == "file":
-            files.append(os.path.abspath(name))
-            try:
-                for sec, values in scenario.read_yaml_sections(name).items():
-                    if sec == scenario.SHARED:
-                        wildcard.update(values)
-                        continue
-                    # the node's section as rcl applies it to a node in this namespace
-                    # ("/**/lqg_controller", "/robot1/lqg_controller", a bare name in the root)
-                    node = scenario.section_node(sec)[1]
-                    if scenario.section_applies(sec, node, namespace):
-                        sections.setdefault(node, {}).update(values)
-            except scenario.ScenarioError as exc:
-                reason = str(exc)
-        elif name in scenario.PARAMETERS:
-            try:
-                wildcard[name] = scenario.parse_value(name, value)
-            except scenario.ScenarioError as exc:
-                reason = str(exc)
-    flat = {}
-    for name, spec in scenario.PARAMETERS.items():
-        if spec.section in (scenario.SHARED, scenario.PLANT):
-            continue                         # the plant's own: the values it declared
-        given = sections.get(spec.section, {})
-        value = given[name] if name in given else wildcard.get(name)
-        if value is None:
-            continue
-        try:
-            flat[name] = scenario.coerce(name, value)
-        except scenario.ScenarioError as exc:
-            reason = str(exc)
-    flat.update({k: v for k, v in own.items() if v is not None})
-    try:
-        full = scenario.validate(flat)
-    except scenario.ScenarioError as exc:
-        reason = reason or str(exc)
-        full = {**scenario.defaults(), **flat}
-    if not files:
-        reason = ("no --params-file: the other nodes' parameters are the -p values and the "
-                  "schema's defaults")
-    message = {"node": "plant_sim", "namespace": namespace, "complete": not reason,
-               "params_files": files, "scenario": full}
-    if reason:
-        message["reason"] = reason
-    return message
-
-
 class PlantSim(LoopNode):
     node_name = "plant_sim"
-    #: the command line the node reads its params files from (None: ``sys.argv``, as rclpy)
-    argv: list[str] | None = None
 
     def __init__(self):
         super().__init__()
@@ -248,8 +84,7 @@ class PlantSim(LoopNode):
         # the launcher's view of the run (not recorded; no node waits for it)
         self.pub_progress = self.create_publisher(String, node_relative(interfaces.PROGRESS),
                                                   LATCHED_QOS)
-        self.pub_scenario = self.create_publisher(String, node_relative(interfaces.SCENARIO),
-                                                  LATCHED_QOS)
+        self.section = SectionPublisher(self, self.node_name, p)
 
         self.u_channels: list[list[float]] = [[] for _ in range(self.inputs)]
         self.u_recv_ns: list[list[int]] = [[] for _ in range(self.inputs)]
@@ -259,8 +94,7 @@ class PlantSim(LoopNode):
             np.zeros((self.K * self.N + 1, self.channels))
         self.w_counts = [0] * self.channels          # fine points received per channel
         self.w_count = 0                             # fine points received on every channel
-        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0,
-                           late_ticks=0)
+        self.counts = dict(nonfinite_u=0, nonfinite_w=0, deadline_misses=0, w_misses=0)
         self.SUB_US = [self.subscribe(Float64, node_relative(t), self._u_handler(j))
                        for j, t in enumerate(self.u_topics)]
         self.SUB_WS = [self.subscribe(Float64, node_relative(t), self._w_handler(j))
@@ -275,27 +109,17 @@ class PlantSim(LoopNode):
         self.k = 0
         self.started = False
         self.finished = False
-        self.tick_times: list[float] = []            # realtime: actual tick k time (monotonic)
-        self.tick_nominal: list[float] = []
-        self.tick_work: list[float] = []             # realtime: time spent in each tick
+        self.ticks = TickStatistics(self.Ts)         # real time
         self.start_wall = None
         self.scheduling = "normal"
-        self.miss_ticks: list[int] = []              # real time: ticks with a deadline miss
-        self.steal_at_late: dict[int, float] = {}    # real time: VM steal (ms) before late ticks
-        self.slow_ticks: dict[int, dict] = {}         # real time: phases of slow ticks (ms)
-        self._steal_start = self._steal_last = None
         self._progress_every = max(1, self.K // 100)     # look at the clock every 1 % of K
         self._next_progress = self._progress_every
         self._progress_sent = 0.0
-        self.scenario_message = resolve_scenario(
-            p, self.argv if self.argv is not None else sys.argv, self.get_namespace())
         shape = "" if self.siso else \
             f", p={self.outputs}, m={self.inputs}, l_w={self.channels}"
         self.get_logger().info(
             f"plant_sim: T_s={self.Ts} s, N={self.N}, K={self.K} steps, mode={p['clock_mode']}"
-            f"{shape}, namespace {self.get_namespace()}"
-            + ("" if self.scenario_message["complete"]
-               else f"; scenario incomplete: {self.scenario_message['reason']}"))
+            f"{shape}, namespace {self.get_namespace()}")
 
     # --- inputs --------------------------------------------------------------------------
     def _u_handler(self, j: int):
@@ -375,7 +199,7 @@ class PlantSim(LoopNode):
         waited = self.gate.wait(max(self.timeout, timing.GRAPH_TIMEOUT_S))
         # published only now: a plant that refuses to start must not leave its scenario on a
         # topic another graph's recorder may share
-        self.pub_scenario.publish(String(data=json.dumps(self.scenario_message)))
+        self.section.publish()
         self.started = True
         self.start_wall = time.monotonic()
         self.get_logger().info(f"graph connected after {waited:.2f} s, starting the run"
@@ -458,10 +282,9 @@ class PlantSim(LoopNode):
         Ts, N, K = self.Ts, self.N, self.K
         inbox = self.inbox
         self.scheduling = use_realtime_priority(self, boost=1)
+        ticks = self.ticks
         t0 = time.monotonic()
-        self._steal_start = self._steal_last = steal_ms()
-        self.tick_times.append(t0)
-        self.tick_nominal.append(t0)
+        ticks.start(t0)
         self.publish_sample()
         for k in range(1, K + 1):
             nominal = t0 + k * Ts
@@ -474,16 +297,7 @@ class PlantSim(LoopNode):
                 if stop_requested():
                     raise StopRequested()
             now = time.monotonic()
-            self.tick_times.append(now)
-            self.tick_nominal.append(nominal)
-            if now - nominal > Ts:
-                self.counts["late_ticks"] += 1
-            if now - nominal > 0.5 * Ts and len(self.steal_at_late) < 100:
-                # was this machine's (virtual) CPU taken away meanwhile? (cheap enough here)
-                steal = steal_ms()
-                if steal is not None and self._steal_last is not None:
-                    self.steal_at_late[k] = round(steal - self._steal_last, 1)
-                self._steal_last = steal
+            ticks.tick(k, now, nominal)
             inbox.take_all()
             t_take = time.monotonic()
             # interval k-1 needs w up to index k N
@@ -500,12 +314,8 @@ class PlantSim(LoopNode):
                 self.apply_realtime_input(k)
             self.service()
             end = time.monotonic()
-            self.tick_work.append(end - now)
-            if end - now > 0.2 * Ts and len(self.slow_ticks) < 20:
-                # where a slow tick spent its time (statistics: slow_tick_phases_ms)
-                self.slow_ticks[k] = {name: round(dt * 1e3, 3) for name, dt in (
-                    ("take", t_take - now), ("integrate", t_int - t_take),
-                    ("publish", t_pub - t_int), ("service", end - t_pub))}
+            ticks.done(k, end - now, {"take": t_take - now, "integrate": t_int - t_take,
+                                      "publish": t_pub - t_int, "service": end - t_pub})
 
     def hold_missing_w(self, need_w: int) -> None:
         """Real time: a disturbance channel without the samples up to ``need_w - 1`` holds its
@@ -533,8 +343,7 @@ class PlantSim(LoopNode):
                     self.u_applied[j] = values[n - 1]
         if missed:
             self.counts["deadline_misses"] += 1
-            if len(self.miss_ticks) < 100:
-                self.miss_ticks.append(k)
+            self.ticks.missed(k)
 
     # --- shared --------------------------------------------------------------------------
     def integrate_interval(self) -> np.ndarray:
@@ -590,20 +399,10 @@ class PlantSim(LoopNode):
         out = {"event": "end", "steps": self.k, "steps_planned": self.K,
                "clock_mode": self.params["clock_mode"], "wall_s": wall,
                "steps_per_s": self.k / wall if wall > 0 else None, **self.counts}
+        out["late_ticks"] = self.ticks.late_ticks
         if not self.lockstep:
             out["scheduling"] = self.scheduling
-            out["deadline_miss_ticks"] = self.miss_ticks
-            jitter = np.abs(np.asarray(self.tick_times) - np.asarray(self.tick_nominal))
-            out["jitter_ms"] = percentiles_ms(jitter)
-            worst = np.argsort(jitter)[::-1][:5]
-            out["worst_ticks_ms"] = {int(k): round(float(jitter[k]) * 1e3, 3) for k in worst}
-            out["tick_work_ms"] = percentiles_ms(self.tick_work)
-            steal = steal_ms()
-            if steal is not None and self._steal_start is not None:
-                out["steal_ms"] = round(steal - self._steal_start, 1)
-                out["steal_ms_before_late_ticks"] = {int(k): v for k, v in
-                                                      self.steal_at_late.items()}
-            out["slow_tick_phases_ms"] = {int(k): v for k, v in self.slow_ticks.items()}
+            out.update(self.ticks.stats())
         n = min([len(t) for t in self.u_recv_ns] + [len(self.y_pub_ns)])
         if n:
             # an input vector is received when its last channel is
@@ -623,7 +422,7 @@ class PlantSim(LoopNode):
         # writer's next heartbeat); a dead peer still counts as matched until its lease expires
         # and must not hold us long: y last, its reader is the controller
         clock = [] if self.pub_clock is None else [self.pub_clock.publisher]
-        flush_publishers(self.pub_stats, self.pub_scenario,
+        flush_publishers(self.pub_stats, self.section.pub,
                          *(pub.publisher for pub in self.pub_yfs), *clock,
                          *(pub.publisher for pub in self.pub_ys),
                          timeout_s=timing.PLANT_ABORT_FLUSH_S if event == "abort"
@@ -645,7 +444,6 @@ class PlantSim(LoopNode):
 
 
 def main(args=None):
-    PlantSim.argv = list(args) if args is not None else None
     sys.exit(run_node(PlantSim, args))
 
 

@@ -1,78 +1,15 @@
-"""``recorder``: record a run's topics into a crash-safe MCAP bag (no rosbag2 needed).
+"""``recorder``: a run's topics into a crash-safe MCAP bag (no rosbag2 needed).
 
-Subscribes to the run's topics with ``raw=True`` (the serialized CDR bytes are written as
-they came off the wire, never decoded/re-encoded) and writes them through
-:class:`pcac_ros.offline.bag.BagWriter`.
+Subscribes to the run's topics with ``raw=True`` (the CDR bytes as they came off the wire) and
+writes them through :class:`pcac_ros.offline.bag.BagWriter`; the bag's scenario record is the
+union of the nodes' scenario sections (:mod:`pcac_ros.graph.runtime.sections`), never guessed
+from the recorder's own parameters. It announces its matches and the sections it holds on
+``pcac/ready`` (the plant's start gate waits for them), refuses an existing ``bag_path`` (exit 2)
+unless ``overwrite``, and ends by itself after the plant's end of the run (0; 3 after an abort).
+On SIGINT/SIGTERM it records the other nodes' final statistics (at most ``drain_s``), then
+finalizes. Parameters, QoS, publishers' QoS and names: docs/graph.md ("A recorder on its own").
 
-Run::
-
-    python -m pcac_ros.graph.nodes.recorder --ros-args -p bag_path:=bags/run.mcap \\
-        [--params-file config/pcac_ts0.1.yaml] [-r __ns:=/robot1]
-
-Self-contained: given only a ``bag_path`` (or nothing: a new timestamped name), the recorder
-writes a bag that scores, labels and replays like one from ``pcac-ros run``. The plant
-publishes the resolved scenario on ``/pcac/scenario`` (latched) when the graph is connected,
-before ``y_0`` (a recorded run starts only once the recorder is matched: ``wait_for_recorder``,
-docs/graph.md); the recorder opens the bag with it as the ``pcac_ros.scenario`` record (the
-plant's value wins for every parameter outside the recorder's section). Data that arrives
-before any scenario opens the bag without a scenario record -- never one guessed from the
-recorder's own parameters -- and the plant's, should it come later, is written then (readers
-take the last record); without one, ``score`` and ``replay`` need ``--config``.
-
-Names: the default topics are created with relative names
-(:func:`pcac_ros.core.interfaces.node_relative`), so ``-r __ns:=/robot1`` records
-``/robot1/pcac/y`` ...; ``/clock`` stays global. The bag's topics are the resolved names.
-
-Parameters (all read-only; every other parameter of the params file is accepted too and
-stored, with these, in the ``pcac_ros.scenario`` metadata record at open):
-
-``bag_path`` (string, default: ``pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap`` in the working directory)
-    output ``.mcap`` file; an existing file is refused (exit 2, untouched) unless ``overwrite``.
-``overwrite`` (bool, default false)
-    replace an existing ``bag_path``.
-``topics`` (string array, default the run's topics)
-    topics to record; an entry may be ``name:pkg/msg/Type`` to give the type explicitly,
-    otherwise :func:`pcac_ros.offline.schemas.type_for_topic` guesses it (``clock`` -> Clock,
-    ``stats`` -> String, else Float64). Remapping (``-r``) applies as usual. Default: the
-    run's topics of :func:`pcac_ros.offline.bag.run_topics` -- ``/clock``, one topic per
-    channel of ``y``, ``u``, ``w``, ``y_intersample`` (p, m, l_w: docs/plants.md) and
-    ``/pcac/stats`` -- for the scenario of the plant's message, else of the recorder's own
-    parameters; until the plant's scenario is known, channel topics (``pcac/y_2`` ...) that
-    appear in the graph in the recorder's namespace are subscribed too, so that the plant's
-    handshake (which waits for the recorder's subscriptions) completes.
-``clock_mode`` (string, default ``lockstep``; not given: the plant's scenario decides)
-    with ``lockstep`` the node uses sim time (``use_sim_time`` is set True), so log times are
-    the plant's ``/clock`` (0 until the first ``/clock`` arrives).
-``flush_interval_s`` (double, default 0.5)
-    end chunk + fsync at least this often: a SIGKILL loses at most this much.
-``drain_s`` (double, default 6.0)
-    on SIGINT/SIGTERM keep receiving until every node with a statistics publisher has sent
-    its final ``stats`` and then no message arrived for 0.3 s, at most ``drain_s``; then
-    finalize; a second signal finalizes at once.
-``scenario_file`` (string, default '')
-    if set, the YAML file is also stored (record ``pcac_ros.scenario_file``) and its
-    parameters of every section are merged into ``pcac_ros.scenario``.
-
-End of the run: when the plant announces it on ``/pcac/stats`` (``event`` ``end``, ``abort``
-or ``stopped``), the recorder keeps recording until every node with a publisher on the stats
-topic has sent its statistics and the plant has left the graph (its final flush is then
-acknowledged: everything it published is here), at most :data:`END_DRAIN_S`; then it
-finalizes the bag and exits by itself: 0 after ``end`` and ``stopped``,
-:data:`pcac_ros.base.EXIT_ABORTED` (3) after ``abort``.
-
-QoS: reliable, KEEP_ALL, volatile (nothing is dropped on the subscriber side; note that a
-publisher with KEEP_LAST history can still overwrite samples the recorder has not
-acknowledged yet, so fine-grid publishers should use KEEP_ALL or a deep history). A publisher
-offering best-effort cannot match a reliable subscription: the recorder logs a warning
-naming the topic. Each channel's ``offered_qos_profiles`` are the QoS of every publisher
-discovered on the topic during the recording, also those gone by the time their first message
-is written (like rosbag2's), falling back to the recorder's own profile.
-
-Runs on the nodes' runtime (:mod:`pcac_ros.graph.runtime`): SIGINT, SIGTERM and SIGHUP set the
-stop flag, the node drains, writes the ``pcac_ros.stats`` metadata record and the MCAP summary
-(before the bounded teardown, so never cut short), and exits 0 (3 if the plant had aborted the
-run); an existing ``bag_path`` or a malformed ROS argument exits 2 with one line, a bag file
-that cannot be created exits 1.
+    ros2 run pcac_ros recorder --ros-args [--params-file S.yaml] [-p bag_path:=run.mcap]
 """
 from __future__ import annotations
 
@@ -88,62 +25,38 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from pcac_ros.base import EXIT_ABORTED, unique_bag_path
-from pcac_ros.core import interfaces
+from pcac_ros.core import interfaces, record, scenario
 from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA, SCENARIO_METADATA, node_relative
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS, RECORD_QOS
 from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
-from pcac_ros.graph.runtime.loop import Inbox, LoopNode
+from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import ParameterError
+from pcac_ros.graph.runtime.publishers import NODE_NAME_UNKNOWN, PublisherLedger, qos_to_dict
 from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.sections import ScenarioSections
 from pcac_ros.graph.runtime.signals import stop_count, stop_requested
 from pcac_ros.graph.runtime.stats import PLANT_NODE, end_event, ignore_late_stops
 from pcac_ros.offline import schemas as T
 from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagError, BagWriter,
-                                  parse_scenario_message, qos_profile, qos_profiles_yaml,
-                                  run_topics, scenario_record, typed_scenario)
+                                  qos_profiles_yaml, run_topics)
 
 NODE_NAME = "recorder"
 READY_TEXT = "recorder ready"
 
-_INFINITE_NS = 9223372036854775807
 #: sleep between takes while data keeps coming (``PCAC_ROS_RECORDER_BATCH_S``, 0: never)
 BATCH_S = float(os.environ.get("PCAC_ROS_RECORDER_BATCH_S", str(timing.RECORDER_BATCH_S)))
-#: the node name rmw reports for a writer whose node is not known (yet)
-_NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
+#: data arrived before every expected scenario section: open the bag after this long [s]
+SECTIONS_AFTER_DATA_S = 0.5
 #: after the plant's end of the run: at most this long for the others' statistics and for the
 #: plant to leave the graph (longer than the plant's flush after an abort) [s]
 END_DRAIN_S = timing.PLANT_ABORT_FLUSH_S + 2.0
 #: the data signals whose channel topics (``<signal>_<j>``) the recorder looks for in the graph
 _CHANNEL_SIGNALS = (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE)
-
-
-def _duration_ns(d: Any) -> int | None:
-    """rclpy Duration -> ns, None for 'infinite' (or unspecified, which DDS treats so)."""
-    try:
-        ns = int(d.nanoseconds)
-    except AttributeError:
-        return None
-    if ns <= 0 or ns >= _INFINITE_NS or ns >= 0x7FFFFFFF * 1_000_000_000:
-        return None
-    return ns
-
-
-def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
-    """rclpy QoSProfile -> :func:`pcac_ros.offline.bag.qos_profile` dict (rosbag2 spelling)."""
-    def name(policy: Any) -> str:
-        return getattr(policy, "name", str(policy)).lower()
-    return qos_profile(
-        history=name(q.history), depth=int(q.depth), reliability=name(q.reliability),
-        durability=name(q.durability), deadline_ns=_duration_ns(q.deadline),
-        lifespan_ns=_duration_ns(q.lifespan), liveliness=name(q.liveliness),
-        liveliness_lease_duration_ns=_duration_ns(q.liveliness_lease_duration),
-        avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
 
 
 def _clock_ns(data: bytes, default: int) -> int:
@@ -157,28 +70,6 @@ def _clock_ns(data: bytes, default: int) -> int:
 def _msg_class(type_name: str) -> Any:
     module, cls = T.python_class_path(type_name)
     return getattr(importlib.import_module(module), cls)
-
-
-def _flatten_params(doc: Any) -> dict[str, Any]:
-    """All ``ros__parameters`` of a ROS 2 params YAML document, nested keys joined by '.'."""
-    out: dict[str, Any] = {}
-
-    def walk(prefix: str, d: Any) -> None:
-        if isinstance(d, dict):
-            for k, v in d.items():
-                walk(f"{prefix}.{k}" if prefix else str(k), v)
-        else:
-            out[prefix] = d
-
-    def find(d: Any) -> None:
-        if isinstance(d, dict):
-            for k, v in d.items():
-                if k == "ros__parameters":
-                    walk("", v)
-                else:
-                    find(v)
-    find(doc)
-    return out
 
 
 class Recorder(LoopNode):
@@ -225,16 +116,8 @@ class Recorder(LoopNode):
         if self.clock_mode == "lockstep":
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
-        self._own_metadata: dict[str, Any] = {}
-        self._file_metadata: dict[str, str] | None = None
-        if scenario_file:
-            self._own_metadata, self._file_metadata = self._load_scenario_file(scenario_file)
-        self._own_metadata.update(self._all_parameters())
-        #: the plant's scenario message: its parameters (as sent) and what it said about them
-        self._plant_scenario: dict[str, Any] | None = None
-        self._plant_info: dict[str, Any] = {}
-        self._scenario_text = ""
-        self._scenario_source = "scenario_file" if self._file_metadata is not None else "none"
+        self._file_metadata = self._load_scenario_file(scenario_file) if scenario_file else None
+        self.sections = ScenarioSections(self.get_logger().warning)
         self._early: list[tuple[str, bytes, dict[str, Any], int]] = []   # before the bag opens
         self._early_since: float | None = None
 
@@ -248,10 +131,8 @@ class Recorder(LoopNode):
         self._stats_topics: set[str] = set()     # resolved names of String */stats topics
         self._sim_now = 0
         self._registered: set[str] = set()       # topics with a channel in the bag
-        #: every publisher seen per topic: GID -> (node name or "", QoS dict); note_publishers
-        self._seen_publishers: dict[str, dict[bytes, Any]] = {}
-        #: per topic, at the last graph lookup: (matched count, publishers found with a name)
-        self._seen_counts: dict[str, tuple[int, int]] = {}
+        self.publishers = PublisherLedger(self._subs, self.get_publishers_info_by_topic,
+                                          RECORD_QOS)
         self._started = time.monotonic()
         self.last_message_wall = time.monotonic()
         self._scenario_sub_index = self.subscribe(
@@ -262,19 +143,21 @@ class Recorder(LoopNode):
                 name, type_name = T.parse_topic_spec(spec)
                 self._subscribe(name, type_name)
         else:
-            self._set_topics(self._default_topics(typed_scenario(self._own_metadata)))
+            self._set_topics(self._default_topics(self._own_scenario()))
         self.open_inbox()
         # lockstep: log time = the latest /clock the recorder itself received (what sim time
         # is; exact even when the executor is not spun between messages)
         self._sim_from_clock = self.clock_mode == "lockstep" and self._clock_topic is not None
         # start handshake: tell the plant which recorded topics have matched publishers
-        self.announcer = ReadyAnnouncer(self, "recorder", (), list(self._subs.values()))
+        self.announcer = ReadyAnnouncer(self, "recorder", (), list(self._subs.values()),
+                                        section=NODE_NAME,
+                                        extra=lambda: {"sections":
+                                                       sorted(self.sections.by_section)})
         self.announcer.poll()
-        self._ready_at = time.monotonic()
         self.get_logger().info(
             f"{READY_TEXT}: recording {', '.join(self._subs)} to {self.bag_path} "
-            f"(clock_mode={self.clock_mode}; the bag opens with the plant's scenario from "
-            f"{self._scenario_topic})")
+            f"(clock_mode={self.clock_mode}; the bag opens with the nodes' scenario sections "
+            f"from {self._scenario_topic})")
         self._constructed = True
 
     def _check_bag_path(self) -> None:
@@ -332,20 +215,23 @@ class Recorder(LoopNode):
                 out[name] = value
         return out
 
-    def _load_scenario_file(self, path: str) -> tuple[dict[str, Any], dict[str, str] | None]:
+    def _load_scenario_file(self, path: str) -> dict[str, str] | None:
+        """The ``pcac_ros.scenario_file`` record: the file as given (kept, not read)."""
         try:
             with open(path, encoding="utf-8") as f:
-                text = f.read()
+                return {"path": os.path.abspath(path), "yaml": f.read()}
         except OSError as e:
             self.get_logger().warning(f"scenario_file {path}: {e}")
-            return {}, None
-        flat: dict[str, Any] = {}
+            return None
+
+    def _own_scenario(self) -> dict[str, Any] | None:
+        """The scenario of the recorder's own parameters (to choose its first topics only;
+        never the bag's record), None if they do not validate."""
         try:
-            import yaml
-            flat = _flatten_params(yaml.safe_load(text))
-        except Exception as e:  # noqa: BLE001
-            self.get_logger().warning(f"scenario_file {path}: cannot parse YAML: {e}")
-        return flat, {"path": os.path.abspath(path), "yaml": text}
+            return record.decode_values({k: v for k, v in self._all_parameters().items()
+                                         if k in scenario.PARAMETERS})
+        except (scenario.ScenarioError, TypeError, ValueError):
+            return None
 
     # --- topics -------------------------------------------------------------------------
     @staticmethod
@@ -370,8 +256,7 @@ class Recorder(LoopNode):
                 self._subscribe(name, T.type_for_topic(topic))
                 changed = True
         if changed and self.inbox is not None:
-            # the wait set is made for a fixed set of subscriptions
-            self.inbox = Inbox(self, self._inbox_entries, self._stack)
+            self.open_inbox()                 # a wait set is made for a fixed set
             counters = getattr(getattr(self, "announcer", None), "counters", None)
             if isinstance(counters, dict):
                 for key in [k for k in counters if k.startswith("sub:")
@@ -386,8 +271,7 @@ class Recorder(LoopNode):
         self._stats_topics.discard(topic)
         if self._clock_topic == topic:
             self._clock_topic = None
-        self._inbox_entries[:] = [e for e in self._inbox_entries if e[0] is not sub]
-        self.destroy_subscription(sub)
+        self.unsubscribe(sub)
 
     def _discover_channels(self) -> None:
         """Until the plant's scenario is known: subscribe the channel topics of the run's
@@ -405,38 +289,28 @@ class Recorder(LoopNode):
             self.get_logger().info(f"channel topics in the graph: {', '.join(sorted(found))}")
             self._set_topics(list(self._subs) + sorted(found))
 
-    # --- the plant's scenario -----------------------------------------------------------
+    # --- the run's scenario, from the nodes' sections ---------------------------------
     def _on_scenario_message(self, msg: String, _info: Any) -> None:
-        text = msg.data
-        if text == self._scenario_text:       # the latched message again
+        if not self.sections.add(msg.data):
             return
-        self._scenario_text = text
-        try:
-            values, info = parse_scenario_message(text)
-        except ValueError as exc:
-            self.get_logger().warning(f"ignoring an unreadable message on "
-                                      f"{self._scenario_topic}: {exc}")
-            return
-        typed = typed_scenario(values)
-        if typed is None:
-            self.get_logger().warning(f"the scenario on {self._scenario_topic} does not "
-                                      "validate; stored as sent")
-        if info.get("complete") is False:
-            self.get_logger().warning(
-                f"the plant's scenario is incomplete ({info.get('reason') or 'no reason given'})"
-                ": the parameters it lacks come from the recorder's own")
-        self._plant_scenario, self._plant_info = values, info
-        self._scenario_source = "plant"
-        if typed is not None:
+        scenario_ = self.sections.scenario
+        if scenario_ is not None:
             if not self._explicit_topics:
-                self._set_topics(self._default_topics(typed), drop=True)
-            if not self._clock_given and typed["clock_mode"] != self.clock_mode:
-                self._use_clock_mode(typed["clock_mode"])
+                self._set_topics(self._default_topics(scenario_), drop=True)
+            if not self._clock_given and scenario_["clock_mode"] != self.clock_mode:
+                self._use_clock_mode(scenario_["clock_mode"])
         if self.writer is not None:
-            # the bag opened without it: a second record, the readers take the last
-            self.writer.add_metadata(SCENARIO_METADATA, self._scenario_metadata())
-            self.get_logger().info(f"the plant's scenario arrived after the bag was opened: "
-                                   f"written as a second {SCENARIO_METADATA} record")
+            self._write_scenario_record()
+
+    def _write_scenario_record(self) -> None:
+        """A record of the sections there are, if they changed (the readers take the last)."""
+        again = bool(self.sections.recorded)
+        record_ = self.sections.new_record(bag_path=self.bag_path)
+        if record_ is not None:
+            self.writer.add_metadata(SCENARIO_METADATA, record_)
+            if again:
+                self.get_logger().info("scenario record written again with the sections of "
+                                       + ", ".join(self.sections.recorded))
 
     def _use_clock_mode(self, mode: str) -> None:
         self.clock_mode = mode
@@ -452,40 +326,36 @@ class Recorder(LoopNode):
                 return
             self._on_scenario_message(r[0], r[1])
 
-    def _scenario_metadata(self) -> dict[str, Any] | None:
-        """The scenario record: the plant's scenario (or the given ``scenario_file``) with the
-        recorder's own parameters; None without either (no guess from the recorder's)."""
-        if self._plant_scenario is None and self._file_metadata is None:
-            return None
-        return scenario_record(self._own_metadata, self._plant_scenario)
-
     def _should_open(self) -> bool:
-        """Open with the plant's scenario, or at the first recorded message without one (the
-        scenario record follows when it comes): never labelled with a guess, never data held
-        in memory only."""
-        return self._plant_scenario is not None or self._early_since is not None
+        """Open once every expected section is in, or when data has waited
+        :data:`SECTIONS_AFTER_DATA_S` (then with the sections there are, or none: a later
+        record completes it). Never labelled with a guess, data never long in memory only."""
+        if self.sections.complete():
+            return True
+        return self._early_since is not None and \
+            time.monotonic() - self._early_since >= SECTIONS_AFTER_DATA_S
 
     def open_bag(self) -> None:
         """Open the bag with its scenario record (the plant's, else the recorder's own), then
         write what arrived before."""
         if self.writer is not None:
             return
-        if self._plant_scenario is None and self._file_metadata is None:
+        missing = self.sections.missing()
+        if missing:
             self.get_logger().warning(
-                f"data before a scenario on {self._scenario_topic}: the bag opens without a "
-                "scenario record (one is written if the plant's arrives; else score and "
-                "replay need --config)")
-            self._scenario_source = "none"
-        self.writer = BagWriter(self.bag_path, self._scenario_metadata(),
-                                flush_interval_s=self.flush_interval_s,
+                f"opening the bag without the scenario sections of {', '.join(missing)} on "
+                f"{self._scenario_topic}: they are written when they come"
+                + ("" if PLANT_NODE in self.sections.by_section else
+                   " (no plant section: without one, score and replay need --config)"))
+        self.writer = BagWriter(self.bag_path, None, flush_interval_s=self.flush_interval_s,
                                 overwrite=self.overwrite)
+        self._write_scenario_record()
         self.writer.add_metadata(RECORDING_METADATA, {
             "node": self.get_fully_qualified_name(),
             "namespace": self.get_namespace(),
             "start_wall_time_ns": time.time_ns(),
             "clock_mode": self.clock_mode,
-            "scenario_source": self._scenario_source,
-            "scenario_params_files": self._plant_info.get("source", ""),
+            "scenario_sections": ", ".join(self.sections.recorded),
             "ros_domain_id": os.environ.get("ROS_DOMAIN_ID", ""),
             "ros_automatic_discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", ""),
             "rmw_implementation": os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"),
@@ -496,8 +366,9 @@ class Recorder(LoopNode):
         early, self._early = self._early, []
         for topic, data, info, now in early:
             self._write(topic, data, info, now)
-        self.get_logger().info(f"bag opened: {self.bag_path} (scenario: "
-                               f"{self._scenario_source}; {len(early)} messages waited)")
+        self.get_logger().info(f"bag opened: {self.bag_path} (scenario sections: "
+                               f"{', '.join(self.sections.recorded) or 'none'}; {len(early)} "
+                               "messages waited)")
 
     # --- subscriptions ------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
@@ -526,40 +397,6 @@ class Recorder(LoopNode):
         if type_name == interfaces.STRING and name.rstrip("/").rsplit("/", 1)[-1] == "stats":
             self._stats_topics.add(name)
 
-    def note_publishers(self) -> None:
-        """Remember every publisher seen on a recorded topic (GID -> node name, QoS).
-
-        Why: a topic's channel is written with its first message, and a message can be taken
-        after its publisher has left the graph (the nodes publish their final statistics and
-        exit while the recorder is still behind); asked only then, the graph has no publisher
-        and the channel would get the recorder's own QoS and no node name. The graph is looked
-        up again until a lookup has found, with their node names, as many publishers as the
-        subscription has matched (discovery can list a writer before its node's name is known:
-        ``_NODE_NAME_UNKNOWN_``), and again whenever that matched count changes."""
-        for topic, sub in self._subs.items():
-            try:
-                count = sub.get_publisher_count()
-                last = self._seen_counts.get(topic)
-                if last is not None and last[0] == count and last[1] >= count:
-                    continue
-                known = self._seen_publishers.setdefault(topic, {})
-                named = 0
-                for info in self.get_publishers_info_by_topic(topic):
-                    gid = bytes(info.endpoint_gid)
-                    name = info.node_name if info.node_name != _NODE_NAME_UNKNOWN else ""
-                    if name or gid not in known:      # never forget a name once learned
-                        known[gid] = (name, qos_to_dict(info.qos_profile))
-                    named += bool(name)
-                self._seen_counts[topic] = (count, named)
-            except Exception:  # noqa: BLE001 - metadata only: never stop recording for it
-                pass
-
-    def _offered_qos(self, topic: str) -> str:
-        self._seen_counts.pop(topic, None)      # look the graph up now
-        self.note_publishers()
-        profiles = [qos for _node, qos in self._seen_publishers.get(topic, {}).values()]
-        return qos_profiles_yaml(profiles or [qos_to_dict(RECORD_QOS)])
-
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any] | None) -> None:
         """Executor path (rare: only when the executor gets to a message first)."""
         self._record(topic, data, info or {})
@@ -587,7 +424,7 @@ class Recorder(LoopNode):
         if type_name is None:
             return
         if topic not in self._registered:
-            self.writer.add_topic(topic, type_name, self._offered_qos(topic))
+            self.writer.add_topic(topic, type_name, self.publishers.offered_qos(topic))
             self._registered.add(topic)
         self.writer.write(topic, data, now, info.get("source_timestamp") or now)
         if topic in self._stats_topics:
@@ -595,7 +432,7 @@ class Recorder(LoopNode):
                 text = deserialize_message(data, String).data
             except Exception:  # noqa: BLE001
                 return
-            node = self._publisher_node(topic, info)
+            node = self.publishers.node_of(topic, info)
             self._stats_texts.append((text, node))
             try:
                 obj = json.loads(text)
@@ -607,35 +444,6 @@ class Recorder(LoopNode):
                 self._stats_nodes.add(node)
             if self._end_event is None:
                 self._end_event = end_event(text)
-
-    def _publisher_node(self, topic: str, info: dict[str, Any]) -> str:
-        """Name of the node whose publisher sent a message (from its GID), or ''."""
-        gid = (info.get("publisher_gid") or {}).get("data")
-        if not gid:
-            # rclpy of Jazzy gives no publisher_gid: the node is known when the topic has had a
-            # single named publisher
-            return self._sole_publisher_node(topic)
-        gid = bytes(gid)
-        for attempt in range(2):          # the remembered publishers, then the graph now
-            for ep_gid, (node_name, _qos) in self._seen_publishers.get(topic, {}).items():
-                if ep_gid[:len(gid)] == gid[:len(ep_gid)] and node_name:
-                    return node_name
-            if attempt == 0:
-                self._seen_counts.pop(topic, None)
-                self.note_publishers()
-        return ""
-
-    def _sole_publisher_node(self, topic: str) -> str:
-        """The name of the only named publisher seen on ``topic``, or '' (none, or several)."""
-        for attempt in range(2):          # the remembered publishers, then the graph now
-            names = {name for name, _qos in self._seen_publishers.get(topic, {}).values()
-                     if name}
-            if len(names) == 1:
-                return names.pop()
-            if attempt == 0:
-                self._seen_counts.pop(topic, None)
-                self.note_publishers()
-        return ""
 
     def take_all(self) -> int:
         """Take every message waiting in the subscriptions (no executor), write them in
@@ -679,10 +487,10 @@ class Recorder(LoopNode):
             # nothing (the recorder is on no one's critical path; the histories hold 5000)
             time.sleep(BATCH_S)
         if self.spin_services(period_s=timing.RECORDER_SERVICE_PERIOD_S):
-            if self._plant_scenario is None and not self._explicit_topics:
+            if self.sections.scenario is None and not self._explicit_topics:
                 self._discover_channels()
             self.announcer.poll()
-            self.note_publishers()
+            self.publishers.note()
         if self.writer is not None:
             self.writer.maybe_flush()
 
@@ -749,7 +557,7 @@ class Recorder(LoopNode):
                 present |= {i.node_name for i in self.get_publishers_info_by_topic(topic)}
             except Exception:  # noqa: BLE001
                 pass
-        present.discard(_NODE_NAME_UNKNOWN)
+        present.discard(NODE_NAME_UNKNOWN)
         waiting += [f"the statistics of {n}" for n in sorted(present - self._stats_nodes)]
         if PLANT_NODE in present:
             waiting.append(f"{PLANT_NODE} to leave the graph")

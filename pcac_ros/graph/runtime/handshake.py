@@ -16,8 +16,8 @@ import json
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from pcac_ros.core import interfaces
-from pcac_ros.graph.qos import for_topic
+from pcac_ros.core import interfaces, record
+from pcac_ros.graph.qos import LATCHED_QOS, for_topic
 
 #: readiness announcements of the nodes before a run (std_msgs/String JSON, not recorded);
 #: created with :func:`ready_topic` so that the node's namespace moves it
@@ -32,12 +32,15 @@ def ready_topic() -> str:
 
 
 class ReadyAnnouncer:
-    """Publishes ``{"node", "role", "matched": {"pub:<topic>": n, "sub:<topic>": n}}`` (its
-    writers' matched subscriptions, its readers' matched publishers, keyed by their resolved
-    names) whenever a count changes."""
+    """Publishes ``{"node", "role", "section", "matched": {"pub:<topic>": n, "sub:<topic>":
+    n}, ...}`` (its writers' matched subscriptions, its readers' matched publishers, keyed by
+    their resolved names) whenever it changes. ``section``: the node's scenario section (its
+    name before any remapping); ``extra``: a callable returning more keys (the recorder's
+    ``sections``: whose scenario sections it has)."""
 
-    def __init__(self, node: Node, role: str, publishers=(), subscriptions=()):
-        self.node, self.role = node, role
+    def __init__(self, node: Node, role: str, publishers=(), subscriptions=(), *,
+                 section: str = "", extra=None):
+        self.node, self.role, self.section, self.extra = node, role, section, extra
         self.pub = node.create_publisher(String, ready_topic(), READY_QOS)
         self.counters = {}
         for pub in publishers:
@@ -47,8 +50,24 @@ class ReadyAnnouncer:
         self.last = None
 
     def poll(self) -> None:
-        counts = {k: int(f()) for k, f in self.counters.items()}
-        if counts != self.last:
-            self.last = counts
+        state = {"matched": {k: int(f()) for k, f in self.counters.items()},
+                 **(self.extra() if self.extra is not None else {})}
+        if state != self.last:
+            self.last = state
             self.pub.publish(String(data=json.dumps(
-                {"node": self.node.get_name(), "role": self.role, "matched": counts})))
+                {"node": self.node.get_name(), "role": self.role, "section": self.section,
+                 **state})))
+
+
+class SectionPublisher:
+    """Publishes the node's scenario section (:func:`pcac_ros.core.record.section_message`:
+    the parameters it declared, validated, derived defaults resolved) on ``pcac/scenario``,
+    latched, so the recorder writes the run's scenario from its owners."""
+
+    def __init__(self, node: Node, section: str, params: dict):
+        self.pub = node.create_publisher(String, interfaces.node_relative(interfaces.SCENARIO),
+                                         LATCHED_QOS)
+        self.text = record.section_message(section, node.get_namespace(), params)
+
+    def publish(self) -> None:
+        self.pub.publish(String(data=self.text))

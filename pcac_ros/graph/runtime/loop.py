@@ -193,11 +193,20 @@ class LoopNode(Node):
         """The remapped, expanded name of one of this node's topics (default name in)."""
         return self._resolved.get(topic, topic)
 
+    def unsubscribe(self, subscription) -> None:
+        """Drop a subscription made with :meth:`subscribe` (the indexes of later ones shift);
+        call :meth:`open_inbox` again once the set of subscriptions is settled."""
+        self._inbox_entries[:] = [e for e in self._inbox_entries if e[0] is not subscription]
+        self.destroy_subscription(subscription)
+
     def open_inbox(self) -> None:
+        """Build the wait set of the subscriptions made so far; again after a change (a wait
+        set is made for a fixed set of subscriptions)."""
         from rclpy.executors import SingleThreadedExecutor
         self.inbox = Inbox(self, self._inbox_entries, self._stack)
-        self._exec = SingleThreadedExecutor(context=self.context)
-        self._exec.add_node(self)
+        if getattr(self, "_exec", None) is None:
+            self._exec = SingleThreadedExecutor(context=self.context)
+            self._exec.add_node(self)
 
     def spin_services(self, force: bool = False,
                       period_s: float = timing.SERVICE_PERIOD_S) -> bool:

@@ -6,10 +6,14 @@ final statistics are out); SIGUSR1 prints every thread's stack and the node goes
 from __future__ import annotations
 
 import signal
+import time
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: signals within this long of the first are the same stop: a terminal's Ctrl-C reaches the
+#: whole foreground process group, and ros2 launch forwards it to its nodes as well [s]
+SAME_STOP_S = 1.0
 
-_STOP = {"signum": None, "count": 0}
+_STOP = {"signum": None, "count": 0, "first": 0.0}
 
 
 class StopRequested(Exception):
@@ -18,8 +22,12 @@ class StopRequested(Exception):
 
 def _on_signal(signum, _frame):
     # never raise here: an exception in the middle of a write (bag, publish) could corrupt it
+    now = time.monotonic()
+    if _STOP["count"] == 0:
+        _STOP["first"] = now
+    if _STOP["count"] == 0 or now - _STOP["first"] > SAME_STOP_S:
+        _STOP["count"] += 1
     _STOP["signum"] = signum
-    _STOP["count"] += 1
 
 
 def install_stop_handlers() -> None:
@@ -36,7 +44,8 @@ def stop_requested() -> bool:
 
 
 def stop_count() -> int:
-    """How many stop signals arrived (the recorder finalizes at once on the second)."""
+    """How many stops were asked for (signals within :data:`SAME_STOP_S` of the first are
+    one); the recorder finalizes at once on the second."""
     return _STOP["count"]
 
 

@@ -154,6 +154,15 @@ class StartGate:
         for have, want, key in self.own_matches():
             if have < want:
                 missing.append(f"plant_sim {key} matched {have} of {want}")
+        if self.waits_for_recorder():
+            # the recorder writes the scenario record from the nodes' sections: it must hold
+            # those of the announced peers before y_0 (the plant's comes just before y_0)
+            owners = {r["section"] for r in self.ready.values()
+                      if r.get("role") in ("disturbance", "controller") and r.get("section")}
+            for r in self.ready.values():
+                if r.get("role") == "recorder" and isinstance(r.get("sections"), list):
+                    for section in sorted(owners - set(r["sections"])):
+                        missing.append(f"{r['node']} has the scenario section of {section}")
         for role, want in self.peer_requirements().items():
             peers = [r for r in self.ready.values() if r.get("role") == role]
             if not peers:
