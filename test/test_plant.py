@@ -15,9 +15,9 @@ from scipy.signal import cont2discrete
 from pcac_ros.core import engine
 from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.disturbance import HarmonicDisturbance
-from pcac_ros.core.plant import (ContinuousPlant, SampledPlant, paper_plant, peak_frequency,
-                                 )
-from pcac_ros.core.grid import substeps_for
+from pcac_ros.core.plant import ContinuousPlant, SampledPlant, paper_plant, peak_frequency
+from pcac_ros.core.grid import SampleGrid, substeps_for
+from pcac_ros.core.scenario import validate
 
 WN = 2 * math.pi
 ZETA = 0.01
@@ -64,6 +64,34 @@ def test_substeps_rule(ts, n):
     assert substeps_for(ts) == n
     assert SampledPlant(paper_plant(), ts).N == n
     assert SampledPlant(paper_plant(), ts, substeps=7).N == 7
+
+
+@pytest.mark.parametrize("ts,substeps", [(0.05, 0), (0.25, 0), (0.0137, 7), (5.0, 0)])
+def test_sampled_plant_reads_the_grid(ts, substeps):
+    # the grid is the one source of T_s, N and h; a bare T_s builds the same grid
+    grid = SampleGrid.from_values(ts, 40 * ts, substeps)
+    sp = SampledPlant(paper_plant(), grid)
+    assert sp.grid is grid
+    assert (sp.sample_interval, sp.N, sp.h) == (grid.sample_interval, grid.substeps, grid.h)
+    assert sp.h == ts / (substeps or substeps_for(ts))
+    old = SampledPlant(paper_plant(), ts, substeps)
+    for name in ("step_x", "step_u", "step_w", "out_x", "out_u", "out_w"):
+        np.testing.assert_array_equal(getattr(sp, name), getattr(old, name))
+    with pytest.raises(ValueError, match="substeps=3 given with a SampleGrid"):
+        SampledPlant(paper_plant(), grid, substeps=3)
+    with pytest.raises(ValueError, match="sample_interval must be > 0"):
+        SampledPlant(paper_plant(), -ts)
+
+
+def test_engine_plant_and_run_use_the_scenario_grid():
+    params = validate({"sample_interval": 0.25, "duration": 10.0, "score_window": 5.0,
+                       "substeps": 13, "controller": "open_loop"})
+    plant = engine.build_plant(params)
+    assert plant.grid == SampleGrid.from_params(params)
+    res = engine.simulate(plant, HarmonicDisturbance(1.0, WP), OpenLoop(), 10.0, 5.0)
+    # K = 40 intervals of N = 13 fine steps: i h for i = 0 .. 520, k T_s for k = 0 .. 39
+    np.testing.assert_array_equal(res.t_fine, np.arange(521) * (0.25 / 13))
+    np.testing.assert_array_equal(res.t, np.arange(40) * 0.25)
 
 
 @pytest.mark.parametrize("ts", [0.05, 0.25, 5.0, 0.0137])

@@ -72,7 +72,7 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
              noise: SensorNoise | None = None) -> RunResult:
     """Run the closed loop for ``floor(duration / T_s)`` sample intervals; ``noise``: the
     sensor noise ``v_k`` added to what the controller sees (default none)."""
-    grid = SampleGrid.from_values(plant.sample_interval, duration, plant.N)
+    grid = plant.grid.with_duration(duration)
     N, h, K = grid.substeps, grid.h, grid.steps
     p, m = plant.plant.p, plant.plant.m
     w_fine = disturbance.fine_samples(0, K * N + 1, h).reshape(-1, plant.plant.lw)
@@ -111,7 +111,7 @@ def simulate(plant: SampledPlant, disturbance: HarmonicDisturbance, controller: 
 # --- building a scenario's objects from its (validated, flat) parameters -------------------------
 def build_plant(params: dict) -> SampledPlant:
     """The sampled plant of a validated scenario (``plant_model``, T_s, fine grid)."""
-    return SampledPlant(plant_from_params(params), params["sample_interval"], params["substeps"],
+    return SampledPlant(plant_from_params(params), SampleGrid.from_params(params),
                         hold=params["disturbance_hold"])
 
 

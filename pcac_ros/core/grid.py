@@ -62,6 +62,11 @@ class SampleGrid:
         return cls.from_values(params["sample_interval"], params["duration"],
                                params["substeps"])
 
+    def with_duration(self, duration: float) -> SampleGrid:
+        """The same ``T_s`` and ``N`` over a run of ``duration`` seconds (``K`` recounted)."""
+        return SampleGrid(self.sample_interval, self.substeps,
+                          step_count(duration, self.sample_interval))
+
     @property
     def h(self) -> float:
         """Fine step ``h = T_s / N`` [s]."""
@@ -71,11 +76,6 @@ class SampleGrid:
     def fine_count(self) -> int:
         """Fine points of the run, ``K N + 1`` (both ends included)."""
         return self.steps * self.substeps + 1
-
-    @property
-    def end_time(self) -> float:
-        """Time of the last fine point, ``K N h`` [s]."""
-        return float(self.fine_times()[-1])
 
     def fine_times(self) -> np.ndarray:
         """``i h`` for ``i = 0 .. K N``."""

@@ -14,9 +14,57 @@ import numpy as np
 
 from . import metrics
 from .disturbance import HarmonicDisturbance
-from .grid import step_count
 from .lqg import LQGDesign
 from .plant import SampledPlant
+
+
+class UnsupportedLoopError(ValueError):
+    """:func:`simulate_linear` cannot simulate this plant or disturbance (one harmonic on one
+    channel, scalar output); the message names the scenario parameter and its value.
+
+    Attributes
+    ----------
+    parameter : str
+        The scenario parameter (docs/plants.md) whose value the recursion does not model.
+    value : object
+        Its value.
+    """
+
+    def __init__(self, parameter: str, value, why: str):
+        self.parameter, self.value = parameter, value
+        super().__init__(f"simulate_linear cannot simulate parameter '{parameter}' = {value!r}: "
+                         f"{why}; run the step-by-step engine (engine.simulate) instead")
+
+
+def check_supported(plant: SampledPlant, disturbance: HarmonicDisturbance,
+                    end_time: float = float("inf")) -> None:
+    """Raise :class:`UnsupportedLoopError` for what :func:`simulate_linear` does not model.
+
+    The recursion generates one sinusoid by a 2-state oscillator: extra harmonics, a scheduled
+    change of the first harmonic (at or before ``end_time``, the run's last fine point) and
+    channel gains or phases would be silently dropped.
+    """
+    if plant.plant.p != 1:
+        raise UnsupportedLoopError("output_count", plant.plant.p, "the output must be scalar")
+    if plant.plant.lw != 1:
+        raise UnsupportedLoopError("disturbance_count", plant.plant.lw,
+                                   "the disturbance must be one channel")
+    if disturbance.extra:
+        raise UnsupportedLoopError("extra_amplitudes", [a for a, _, _ in disturbance.extra],
+                                   "only the first harmonic is generated")
+    if disturbance.changes and disturbance.change_time <= end_time:
+        if (disturbance.change_frequency is not None
+                and disturbance.change_frequency != disturbance.frequency):
+            raise UnsupportedLoopError("change_frequency", disturbance.change_frequency,
+                                       "a scheduled change of the harmonic is not generated")
+        raise UnsupportedLoopError("change_amplitude", disturbance.change_amplitude,
+                                   "a scheduled change of the harmonic is not generated")
+    if tuple(disturbance.channel_gains) != (1.0,):
+        raise UnsupportedLoopError("channel_gains", list(disturbance.channel_gains),
+                                   "the channel gain must be 1")
+    if tuple(disturbance.channel_phases) != (0.0,):
+        raise UnsupportedLoopError("channel_phases", list(disturbance.channel_phases),
+                                   "the channel phase shift must be 0")
 
 
 def closed_loop_matrix(plant: SampledPlant, design: LQGDesign) -> np.ndarray:
@@ -36,11 +84,15 @@ def simulate_linear(plant: SampledPlant, disturbance: HarmonicDisturbance, desig
 
     The controller timing is the engine's: ``u_{k+1} = Cc xi_{k+1}`` with
     ``xi_{k+1} = Ac xi_k + Bc y_k``, i.e. ``u_k = Cc xi_k`` and ``xi_0 = 0``.
+
+    Raises
+    ------
+    UnsupportedLoopError
+        for a plant or disturbance it does not model (:func:`check_supported`).
     """
-    if plant.plant.lw != 1 or plant.plant.p != 1:
-        raise ValueError("simulate_linear supports the scalar disturbance and output")
-    N, h = plant.N, plant.h
-    K = step_count(duration, plant.sample_interval)
+    grid = plant.grid.with_duration(duration)
+    check_supported(plant, disturbance, float(grid.fine_times()[-1]))
+    N, h, K = grid.substeps, grid.h, grid.steps
     n, nc = plant.plant.n, design.Ac.shape[0]
     a, om, ph = disturbance.amplitude, disturbance.frequency, disturbance.phase
     # w(kT + j h) = a sin(om kT + ph) cos(om j h) + a cos(om kT + ph) sin(om j h)
@@ -73,8 +125,8 @@ def simulate_linear(plant: SampledPlant, disturbance: HarmonicDisturbance, desig
         y_fine[0] = 0.0
         y_fine[1:] = (Z @ G.T).reshape(-1)
         y_samples = Z[:, :n] @ plant.plant.C[0]
-    t_fine = np.arange(K * N + 1) * h
+    t_fine = grid.fine_times()
     t_end = float(t_fine[-1])
     r = metrics.rms_window(t_fine, y_fine, score_window)
-    rs = metrics.rms_window(np.arange(K) * T, y_samples, score_window, t_end=t_end)
+    rs = metrics.rms_window(grid.sample_times(), y_samples, score_window, t_end=t_end)
     return r, rs, t_fine, y_fine

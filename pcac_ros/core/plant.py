@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from .grid import substeps_for
+from .grid import SampleGrid, substeps_for
+
 
 def peak_frequency(natural_frequency: float, damping_ratio: float) -> float:
     """Peak-amplification frequency ``w_p = w_n sqrt(1 - 2 zeta^2)`` of the lightly damped mode."""
@@ -121,16 +122,26 @@ def _cubic_stencil(j: int, N: int) -> list:
     return [(int(i), inv[:, col]) for col, i in enumerate(nodes)]
 
 
+def plant_grid(sample_interval: float, substeps: int = 0) -> SampleGrid:
+    """The grid of a plant built from a bare ``T_s``: ``N`` by the rule of
+    :mod:`pcac_ros.core.grid` (or ``substeps``), no steps (the run's length is not known)."""
+    if not sample_interval > 0:
+        raise ValueError(f"sample_interval must be > 0, got {sample_interval}")
+    return SampleGrid(float(sample_interval), substeps_for(sample_interval, substeps), 0)
+
+
 class SampledPlant:
     """Sampled-data plant: one call to :meth:`step` integrates one sample interval exactly.
 
     Parameters
     ----------
     plant : ContinuousPlant
-    sample_interval : float
-        ``T_s`` in seconds.
+    grid : SampleGrid or float
+        The run's grid (``T_s``, ``N``, ``h`` are read from it, never derived again here); a
+        bare ``T_s`` in seconds is the grid of :func:`plant_grid` with ``substeps``.
     substeps : int, optional
-        ``N`` fine steps per interval; 0 applies the default rule of :mod:`pcac_ros.core.grid`.
+        Only with a bare ``T_s``: ``N`` fine steps per interval; 0 applies the default rule of
+        :mod:`pcac_ros.core.grid`.
     hold : {"cubic", "linear"}
         How ``w`` is interpolated between fine points: the cubic through the fine points
         ``j-1 .. j+2`` around the step ``[j, j+1]`` (shifted inside the interval at its ends,
@@ -148,17 +159,20 @@ class SampledPlant:
     matrix-vector products with no Python loop over the fine grid.
     """
 
-    def __init__(self, plant: ContinuousPlant, sample_interval: float, substeps: int = 0,
+    def __init__(self, plant: ContinuousPlant, grid: SampleGrid | float, substeps: int = 0,
                  hold: str = "cubic"):
-        if not sample_interval > 0:
-            raise ValueError(f"sample_interval must be > 0, got {sample_interval}")
+        if isinstance(grid, SampleGrid):
+            if substeps:
+                # two sources of N would disagree sooner or later: the grid is the one
+                raise ValueError(f"substeps={substeps} given with a SampleGrid (N = "
+                                 f"{grid.substeps}): N comes from the grid")
+        else:
+            grid = plant_grid(grid, substeps)
         if hold not in HOLDS:
             raise ValueError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
         self.hold = hold
         self.plant = plant
-        self.sample_interval = float(sample_interval)
-        self.N = substeps_for(sample_interval, substeps)
-        self.h = self.sample_interval / self.N
+        self.grid = grid
         n, m, lw, p, N = plant.n, plant.m, plant.lw, plant.p, self.N
         # Van Loan: states [x, u, w0, s] with w' = s (slope), u' = w0' = s' = 0
         dim = n + m + 2 * lw
@@ -199,7 +213,21 @@ class SampledPlant:
             self.out_u[j * p:(j + 1) * p] = C @ Su
             self.out_w[j * p:(j + 1) * p] = C @ Sw
         self.step_x, self.step_u, self.step_w = Sx, Su, Sw
-        self.fine_step = (Phi, Gu, Gw0, Gw1)
+
+    @property
+    def sample_interval(self) -> float:
+        """``T_s`` [s] (of :attr:`grid`)."""
+        return self.grid.sample_interval
+
+    @property
+    def N(self) -> int:
+        """Fine steps per sample interval (of :attr:`grid`)."""
+        return self.grid.substeps
+
+    @property
+    def h(self) -> float:
+        """Fine step ``h = T_s / N`` [s] (of :attr:`grid`)."""
+        return self.grid.h
 
     @property
     def C(self) -> np.ndarray:
