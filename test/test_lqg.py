@@ -259,3 +259,89 @@ def test_linear_loop_equals_engine(ts, im, alpha, duration, window):
     assert abs(rs_lin - res.rms_sampled) <= 1e-9 * res.rms_sampled + floor
     np.testing.assert_allclose(y_lin, res.y_fine[:, 0], rtol=1e-8,
                                atol=1e-10 * np.abs(res.y_fine).max())
+
+
+def _lqg_im(**params):
+    from pcac_ros.core.lqg import from_params
+    from pcac_ros.core.scenario import validate
+    full = validate({"controller": "lqg", "internal_model": True, **params})
+    return full, from_params(full).design
+
+
+@pytest.mark.parametrize("ts", [0.05, 0.25])
+def test_internal_model_frequency_is_honoured_for_the_paper_plant(ts):
+    # scenario.py: the internal model is designed for alpha * internal_model_frequency; for the
+    # paper plant the default is w_p. Before, the paper plant ignored the parameter.
+    alpha = 0.9
+    _, default = _lqg_im(sample_interval=ts, model_frequency_factor=alpha)
+    _, explicit = _lqg_im(sample_interval=ts, model_frequency_factor=alpha,
+                          internal_model_frequency=WP)
+    for name in ("Ac", "Bc", "Cc", "K", "L"):
+        np.testing.assert_array_equal(getattr(explicit, name), getattr(default, name))
+    for f in (0.8 * WP, 1.1 * WP):
+        _, d = _lqg_im(sample_interval=ts, model_frequency_factor=alpha,
+                       internal_model_frequency=f)
+        # the augmented model (16) carries (13) at alpha * f, typed in from the paper, and the
+        # internal model's eigenvalues are exp(+-i alpha f T_s)
+        A, B, _, C = zoh_model(ts, alpha)
+        _, _, _, A_aug, B_aug, _ = augmented(A, B, C, alpha * f, ts)
+        np.testing.assert_allclose(d.A, A_aug, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(d.B, B_aug, rtol=1e-9, atol=1e-12)
+        eig = np.sort_complex(np.linalg.eigvals(d.A[4:, 4:]))
+        np.testing.assert_allclose(eig, np.sort_complex(np.exp([-1j * alpha * f * ts,
+                                                                 1j * alpha * f * ts])),
+                                   rtol=0, atol=1e-12)
+        assert not np.allclose(d.Ac, default.Ac)
+
+
+@pytest.mark.parametrize("ts", [0.05, 0.25])
+def test_internal_model_at_the_disturbance_frequency_rejects_it(ts):
+    # a disturbance at 1.1 w_p: the internal model at 1.1 w_p leaves a fraction of the residual
+    # of the one at w_p (T_s = 0.05: 6.1e-3 vs 7.1e-2; T_s = 0.25: 1.05e-2 vs 7.6e-2)
+    rms = {}
+    for f in (WP, 1.1 * WP):
+        params, d = _lqg_im(sample_interval=ts, frequency=1.1 * WP, internal_model_frequency=f)
+        plant = engine.build_plant(params)
+        assert np.abs(np.linalg.eigvals(closed_loop(ts, d))).max() < 1.0
+        rms[f] = linear_loop.simulate_linear(plant, engine.build_disturbance(params), d,
+                                             params["duration"], params["score_window"])[0]
+    assert rms[1.1 * WP] < rms[WP] / 5, rms
+
+
+@pytest.mark.parametrize("params,name,value", [
+    ({"extra_amplitudes": [0.5], "extra_frequencies": [3.0]}, "extra_amplitudes", [0.5]),
+    ({"change_time": 100.0, "change_frequency": 5.0}, "change_frequency", 5.0),
+    ({"change_time": 100.0, "change_amplitude": 2.0}, "change_amplitude", 2.0),
+    ({"channel_gains": [2.0]}, "channel_gains", [2.0]),
+    ({"channel_phases": [0.3]}, "channel_phases", [0.3]),
+    ({"plant_model": "state_space", "state_dim": 2, "output_count": 2, "frequency": 1.0,
+      "plant_A": [0, 1, -1, -0.1], "plant_B": [0, 1], "plant_C": [1, 0, 0, 1]},
+     "output_count", 2),
+])
+def test_linear_loop_refuses_what_it_does_not_simulate(params, name, value):
+    from pcac_ros.core.scenario import validate
+    from types import SimpleNamespace
+    full = validate({"controller": "open_loop", "duration": 200.0, **params})
+    plant = engine.build_plant(full)
+    dist = engine.build_disturbance(full)
+    z = np.zeros((1, 1))
+    with pytest.raises(linear_loop.UnsupportedLoopError) as info:
+        linear_loop.simulate_linear(plant, dist, SimpleNamespace(Ac=z, Bc=z, Cc=z), 200.0, 50.0)
+    assert isinstance(info.value, ValueError)
+    assert (info.value.parameter, info.value.value) == (name, value)
+    assert f"'{name}' = {value!r}" in str(info.value)
+
+
+def test_linear_loop_accepts_a_change_after_the_run():
+    # a change scheduled after the last fine point is not in the run: the same numbers
+    plant = SampledPlant(paper_plant(), 0.25)
+    d = design_for_paper_plant(WN, ZETA, 0.25, internal_model=True)
+    plain = linear_loop.simulate_linear(plant, HarmonicDisturbance(1.0, WP), d, 50.0, 20.0)
+    later = linear_loop.simulate_linear(
+        plant, HarmonicDisturbance(1.0, WP, change_time=50.001, change_frequency=3.0), d,
+        50.0, 20.0)
+    assert plain[:2] == later[:2]
+    with pytest.raises(linear_loop.UnsupportedLoopError):
+        linear_loop.simulate_linear(
+            plant, HarmonicDisturbance(1.0, WP, change_time=50.0, change_frequency=3.0), d,
+            50.0, 20.0)

@@ -2,7 +2,9 @@
 
 Both are designed from a *model* of the plant whose modal frequency is off by the factor
 ``alpha`` (docs/conventions.md): the model's natural frequency is ``alpha * w_n`` (so its peak-amplification
-frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses ``alpha * w_p``.
+frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses
+``alpha * internal_model_frequency`` (default ``internal_model_frequency = w_p``: ``alpha * w_p``),
+the same rule as for the other plant models.
 
 Riccati equations (9), (11), (19), (21) are solved by :func:`scipy.linalg.solve_discrete_are`;
 a design that SciPy cannot solve raises :class:`LQGDesignError` instead of crashing.
@@ -126,14 +128,21 @@ def design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval, *, contro
 
 
 def design_for_paper_plant(natural_frequency, damping_ratio, sample_interval, *,
-                           internal_model, model_frequency_factor=1.0, control_weight=1.0,
+                           internal_model, model_frequency_factor=1.0,
+                           internal_model_frequency: float | None = None, control_weight=1.0,
                            measurement_noise=1e-8, internal_model_noise=1.0) -> LQGDesign:
-    """Design (with or without internal model) from the paper plant detuned by ``alpha``."""
+    """Design (with or without internal model) from the paper plant detuned by ``alpha``.
+
+    The internal model (13)-(15) is at ``alpha * internal_model_frequency``; ``None`` is the
+    plant's peak-amplification frequency ``w_p`` (so ``alpha * w_p``, docs/conventions.md).
+    """
     alpha = model_frequency_factor
     model = paper_plant(alpha * natural_frequency, damping_ratio)
     A, B, D1, C = model.discretize(sample_interval)
     if internal_model:
-        omega_dis = alpha * peak_frequency(natural_frequency, damping_ratio)
+        if internal_model_frequency is None:
+            internal_model_frequency = peak_frequency(natural_frequency, damping_ratio)
+        omega_dis = alpha * internal_model_frequency
         return design_lqg_internal_model(A, B, D1, C, omega_dis, sample_interval,
                                          control_weight=control_weight,
                                          measurement_noise=measurement_noise,
@@ -198,7 +207,8 @@ def from_params(params: dict, **_options) -> LQGController:
 
     For ``plant_model = paper`` the design model is the paper plant detuned by ``alpha``
     (:func:`design_for_paper_plant`); for the other plant models it is the scenario's plant
-    and ``alpha`` scales the internal model's frequency (:func:`design_for_plant`).
+    (:func:`design_for_plant`). For every plant model the internal model is at
+    ``alpha * internal_model_frequency`` (the paper plant's default: ``w_p``).
 
     Raises
     ------
@@ -213,7 +223,7 @@ def from_params(params: dict, **_options) -> LQGController:
     if params["plant_model"] == "paper":
         return LQGController(design_for_paper_plant(
             params["natural_frequency"], params["damping_ratio"], params["sample_interval"],
-            **weights))
+            internal_model_frequency=params["internal_model_frequency"], **weights))
     from .plant import plant_from_params
     return LQGController(design_for_plant(
         plant_from_params(params), params["sample_interval"],
