@@ -125,6 +125,14 @@ class PCAC:
             self.stage_times["qp"].append(t3 - t2)
         return u_next
 
+    def diagnostics(self) -> dict:
+        """QP outcome counts (``qp_status``, ``osqp_status``), ``nonfinite_measurements`` and
+        ``forgetting_factor_final``, the last ``lambda_k`` of RLS (34)."""
+        return {"qp_status": dict(self.status_counts),
+                "osqp_status": dict(self.osqp_status_counts),
+                "nonfinite_measurements": int(self.nonfinite_measurements),
+                "forgetting_factor_final": float(self.rls.lam)}
+
 
 def from_params(params: dict, timing: bool = False) -> PCAC:
     """PCAC of a validated scenario (the ``pcac`` registry entry); ``timing`` records the time
