@@ -55,7 +55,7 @@ def exit_code(procs, proc: subprocess.Popen, timeout: float) -> int:
 GROUPS = {
     "test_architecture": "core", "test_plant": "core", "test_lqg": "core", "test_rls": "core",
     "test_pcac": "core", "test_realization_qp": "core", "test_scenario": "core",
-    "test_plants": "core", "test_qp_lsq": "core",
+    "test_plants": "core", "test_qp_lsq": "core", "test_controllers": "core",
     "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
     "test_cli": "offline", "test_identification": "offline",
     "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",

@@ -12,6 +12,12 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 
+class ControllerDesignError(ValueError):
+    """A controller cannot be built from its scenario's parameters (e.g. an LQG design whose
+    Riccati equations have no stabilizing solution); the message says why. The one type the
+    engine, ``sim``, ``replay`` and the controller nodes catch for every controller kind."""
+
+
 @runtime_checkable
 class Controller(Protocol):
     """``make_step(y_k) -> u_{k+1}`` (like do-mpc's ``make_step``)."""
@@ -29,6 +35,11 @@ class Controller(Protocol):
         """Return to the state before the first step (controller at rest, ``u_0 = 0``)."""
         ...
 
+    def diagnostics(self) -> dict:
+        """The controller's own numbers of the run so far, JSON-ready (plain ints, floats,
+        strings, dicts of them): what ``sim --json`` and the node statistics report."""
+        ...
+
 
 class OpenLoop:
     """``u = 0`` always: the open-loop reference."""
@@ -43,6 +54,9 @@ class OpenLoop:
 
     def reset(self) -> None:
         pass
+
+    def diagnostics(self) -> dict:
+        return {}
 
 
 def open_loop_from_params(params: dict, **_options) -> OpenLoop:

@@ -127,10 +127,12 @@ def build_noise(params: dict) -> SensorNoise:
 
 
 def run_scenario(params: dict, progress=None, timing: bool = False) -> RunResult:
-    """Run a validated scenario in-process; ``result.info`` gets controller diagnostics."""
+    """Run a validated scenario in-process; ``result.info`` gets the controller
+    (``controller_object``) and its ``diagnostics()`` at the end of the run."""
     plant = build_plant(params)
     controller = build_controller(params, timing=timing)
     result = simulate(plant, build_disturbance(params), controller, params["duration"],
                       params["score_window"], progress=progress, noise=build_noise(params))
     result.info["controller_object"] = controller
+    result.info["diagnostics"] = controller.diagnostics()
     return result

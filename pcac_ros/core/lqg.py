@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import block_diag, solve_discrete_are
 
+from .controller import ControllerDesignError
 from .plant import paper_plant, peak_frequency
 
 
-class LQGDesignError(RuntimeError):
+class LQGDesignError(ControllerDesignError):
     """The Riccati equations of an LQG design have no stabilizing solution (SciPy failed)."""
 
 
@@ -179,6 +180,21 @@ class LQGController:
             y = d.C @ self.xi[:d.C.shape[1]]
         self.xi = d.Ac @ self.xi + d.Bc @ y
         return d.Cc @ self.xi
+
+    def diagnostics(self) -> dict:
+        """``nonfinite_measurements`` and the spectral radii of the design's regulator
+        ``A - BK`` (10)/(20) and observer ``A - LC`` (8)/(18), both < 1 for an accepted design.
+
+        These are of the design model (separation principle: its nominal closed loop has the
+        eigenvalues of both); the loop with the true plant needs the plant
+        (:func:`pcac_ros.core.linear_loop.spectral_radius`).
+        """
+        d = self.design
+        return {"nonfinite_measurements": int(self.nonfinite_measurements),
+                "regulator_spectral_radius":
+                    float(np.max(np.abs(np.linalg.eigvals(d.A - d.B @ d.K)))),
+                "observer_spectral_radius":
+                    float(np.max(np.abs(np.linalg.eigvals(d.A - d.L @ d.C))))}
 
 
 def design_for_plant(plant, sample_interval, *, internal_model, internal_model_frequency=None,
