@@ -263,3 +263,24 @@ def test_wildcard_node_sections_load(tmp_path):
     p = load_scenario_file(write(tmp_path, text))
     assert p["internal_model"] is True and p["controller"] == "lqg"
 
+
+
+def test_controller_sections_come_from_the_registry(tmp_path):
+    from pcac_ros.core.registry import CONTROLLERS, GRAPH_NODES
+    from pcac_ros.core.scenario import SHARED, controller_parameters
+    kinds = {c.section for c in CONTROLLERS.values() if c.section}
+    # every parameter lives in the shared section, a graph node's, or a controller kind's
+    assert {p.section for p in PARAMETERS.values()} == {SHARED, *GRAPH_NODES, *kinds}
+    for kind, c in CONTROLLERS.items():
+        rows = controller_parameters(kind)
+        if c.executable:
+            # ROS applies a params-file section by node name: the section is the node's
+            assert c.section == c.executable and rows, kind
+        else:
+            assert rows == [] and c.section == "", kind
+    assert "internal_model_frequency" in {p.name for p in controller_parameters("lqg")}
+    assert "model_order" in {p.name for p in controller_parameters("pcac")}
+    # a controller parameter in another controller's section is refused, naming its own
+    path = write(tmp_path, scenario_text(sections={"/**/lqg_controller": {"horizon": 5}}))
+    with pytest.raises(ScenarioError, match="belongs to section 'pcac_controller'"):
+        load_scenario_file(path)

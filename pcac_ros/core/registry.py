@@ -36,6 +36,10 @@ class ControllerKind:
         The module of that node (its ``main()`` is the executable's entry point).
     label : callable
         Scenario parameters -> the label of a run in tables and bags (e.g. ``lqg_im``).
+    section : str
+        The scenario file's section of its own parameters (the node's name, as ROS applies a
+        params file; :mod:`pcac_ros.core.scenario` files its parameter rows under it); ``""``:
+        it has none.
     """
 
     kind: str
@@ -43,6 +47,7 @@ class ControllerKind:
     executable: str = ""
     node_module: str = ""
     label: Callable[[dict], str] = lambda params: params["controller"]
+    section: str = ""
 
     @property
     def in_process(self) -> bool:
@@ -72,9 +77,9 @@ def _lqg_label(params: dict) -> str:
 CONTROLLERS: dict[str, ControllerKind] = {c.kind: c for c in (
     ControllerKind("open_loop", "pcac_ros.core.controller:open_loop_from_params"),
     ControllerKind("lqg", "pcac_ros.core.lqg:from_params", "lqg_controller",
-                   "pcac_ros.graph.nodes.lqg_controller", _lqg_label),
+                   "pcac_ros.graph.nodes.lqg_controller", _lqg_label, section="lqg_controller"),
     ControllerKind("pcac", "pcac_ros.core.pcac:from_params", "pcac_controller",
-                   "pcac_ros.graph.nodes.pcac_controller"),
+                   "pcac_ros.graph.nodes.pcac_controller", section="pcac_controller"),
     # the user's own controller node (docs/your_controller.md): the graph runs without one of ours
     ControllerKind("external", ""),
 )}

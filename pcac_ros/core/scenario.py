@@ -127,8 +127,10 @@ class Param:
 
 SHARED = "/**"
 
-PLANT, DIST, LQG, PCAC, RECORDER = ("plant_sim", "disturbance", "lqg_controller",
-                                    "pcac_controller", "recorder")
+#: the sections of the graph's own nodes (registry.GRAPH_NODES: a section is its node's name)
+PLANT, DIST, RECORDER = "plant_sim", "disturbance", "recorder"
+#: a controller's section is its registry entry's (ControllerKind.section)
+LQG, PCAC = CONTROLLERS["lqg"].section, CONTROLLERS["pcac"].section
 
 PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- shared --------------------------------------------------------------------------
@@ -247,6 +249,12 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
 def parameters_for_node(node: str) -> list[Param]:
     """Parameters a node declares: the shared ones plus its own section."""
     return [p for p in PARAMETERS.values() if p.section in (SHARED, node)]
+
+
+def controller_parameters(kind: str) -> list[Param]:
+    """The parameter rows of a controller kind: its registry section's (none without one)."""
+    section = CONTROLLERS[kind].section
+    return [p for p in PARAMETERS.values() if section and p.section == section]
 
 
 def defaults() -> dict[str, Any]:
