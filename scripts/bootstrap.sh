@@ -20,8 +20,9 @@
 #
 # Idempotent and fast: a stamp in .venv-<distro> records a hash of everything that affects that
 # install (the distro, requirements.txt, requirements/ros-<distro>.txt, constraints/<distro>.txt,
-# setup.py, setup.cfg, package.xml, this script, the names of the launch/config/resource/layouts files,
-# python version, repo path); when it matches and the products exist, nothing is reinstalled and
+# setup.py, setup.cfg, package.xml, this script, pcac_ros/core/registry.py and the file names of
+# its node modules, the names of the launch/config/resource/layouts files, python version, repo
+# path); when it matches and the products exist, nothing is reinstalled and
 # only the two symlinks are (re)pointed. Python sources need no reinstall (both installs point at
 # them). One distro is selected at a time per checkout: a command started after a bootstrap for
 # another distro sees that one.
@@ -34,7 +35,6 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 cd "$ROOT"
-NODES=(plant_sim disturbance lqg_controller pcac_controller recorder)
 FORCE=0
 [[ "${1:-}" == "--force" ]] && FORCE=1
 
@@ -93,12 +93,24 @@ find_python() {
     return 1
 }
 
+# "<executable> <module>" of every node: NODE_EXECUTABLES of pcac_ros/core/registry.py, the one
+# list (it imports only the standard library, so the venv's python reads it before the install).
+registry_nodes() {
+    "$PY" "$ROOT/scripts/venv_ament_prefix.py" --nodes
+}
+
 stamp_key() {
     {
         echo "root=$ROOT"
         echo "distro=$DISTRO"
         "$PY" -c 'import sys; print("python=" + sys.version.split()[0])' 2>/dev/null || echo "python=none"
-        sha256sum requirements.txt "$REQ_ROS" "$CONSTRAINTS" setup.py setup.cfg package.xml scripts/bootstrap.sh scripts/venv_ament_prefix.py scripts/pcac-ros
+        sha256sum requirements.txt "$REQ_ROS" "$CONSTRAINTS" setup.py setup.cfg package.xml scripts/bootstrap.sh scripts/venv_ament_prefix.py scripts/pcac-ros pcac_ros/core/registry.py
+        # the nodes (a new one needs new entry points and launchers) and their modules' files
+        local node module
+        registry_nodes 2>/dev/null | while read -r node module; do
+            ls -1 "${module//.//}.py" 2>/dev/null || echo "missing ${module//.//}.py"
+            echo "node=$node"
+        done || echo "nodes=unreadable"
         # the installed data files (setup.py's data_files): a new one needs a rebuild
         ls -1 launch/*.launch.py config/*.yaml resource/* layouts/*.json 2>/dev/null || true
     } | sha256sum | cut -d' ' -f1
@@ -107,9 +119,10 @@ stamp_key() {
 products_ok() {
     [[ -x "$PY" && -x "$VENV/bin/pcac-ros" ]] || return 1
     [[ -f "$INSTALL_BASE/pcac_ros/share/ament_index/resource_index/packages/pcac_ros" ]] || return 1
-    local n
+    local n nodes
     [[ -f "$VENV/share/ament_index/resource_index/packages/pcac_ros" ]] || return 1
-    for n in "${NODES[@]}"; do
+    nodes="$(registry_nodes)" && [[ -n "$nodes" ]] || return 1
+    for n in $(cut -d' ' -f1 <<<"$nodes"); do
         [[ -x "$INSTALL_BASE/pcac_ros/lib/pcac_ros/$n" ]] || return 1
         [[ -x "$VENV/lib/pcac_ros/$n" ]] || return 1
     done

@@ -157,3 +157,98 @@ def test_importing_a_wing_loads_nothing_forbidden(wing, forbidden):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "", f"importing {wing} loaded: {r.stdout}"
+
+
+# --- the registry is the only list of nodes -------------------------------------------------
+ROOT = PKG.parent
+SCRIPTS = ROOT / "scripts"
+
+
+def registry_nodes() -> dict[str, str]:
+    from pcac_ros.core.registry import NODE_EXECUTABLES
+    return dict(NODE_EXECUTABLES)
+
+
+def bash_function(name: str) -> str:
+    """The text of one function of scripts/bootstrap.sh (``name() {`` to its closing ``}``)."""
+    import re
+    text = (SCRIPTS / "bootstrap.sh").read_text()
+    match = re.search(rf"^{name}\(\) \{{\n.*?^\}}\n", text, re.M | re.S)
+    assert match, f"bootstrap.sh has no function {name}"
+    return match.group(0)
+
+
+def test_venv_ament_prefix_reads_the_registry_without_dependencies():
+    # -I -S: no site-packages, so neither numpy nor pcac_ros is importable; the reader must
+    # still list every node (the bootstrap calls it before the venv has anything)
+    r = subprocess.run([sys.executable, "-I", "-S", str(SCRIPTS / "venv_ament_prefix.py"),
+                        "--nodes"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    listed = dict(line.split(" ", 1) for line in r.stdout.splitlines())
+    assert listed == registry_nodes()
+
+
+def test_venv_ament_prefix_writes_one_launcher_per_registry_node(tmp_path):
+    import runpy
+    script = runpy.run_path(str(SCRIPTS / "venv_ament_prefix.py"))
+    script["register"](tmp_path, "/opt/python-of-the-venv")
+    lib = tmp_path / "lib" / "pcac_ros"
+    assert sorted(p.name for p in lib.iterdir()) == sorted(registry_nodes())
+    for node, module in registry_nodes().items():
+        text = (lib / node).read_text()
+        assert text.startswith("#!/opt/python-of-the-venv\n")
+        assert f"from {module} import main\n" in text
+    assert (tmp_path / "share" / "ament_index" / "resource_index" / "packages"
+            / "pcac_ros").exists()
+
+
+def test_bootstrap_node_list_is_the_registry():
+    assert "NODES=(" not in (SCRIPTS / "bootstrap.sh").read_text()
+    code = (f"PY={sys.executable!s}; ROOT={ROOT!s}\n" + bash_function("registry_nodes")
+            + "registry_nodes\n")
+    r = subprocess.run(["bash", "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert dict(line.split(" ", 1) for line in r.stdout.splitlines()) == registry_nodes()
+
+
+def test_bootstrap_stamp_changes_with_the_registry_and_the_node_modules(tmp_path):
+    # a copy of what the stamp reads; a new node in the registry (or a node module renamed)
+    # must change the stamp, so the next bootstrap installs it without --force
+    import shutil
+    for rel in ("requirements.txt", "requirements/ros-jazzy.txt", "constraints/jazzy.txt",
+                "setup.py", "setup.cfg", "package.xml", "scripts/bootstrap.sh",
+                "scripts/venv_ament_prefix.py", "scripts/pcac-ros", "pcac_ros/core/registry.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / rel, tmp_path / rel)
+    for module in registry_nodes().values():
+        path = tmp_path / (module.replace(".", "/") + ".py")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("")
+    code = (f"set -euo pipefail; cd {tmp_path!s}; ROOT={tmp_path!s}; PY={sys.executable!s}; "
+            "DISTRO=jazzy; REQ_ROS=requirements/ros-jazzy.txt; "
+            "CONSTRAINTS=constraints/jazzy.txt\n"
+            + bash_function("registry_nodes") + bash_function("stamp_key") + "stamp_key\n")
+
+    def stamp() -> str:
+        r = subprocess.run(["bash", "-c", code], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    first = stamp()
+    assert stamp() == first
+    registry = tmp_path / "pcac_ros/core/registry.py"
+    original = registry.read_text()
+    registry.write_text(original.replace(
+        '"disturbance": "pcac_ros.graph.nodes.disturbance",',
+        '"disturbance": "pcac_ros.graph.nodes.disturbance",\n    "monitor": '
+        '"pcac_ros.graph.nodes.monitor",'))
+    assert "monitor" in registry.read_text()
+    with_new_node = stamp()
+    assert with_new_node != first
+    (tmp_path / "pcac_ros/graph/nodes/monitor.py").write_text("")
+    assert stamp() != with_new_node           # the new node's module file appeared
+    registry.write_text(original)
+    assert stamp() == first
+    (tmp_path / "pcac_ros/graph/nodes/recorder.py").rename(
+        tmp_path / "pcac_ros/graph/nodes/recorder_old.py")
+    assert stamp() != first
