@@ -170,7 +170,6 @@ class SampledPlant:
             grid = plant_grid(grid, substeps)
         if hold not in HOLDS:
             raise ValueError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
-        self.hold = hold
         self.plant = plant
         self.grid = grid
         n, m, lw, p, N = plant.n, plant.m, plant.lw, plant.p, self.N
@@ -228,10 +227,6 @@ class SampledPlant:
     def h(self) -> float:
         """Fine step ``h = T_s / N`` [s] (of :attr:`grid`)."""
         return self.grid.h
-
-    @property
-    def C(self) -> np.ndarray:
-        return self.plant.C
 
     def output(self, x: np.ndarray) -> np.ndarray:
         """Sampled output ``y_k = C x_k`` (4) with D2 = 0."""
