@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from .grid import SampleGrid, substeps_for
+from .grid import SampleGrid
 
 
 def peak_frequency(natural_frequency: float, damping_ratio: float) -> float:
@@ -122,14 +122,6 @@ def _cubic_stencil(j: int, N: int) -> list:
     return [(int(i), inv[:, col]) for col, i in enumerate(nodes)]
 
 
-def plant_grid(sample_interval: float, substeps: int = 0) -> SampleGrid:
-    """The grid of a plant built from a bare ``T_s``: ``N`` by the rule of
-    :mod:`pcac_ros.core.grid` (or ``substeps``), no steps (the run's length is not known)."""
-    if not sample_interval > 0:
-        raise ValueError(f"sample_interval must be > 0, got {sample_interval}")
-    return SampleGrid(float(sample_interval), substeps_for(sample_interval, substeps), 0)
-
-
 class SampledPlant:
     """Sampled-data plant: one call to :meth:`step` integrates one sample interval exactly.
 
@@ -138,7 +130,7 @@ class SampledPlant:
     plant : ContinuousPlant
     grid : SampleGrid or float
         The run's grid (``T_s``, ``N``, ``h`` are read from it, never derived again here); a
-        bare ``T_s`` in seconds is the grid of :func:`plant_grid` with ``substeps``.
+        bare ``T_s`` in seconds stands for ``SampleGrid.from_values(T_s, 0, substeps)``.
     substeps : int, optional
         Only with a bare ``T_s``: ``N`` fine steps per interval; 0 applies the default rule of
         :mod:`pcac_ros.core.grid`.
@@ -167,7 +159,8 @@ class SampledPlant:
                 raise ValueError(f"substeps={substeps} given with a SampleGrid (N = "
                                  f"{grid.substeps}): N comes from the grid")
         else:
-            grid = plant_grid(grid, substeps)
+            # a bare T_s: the grid's own rule for N, no steps (the run's length is not known)
+            grid = SampleGrid.from_values(grid, 0.0, substeps)
         if hold not in HOLDS:
             raise ValueError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
         self.plant = plant
