@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from pcac_ros.core import interfaces
+from pcac_ros.core.registry import nodes_for
 from test_graph import locked_domain
 from pcac_ros.graph import ros_env
 from pcac_ros.offline import bag as B
@@ -45,7 +46,8 @@ SCENARIOS = {
                                    "--param", "score_window=10"]),
 }
 COMMON = ["--param", "input_timeout=2.0"]
-NODES = ("plant_sim", "disturbance", "lqg_controller", "recorder")
+#: the graph of the lqg scenarios, from the registry
+NODES = tuple(nodes_for({"controller": "lqg", "internal_model": True}))
 #: the launcher must be gone this long after the fault at most [s]
 EXIT_LIMIT_S = 60.0
 

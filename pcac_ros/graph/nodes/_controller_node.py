@@ -78,12 +78,12 @@ class ControllerNode(LoopNode):
         self.section.publish()
 
     def build(self, params):
+        from pcac_ros.core.controller import ControllerDesignError
         from pcac_ros.core.registry import build_controller
-        from pcac_ros.core.lqg import LQGDesignError
         try:
             return build_controller(params)
-        except LQGDesignError as exc:
-            raise ParameterError(f"LQG design failed: {exc}") from None
+        except ControllerDesignError as exc:
+            raise ParameterError(f"{params['controller']} design failed: {exc}") from None
 
     def warm_up(self, params) -> float:
         """One step of a throwaway controller built from the same parameters: the first
@@ -195,12 +195,7 @@ class ControllerNode(LoopNode):
                                         for k in slow},
                "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling,
                "warm_up_ms": round(self.warm_up_s * 1e3, 3)}
-        c = self.controller
-        if hasattr(c, "status_counts"):
-            out["qp_status"] = dict(c.status_counts)
-            out["osqp_status"] = dict(c.osqp_status_counts)
-        if hasattr(c, "nonfinite_measurements"):
-            out["nonfinite_measurements"] = int(c.nonfinite_measurements)
+        out.update(self.controller.diagnostics())     # the controller's own numbers
         return out
 
     def finish(self):
