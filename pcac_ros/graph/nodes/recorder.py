@@ -131,7 +131,7 @@ class Recorder(LoopNode):
         self._stats_topics: set[str] = set()     # resolved names of String */stats topics
         self._sim_now = 0
         self._registered: set[str] = set()       # topics with a channel in the bag
-        self.publishers = PublisherLedger(self._subs, self.get_publishers_info_by_topic,
+        self.ledger = PublisherLedger(self._subs, self.get_publishers_info_by_topic,
                                           RECORD_QOS)
         self._started = time.monotonic()
         self.last_message_wall = time.monotonic()
@@ -424,7 +424,7 @@ class Recorder(LoopNode):
         if type_name is None:
             return
         if topic not in self._registered:
-            self.writer.add_topic(topic, type_name, self.publishers.offered_qos(topic))
+            self.writer.add_topic(topic, type_name, self.ledger.offered_qos(topic))
             self._registered.add(topic)
         self.writer.write(topic, data, now, info.get("source_timestamp") or now)
         if topic in self._stats_topics:
@@ -432,7 +432,7 @@ class Recorder(LoopNode):
                 text = deserialize_message(data, String).data
             except Exception:  # noqa: BLE001
                 return
-            node = self.publishers.node_of(topic, info)
+            node = self.ledger.node_of(topic, info)
             self._stats_texts.append((text, node))
             try:
                 obj = json.loads(text)
@@ -490,7 +490,7 @@ class Recorder(LoopNode):
             if self.sections.scenario is None and not self._explicit_topics:
                 self._discover_channels()
             self.announcer.poll()
-            self.publishers.note()
+            self.ledger.note()
         if self.writer is not None:
             self.writer.maybe_flush()
 
