@@ -35,6 +35,8 @@ EXIT_FAILURE = 1
 EXIT_USAGE = 2
 #: a node aborted the run (its message says why; e.g. the plant's ``input_timeout``)
 EXIT_ABORTED = 3
+#: ``pcac-ros score``: a recording lacks samples (the message names them; docs/bags.md)
+EXIT_INCOMPLETE = 4
 #: interrupted by SIGINT (Ctrl-C)
 EXIT_INTERRUPTED = 130
 #: stopped by SIGTERM

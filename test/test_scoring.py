@@ -165,9 +165,16 @@ def test_truncated_bag_scored_up_to_its_end(capsys, tmp_path):
     assert r["rms"] == metrics.rms_window(res.t_fine[:K * N + 1], res.y_fine[:K * N + 1, 0], 10.0)
     assert r["rms_sampled"] == metrics.rms_window(res.t[:K], res.y[:K, 0], 10.0,
                                                   t_end=res.t_fine[K * N])
+    # the end is missing: exit 4 with the missing steps named, unless scored anyway
     code, out, err = cli_run(capsys, "score", cut)
+    assert code == 4 and out == ""
+    assert err.count("\n") == 1 and "incomplete recording" in err and str(cut) in err
+    Ky = bag.count(interfaces.Y)                       # samples recorded (>= K scored)
+    assert f"missing samples k = {Ky}..{res.steps - 1} (t = {Ky * 0.25:g} .. 99.75 s)" in err
+    code, out, err = cli_run(capsys, "score", cut, "--allow-incomplete")
     assert code == 0
     assert err.count("\n") == 1 and "warning" in err and str(cut) in err
+    assert f"missing samples k = {Ky}..{res.steps - 1} " in err
     assert f"{K}/{res.steps}" in out
     # without summary via write_run_bag(complete=False) too
     nosum = write_run_bag(res, params, tmp_path / "nosum.mcap", complete=False)
@@ -215,7 +222,7 @@ def test_unusable_bags(capsys, tmp_path):
     no_meta = tmp_path / "no_meta.mcap"
     with BagWriter(no_meta) as w:
         w.write(interfaces.Y, cdr_float64(0.0), 0)
-    _one_line_error(capsys, no_meta, ["no scenario metadata"])
+    _one_line_error(capsys, no_meta, ["no scenario", "pcac/scenario topic", "--config"])
     # several bags: the good ones are scored, the bad one reported, exit 1
     good = write_run_bag(run(params), params, tmp_path / "good.mcap")
     code, out, err = cli_run(capsys, "score", good, empty)

@@ -52,7 +52,8 @@ __all__ = [
     "require_topics", "qos_profile", "qos_profiles_yaml", "DEFAULT_QOS_PROFILE",
     "DEFAULT_QOS_YAML", "cdr_float64", "cdr_string", "cdr_clock", "metadata_value",
     "metadata_dict", "SCENARIO_METADATA", "STATS_METADATA", "RECORDING_METADATA", "LIBRARY",
-    "MCAP_MAGIC", "run_topics", "parse_scenario_message", "typed_scenario", "scenario_record",
+    "MCAP_MAGIC", "run_topics", "run_channels", "parse_scenario_message", "decode_scenario",
+    "typed_scenario", "scenario_record", "bag_scenario", "scenario_topics",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -123,19 +124,29 @@ def metadata_dict(values: Mapping[str, Any]) -> dict[str, str]:
     return {str(k): metadata_value(v) for k, v in values.items()}
 
 
-def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:
-    """The topics of a run, in :data:`~pcac_ros.core.interfaces.DEFAULT_TOPICS` order: one
-    topic per channel of ``y``, ``u``, ``w`` and ``y_intersample`` (p, m, l_w of the validated
-    scenario ``params``; None: SISO), resolved in ``namespace`` (``/clock`` stays global)."""
+def run_channels(params: Mapping[str, Any] | None = None,
+                 namespace: str = "/") -> dict[str, list[str]]:
+    """The topics of each signal of a run: ``{default topic: [channel topics]}`` for ``y``,
+    ``u``, ``w`` and ``y_intersample`` (one per channel: p, m, l_w of the validated scenario
+    ``params``; None: SISO), resolved in ``namespace``. The one list of a run's signal topics:
+    :func:`run_topics` (the recorder), scoring and replay read it."""
     p = m = lw = 1
     if params is not None:
         p, m, lw = (scenario.plant_output_count(params), scenario.plant_input_count(params),
                     scenario.plant_disturbance_count(params))
     counts = {interfaces.Y: p, interfaces.U: m, interfaces.W: lw, interfaces.Y_INTERSAMPLE: p}
+    return {t: [interfaces.in_namespace(c, namespace) for c in interfaces.channel_topics(t, n)]
+            for t, n in counts.items()}
+
+
+def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:
+    """The topics of a run, in :data:`~pcac_ros.core.interfaces.DEFAULT_TOPICS` order: the
+    channels of :func:`run_channels`, ``/clock`` (stays global) and the stats topic, resolved
+    in ``namespace``."""
+    channels = run_channels(params, namespace)
     out: list[str] = []
     for topic in interfaces.DEFAULT_TOPICS:
-        for name in interfaces.channel_topics(topic, counts.get(topic, 1)):
-            out.append(interfaces.in_namespace(name, namespace))
+        out += channels.get(topic, [interfaces.in_namespace(topic, namespace)])
     return out
 
 
@@ -177,23 +188,93 @@ def parse_scenario_message(text: str) -> tuple[dict[str, Any], dict[str, Any]]:
     return {str(k): v for k, v in doc.items()}, info
 
 
-def typed_scenario(values: dict[str, Any]) -> dict[str, Any] | None:
-    """The validated scenario of flat ``values`` (typed, or their metadata text), only the
-    parameters of :data:`pcac_ros.core.scenario.PARAMETERS`; None if they do not validate."""
+def decode_scenario(values: Mapping[str, Any]) -> dict[str, Any]:
+    """The validated scenario of flat ``values``: the one decoder of a scenario, whether from a
+    ``pcac_ros.scenario`` metadata record (every value as text, old bags included), from a
+    ``pcac/scenario`` message (:func:`parse_scenario_message`: typed JSON values) or a mix.
+
+    Only the parameters of :data:`pcac_ros.core.scenario.PARAMETERS` are kept (``use_sim_time``
+    and recorder extras are not scenario parameters); ``None`` and, for a non-string parameter,
+    ``''`` mean "no value" (the schema's default).
+
+    Raises
+    ------
+    pcac_ros.core.scenario.ScenarioError
+        A value does not parse or the scenario does not validate (the message names it).
+    """
     flat: dict[str, Any] = {}
-    try:
-        for name, value in values.items():
-            spec = scenario.PARAMETERS.get(name)
-            if spec is None or value is None or (value == "" and spec.type is not str):
-                continue
+    for name, value in values.items():
+        spec = scenario.PARAMETERS.get(name)
+        if spec is None or value is None or (value == "" and spec.type is not str):
+            continue
+        try:
             if isinstance(value, str) and spec.type is not str:
                 flat[name] = scenario.parse_value(name, value)
             else:
                 flat[name] = scenario.coerce(name, list(value) if spec.type is list and
                                              not isinstance(value, (int, float)) else value)
-        return scenario.validate(flat)
+        except scenario.ScenarioError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise scenario.ScenarioError(f"{name}: {exc}") from None
+    return scenario.validate(flat)
+
+
+def typed_scenario(values: Mapping[str, Any]) -> dict[str, Any] | None:
+    """:func:`decode_scenario`, or None if the values do not validate (the recorder's use)."""
+    try:
+        return decode_scenario(values)
     except (scenario.ScenarioError, TypeError, ValueError):
         return None
+
+
+def scenario_topics(bag: BagData, namespace: str | None = None) -> list[str]:
+    """The bag's scenario topics with a message: ``pcac/scenario`` in any namespace (only
+    ``namespace``'s if given), sorted."""
+    if namespace:
+        wanted = interfaces.in_namespace(interfaces.SCENARIO, "/" + namespace.strip("/"))
+        return [wanted] if bag.count(wanted) else []
+    return sorted(t for t in bag.topics
+                  if (t == interfaces.SCENARIO or t.endswith(interfaces.SCENARIO)) and bag.count(t))
+
+
+def bag_scenario(bag: BagData, namespace: str | None = None,
+                 fallback: dict[str, Any] | None = None) -> tuple[dict[str, Any], str]:
+    """The validated scenario of the run recorded in ``bag`` and where it came from.
+
+    In this order: the ``pcac_ros.scenario`` metadata record (the pcac_ros recorder's, old
+    bags included); the last message on a ``pcac/scenario`` topic (the plant's latched JSON,
+    as ``ros2 bag record`` keeps it; any namespace, or ``namespace``'s); ``fallback`` (the
+    validated parameters of ``--config``). Every source goes through :func:`decode_scenario`.
+
+    Raises
+    ------
+    BagError
+        No source, several namespaces' scenarios and no ``namespace``, or an invalid scenario.
+    """
+    raw = bag.scenario
+    if raw:
+        try:
+            return decode_scenario(raw), f"metadata record {SCENARIO_METADATA}"
+        except scenario.ScenarioError as exc:
+            raise BagError(f"{bag.path}: scenario metadata is invalid: {exc}") from None
+    topics = scenario_topics(bag, namespace)
+    if len(topics) > 1:
+        raise BagError(f"{bag.path}: the scenarios of several namespaces are recorded "
+                       f"({', '.join(topics)}): choose one with --namespace")
+    if topics:
+        topic = topics[0]
+        try:
+            values, _info = parse_scenario_message(bag.strings(topic)[-1])
+            return decode_scenario(values), f"topic {topic}"
+        except ValueError as exc:        # ScenarioError is one
+            raise BagError(f"{bag.path}: the scenario on {topic} is invalid: "
+                           f"{exc}".replace("\n", " ")) from None
+    if fallback is not None:
+        return dict(fallback), "--config"
+    raise BagError(f"{bag.path}: no scenario: no {SCENARIO_METADATA} metadata record and no "
+                   f"message on a {interfaces.SCENARIO} topic (any namespace); give the run's "
+                   "scenario file with --config")
 
 
 def scenario_record(own: dict[str, Any], plant: dict[str, Any] | None) -> dict[str, Any]:
@@ -643,16 +724,113 @@ class _Collector:
         return out
 
 
+ROSBAG2_METADATA = "metadata.yaml"
+
+
+def _rosbag2_target(p: str) -> str | None:
+    """What the rosbags reader reads for ``p`` (None: an MCAP file for :func:`_read_mcap`).
+
+    A rosbag2 directory (``metadata.yaml``) in sqlite3 storage or split into several files;
+    a ``.db3`` file; a directory without ``metadata.yaml`` (recording not finished) holding
+    one ``.db3`` (the database itself lists its topics). A rosbag2 directory with one
+    ``.mcap`` is read as that file: the same numbers, and a cut-off file is still read.
+    """
+    if os.path.isfile(p):
+        return p if p.endswith(".db3") else None
+    meta_path = os.path.join(p, ROSBAG2_METADATA)
+    if os.path.isfile(meta_path):
+        try:
+            with open(meta_path, encoding="utf-8") as f:
+                info = (yaml.safe_load(f) or {}).get("rosbag2_bagfile_information", {})
+        except (OSError, yaml.YAMLError, AttributeError) as exc:
+            raise BagError(f"{p}/{ROSBAG2_METADATA}: unreadable rosbag2 metadata: "
+                           f"{exc}".replace("\n", " ")) from None
+        files = info.get("relative_file_paths") or []
+        if info.get("storage_identifier") == "mcap" and len(files) == 1:
+            return None
+        return p
+    db3 = sorted(f for f in os.listdir(p) if f.endswith(".db3"))
+    if len(db3) == 1 and not any(f.endswith(".mcap") for f in os.listdir(p)):
+        return os.path.join(p, db3[0])
+    return None
+
+
 def _resolve_path(path: str | os.PathLike) -> str:
     p = os.fspath(path)
     if os.path.isdir(p):  # a rosbag2 directory holding one .mcap file
         files = sorted(f for f in os.listdir(p) if f.endswith(".mcap"))
         if len(files) != 1:
-            raise BagError(f"{p}: is a directory with {len(files)} .mcap files (need exactly 1)")
+            raise BagError(f"{p}: is a directory with {len(files)} .mcap files and no "
+                           f"{ROSBAG2_METADATA} (need a rosbag2 bag or exactly 1 .mcap)")
         p = os.path.join(p, files[0])
     if not os.path.exists(p):
         raise BagError(f"{p}: no such bag file")
     return p
+
+
+def _cdr_float64(data: bytes) -> float:
+    """``std_msgs/msg/Float64`` from CDR without a type store (the bulk of a run's messages)."""
+    return struct.unpack_from("<d" if data[1] == 1 else ">d", data, 4)[0]
+
+
+def _read_rosbag2(p: str) -> BagData:
+    """A rosbag2 bag through the rosbags reader: log time = rosbag2's receive timestamp,
+    messages in its (time) order; the CDR decoded with rosbags' type store (Float64 directly).
+    A type the store does not know keeps its raw CDR bytes."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    vals: dict[str, list] = {}
+    times: dict[str, list] = {}
+    types: dict[str, str] = {}
+    schemas: dict[str, tuple[str, str]] = {}
+    try:
+        reader = Reader(p)
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags' errors name the file and the problem
+        raise BagError(f"{p}: not a readable rosbag2 bag: {type(exc).__name__}: "
+                       f"{exc}".replace("\n", " ")) from None
+    try:
+        for conn in reader.connections:
+            vals.setdefault(conn.topic, [])
+            times.setdefault(conn.topic, [])
+            types[conn.topic] = conn.msgtype
+            if conn.msgdef is not None and conn.msgdef.data:
+                schemas[conn.msgtype] = ("ros2msg", conn.msgdef.data)
+        for conn, timestamp, data in reader.messages():
+            tname = conn.msgtype
+            if tname == interfaces.FLOAT64:
+                value: Any = _cdr_float64(data)
+            elif tname in store.types:
+                value = _decode_value(tname, store.deserialize_cdr(data, tname))
+            else:
+                value = bytes(data)
+            vals[conn.topic].append(value)
+            times[conn.topic].append(timestamp)
+        library = f"rosbag2 (read by rosbags; ROS distro {reader.ros_distro or 'not given'})"
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged storage
+        raise BagError(f"{p}: damaged rosbag2 bag: {type(exc).__name__}: "
+                       f"{exc}".replace("\n", " ")) from None
+    finally:
+        reader.close()
+    topics = {}
+    for topic, items in vals.items():
+        dtype = _DTYPES.get(types[topic])
+        if dtype is not None:
+            arr = np.asarray(items, dtype=dtype)
+        else:
+            arr = np.empty(len(items), dtype=object)
+            arr[:] = items
+        t = np.asarray(times[topic], dtype=np.int64)
+        topics[topic] = TopicSeries(topic=topic, type_name=types[topic], values=arr,
+                                    log_time_ns=t, publish_time_ns=t.copy())
+    size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(p) for f in fs) \
+        if os.path.isdir(p) else os.path.getsize(p)
+    return BagData(path=p, profile="ros2", library=library, complete=True, truncated=False,
+                   warning=None, metadata={}, topics=topics, schemas=schemas, size=size,
+                   bytes_read=size)
 
 
 def _read_complete(path: str, f) -> tuple[str, str, _Collector]:
@@ -715,7 +893,8 @@ def _read_stream(path: str, f) -> tuple[str, str, _Collector, int, str | None, b
 
 
 def read_bag(path: str | os.PathLike, *, warn: bool = True) -> BagData:
-    """Read a pcac_ros MCAP bag.
+    """Read a bag: a pcac_ros MCAP file, an MCAP file or directory written by rosbag2, or a
+    rosbag2 bag in sqlite3 storage (directory with ``metadata.yaml``, or its ``.db3``).
 
     A cleanly closed bag is read through its summary (``complete=True``). A bag without a
     valid summary/footer (recorder killed) or with a damaged record is read sequentially up
@@ -727,6 +906,11 @@ def read_bag(path: str | os.PathLike, *, warn: bool = True) -> BagData:
     BagError
         Missing, empty or non-MCAP file, or undecodable channels.
     """
+    p0 = os.fspath(path)
+    if os.path.exists(p0):
+        target = _rosbag2_target(p0)
+        if target is not None:
+            return _read_rosbag2(target)
     p = _resolve_path(path)
     size = os.path.getsize(p)
     if size == 0:
