@@ -57,7 +57,8 @@ GROUPS = {
     "test_pcac": "core", "test_realization_qp": "core", "test_scenario": "core",
     "test_plants": "core", "test_qp_lsq": "core",
     "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
-    "test_cli": "offline", "test_identification": "offline",
+    "test_cli": "offline", "test_identification": "offline", "test_rosbag2": "offline",
+    "test_incomplete": "offline",
     "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",
     "test_faults": "graph",
 }

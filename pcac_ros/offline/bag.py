@@ -631,7 +631,13 @@ class BagData:
     @property
     def stats(self) -> dict[str, Any]:
         """Final stats per node: the ``pcac_ros.stats`` record (JSON-decoded), or, for a bag
-        without it (truncated), the stats messages keyed by their ``node`` field."""
+        without it (truncated, or recorded by rosbag2), the stats messages keyed by their
+        ``node`` field."""
+        return self.stats_in("/")
+
+    def stats_in(self, namespace: str = "/") -> dict[str, Any]:
+        """:attr:`stats` of the run in ``namespace`` (its ``pcac/stats`` topic when the bag
+        has no ``pcac_ros.stats`` record)."""
         rec = self.metadata.get(STATS_METADATA)
         out: dict[str, Any] = {}
         if rec:
@@ -641,7 +647,9 @@ class BagData:
                 except ValueError:
                     out[k] = v
             return out
-        for i, text in enumerate(self.stats_messages):
+        topic = interfaces.in_namespace(interfaces.STATS, namespace)
+        texts = self.strings(topic) if topic in self.topics else []
+        for i, text in enumerate(texts):
             try:
                 obj = json.loads(text)
             except ValueError:

@@ -43,14 +43,6 @@ BOUND_RTOL = 1e-9
 
 
 # --- reading a recording ------------------------------------------------------------------
-def scenario_from_bag(bag: BagData, namespace: str | None = None,
-                      fallback: dict | None = None) -> dict:
-    """Validated flat parameters of the run recorded in ``bag``
-    (:func:`pcac_ros.offline.bag.bag_scenario`: the metadata record, a ``pcac/scenario``
-    topic, or ``fallback``, the parameters of ``--config``)."""
-    return bag_scenario(bag, namespace, fallback)[0]
-
-
 def run_namespace(bag: BagData, params: dict, namespace: str | None = None) -> str:
     """The namespace the run's topics were recorded in (``/`` for the root).
 
@@ -228,9 +220,9 @@ def _sample_steps(bag: BagData, topic: str, params: dict, expected: int,
     return rel + offset, how + (", placed at the run's end" if offset else "")
 
 
-def plant_end(bag: BagData) -> tuple[int | None, str | None]:
+def plant_end(bag: BagData, namespace: str = "/") -> tuple[int | None, str | None]:
     """The plant's final statistics: (steps it ran, its end event), None if absent."""
-    stats = bag.stats if isinstance(bag.stats, dict) else {}
+    stats = bag.stats_in(namespace)
     plant = stats.get("plant_sim") or stats.get("engine")
     if not isinstance(plant, dict):
         return None, None
@@ -238,7 +230,8 @@ def plant_end(bag: BagData) -> tuple[int | None, str | None]:
     return (int(steps) if isinstance(steps, (int, float)) else None), plant.get("event")
 
 
-def coverage(bag: BagData, params: dict, topics: dict[str, list[str]]) -> Coverage:
+def coverage(bag: BagData, params: dict, topics: dict[str, list[str]],
+             namespace: str = "/") -> Coverage:
     """Which samples, inputs and fine points of the planned run ``bag`` holds.
 
     The run's steps K = ``duration / T_s`` (the scenario's plan); the plant's final statistics
@@ -250,7 +243,7 @@ def coverage(bag: BagData, params: dict, topics: dict[str, list[str]]) -> Covera
     """
     grid = SampleGrid.from_params(params)
     K, N = grid.steps, grid.substeps
-    steps_run, event = plant_end(bag)
+    steps_run, event = plant_end(bag, namespace)
     ended = bool(event == "end" and bag.complete)
     y_topic = topics[interfaces.Y][0]
     k, how = _sample_steps(bag, y_topic, params, K, ended)
@@ -344,7 +337,7 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None,
     y_fine_all = signal_values(bag, topics[interfaces.Y_INTERSAMPLE])
     y_all = signal_values(bag, topics[interfaces.Y])
     planned = grid.steps
-    cov = coverage(bag, params, topics)
+    cov = coverage(bag, params, topics, ns)
     win = params["score_window"] if window is None else float(window)
     if not win > 0:
         raise BagError(f"{bag.path}: --window must be > 0, got {win:g}")
@@ -433,7 +426,7 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None,
         out["warning"] = (f"{bag.path}: {why}; " + (f"{missing}; " if missing else "")
                           + f"scored t = {float(t_fine[0]):g} .. {t_end:g} s "
                           f"({out['steps']} of {planned} steps)")
-    stats = bag.stats if isinstance(bag.stats, dict) else {}
+    stats = bag.stats_in(ns)
     plant = stats.get("plant_sim", {})
     if isinstance(plant, dict):
         for key in ("deadline_misses", "w_misses", "nonfinite_u", "nonfinite_w", "jitter_ms",
