@@ -63,11 +63,10 @@ def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
     ns = run_namespace(bag, bag_params, namespace)
     topics = run_channels(bag_params, ns)
     y_topics, u_topics = topics[interfaces.Y], topics[interfaces.U]
-    for which, p in (("recorded", bag_params), ("replayed", params)):
-        if p["controller"] == "external":
-            raise CommandError(f"{bag.path}: cannot replay the {which} controller 'external' "
-                               "(your own node: pcac_ros cannot build it); replay it with "
-                               "--config of a pcac_ros controller", EXIT_USAGE)
+    if params["controller"] == "external":
+        raise CommandError(f"{bag.path}: cannot replay controller 'external' (your own node: "
+                           "pcac_ros cannot build it); --config CONFIG.yaml of a pcac_ros "
+                           "controller replays that one on the recorded y_k", EXIT_USAGE)
     if bag_params["controller"] == "open_loop" and not any(t in bag.topics for t in u_topics):
         raise BagError(f"{bag.path}: open-loop recording has no {interfaces.U}: nothing to replay")
     require_topics(bag, y_topics + u_topics)
