@@ -138,6 +138,8 @@ class Coverage:
     fine_expected: int
     fine_first: int
     notes: list[str] = field(default_factory=list)
+    #: False: the inputs' count is known, not which are missing (the samples have a gap)
+    inputs_placed: bool = True
 
     @property
     def complete(self) -> bool:
@@ -275,7 +277,9 @@ def coverage(bag: BagData, params: dict, topics: dict[str, list[str]],
     n_fine = signal_values(bag, topics[interfaces.Y_INTERSAMPLE]).shape[0] \
         if all(t in bag.topics for t in topics[interfaces.Y_INTERSAMPLE]) else 0
     fine_first = 0 if starts or not ended else max(0, k_end * N + 1 - n_fine)
-    return Coverage(steps_planned=K, steps_run=steps_run, plant_event=event, ended=ended,
+    gap = bool(k.size and np.any(np.diff(k) > 1))
+    return Coverage(inputs_placed=not gap,
+                    steps_planned=K, steps_run=steps_run, plant_event=event, ended=ended,
                     sample_steps=k, index_source=how, missing=missing, input_count=n_u,
                     input_first=u_first, input_missing=u_missing, fine_count=n_fine,
                     fine_expected=grid.fine_count, fine_first=fine_first, notes=notes)
@@ -294,9 +298,11 @@ def describe_missing(cov: Coverage, params: dict, topics: dict[str, list[str]]) 
     if cov.missing:
         parts.append(f"missing samples {describe_steps(cov.missing, Ts)} of {K} on "
                      f"{topics[interfaces.Y][0]}")
-    if cov.input_missing:
+    if cov.input_missing and cov.inputs_placed:
         parts.append(f"missing inputs u_(k+1) for {describe_steps(cov.input_missing, Ts)} on "
                      f"{topics[interfaces.U][0]} ({cov.input_count} of {K} recorded)")
+    elif cov.input_missing:          # inputs carry no step number: where the gap is, unknown
+        parts.append(f"{cov.input_count} of {K} inputs u_(k+1) on {topics[interfaces.U][0]}")
     if cov.fine_count < cov.fine_expected:
         parts.append(f"{cov.fine_count} of {cov.fine_expected} fine points on "
                      f"{topics[interfaces.Y_INTERSAMPLE][0]}")
