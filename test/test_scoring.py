@@ -323,7 +323,8 @@ def test_real_ros_bag_numbers_equal_in_process(capsys, ros_bag):
     assert b.values(interfaces.Y).tolist() == res.y[:, 0].tolist()
     assert b.values(interfaces.U).tolist() == res.u_command[:, 0].tolist()
     assert yf.tolist() == res.y_fine[:yf.size, 0].tolist()        # a prefix, bit for bit
-    code, out, _ = cli_run(capsys, "score", bag, "--json")
+    # fine points lost at the end make the bag incomplete (exit 4): scored anyway here
+    code, out, _ = cli_run(capsys, "score", bag, "--json", "--allow-incomplete")
     assert code == 0
     (r,) = json.loads(out)
     K, N = r["steps"], res.substeps

@@ -12,8 +12,14 @@
     they were recorded in (``/robot1/pcac/y``): the unique prefix of the bag's intersample
     topic (:func:`run_namespace`), or ``--namespace``.
 
+    A rosbag2 bag (directory with ``metadata.yaml``, mcap or sqlite3 storage; an ``.mcap`` or
+    ``.db3`` it wrote) scores the same; its scenario is the recorded ``pcac/scenario`` topic, or
+    ``--config`` (:func:`pcac_ros.offline.bag.bag_scenario`). A bag with missing samples, inputs
+    or fine points names them (:func:`coverage`, docs/bags.md).
+
 Exit codes: 0 ok; 1 a bag cannot be used (one line on stderr naming the file and what is
-missing); 2 bad command line. Replay is :mod:`pcac_ros.offline.replay`.
+missing); 2 bad command line; 4 (:data:`pcac_ros.base.EXIT_INCOMPLETE`) a bag is incomplete,
+unless ``--allow-incomplete``. Replay is :mod:`pcac_ros.offline.replay`.
 """
 from __future__ import annotations
 
