@@ -165,9 +165,16 @@ def test_truncated_bag_scored_up_to_its_end(capsys, tmp_path):
     assert r["rms"] == metrics.rms_window(res.t_fine[:K * N + 1], res.y_fine[:K * N + 1, 0], 10.0)
     assert r["rms_sampled"] == metrics.rms_window(res.t[:K], res.y[:K, 0], 10.0,
                                                   t_end=res.t_fine[K * N])
+    # the end is missing: exit 4 with the missing steps named, unless scored anyway
     code, out, err = cli_run(capsys, "score", cut)
+    assert code == 4 and out == ""
+    assert err.count("\n") == 1 and "incomplete recording" in err and str(cut) in err
+    Ky = bag.count(interfaces.Y)                       # samples recorded (>= K scored)
+    assert f"missing samples k = {Ky}..{res.steps - 1} (t = {Ky * 0.25:g} .. 99.75 s)" in err
+    code, out, err = cli_run(capsys, "score", cut, "--allow-incomplete")
     assert code == 0
     assert err.count("\n") == 1 and "warning" in err and str(cut) in err
+    assert f"missing samples k = {Ky}..{res.steps - 1} " in err
     assert f"{K}/{res.steps}" in out
     # without summary via write_run_bag(complete=False) too
     nosum = write_run_bag(res, params, tmp_path / "nosum.mcap", complete=False)
@@ -215,7 +222,7 @@ def test_unusable_bags(capsys, tmp_path):
     no_meta = tmp_path / "no_meta.mcap"
     with BagWriter(no_meta) as w:
         w.write(interfaces.Y, cdr_float64(0.0), 0)
-    _one_line_error(capsys, no_meta, ["no scenario metadata"])
+    _one_line_error(capsys, no_meta, ["no scenario", "pcac/scenario topic", "--config"])
     # several bags: the good ones are scored, the bad one reported, exit 1
     good = write_run_bag(run(params), params, tmp_path / "good.mcap")
     code, out, err = cli_run(capsys, "score", good, empty)
@@ -316,7 +323,8 @@ def test_real_ros_bag_numbers_equal_in_process(capsys, ros_bag):
     assert b.values(interfaces.Y).tolist() == res.y[:, 0].tolist()
     assert b.values(interfaces.U).tolist() == res.u_command[:, 0].tolist()
     assert yf.tolist() == res.y_fine[:yf.size, 0].tolist()        # a prefix, bit for bit
-    code, out, _ = cli_run(capsys, "score", bag, "--json")
+    # fine points lost at the end make the bag incomplete (exit 4): scored anyway here
+    code, out, _ = cli_run(capsys, "score", bag, "--json", "--allow-incomplete")
     assert code == 0
     (r,) = json.loads(out)
     K, N = r["steps"], res.substeps
@@ -484,49 +492,6 @@ def test_bag_of_two_namespaces_needs_one_chosen(capsys, lqg_bag, tmp_path):
     r = score_bag(both, namespace="/robot2")
     assert r["rms"] == score_bag(path)["rms"] and r["namespace"] == "/robot2"
     assert replay_bag(both, namespace="/robot1")["identical"]
-
-
-# --- the recorder's scenario record (ROS-free parts) --------------------------------------------
-def test_scenario_message_parsed_in_every_spelling():
-    from pcac_ros.offline.bag import parse_scenario_message
-    plant = {"node": "plant_sim", "namespace": "/", "complete": False,
-             "params_files": ["/abs/a.yaml", "/abs/b.yaml"], "reason": "why",
-             "scenario": {"controller": "lqg", "sample_interval": 0.25, "internal_model": True,
-                          "plant_A": [], "internal_model_frequency": None}}
-    values, info = parse_scenario_message(json.dumps(plant))
-    assert values == plant["scenario"]
-    assert info["complete"] is False and info["reason"] == "why"
-    assert info["source"] == "/abs/a.yaml, /abs/b.yaml" and info["namespace"] == "/"
-    values, info = parse_scenario_message(json.dumps({"controller": "pcac", "horizon": 20}))
-    assert values == {"controller": "pcac", "horizon": 20} and info["complete"] is None
-    values, _ = parse_scenario_message("controller: lqg\nsample_interval: 0.25\n")
-    assert values == {"controller": "lqg", "sample_interval": 0.25}
-    text = dump_scenario_yaml(validate({"controller": "lqg", "internal_model": True}))
-    values, _ = parse_scenario_message(text)
-    assert values["internal_model"] is True and values["controller"] == "lqg"
-    for bad in ("[1, 2]", "just text", "{"):
-        with pytest.raises(ValueError):
-            parse_scenario_message(bad)
-
-
-def test_scenario_record_precedence_and_validation():
-    """The plant's value wins for scenario parameters, except the recorder's own section
-    (bag_path); a parameter without a value (null) is left out; extras of the recorder stay."""
-    from pcac_ros.offline.bag import metadata_dict, scenario_record, typed_scenario
-    own = {"bag_path": "/b.mcap", "controller": "lqg", "clock_mode": "lockstep",
-           "flush_interval_s": 0.25, "use_sim_time": True}
-    plant = {"controller": "lqg", "internal_model": True, "clock_mode": "realtime",
-             "bag_path": "", "internal_model_frequency": None, "sample_interval": 0.25,
-             "not_a_parameter": 1}
-    rec = scenario_record(own, plant)
-    assert rec["internal_model"] is True and rec["clock_mode"] == "realtime"
-    assert rec["bag_path"] == "/b.mcap" and rec["flush_interval_s"] == 0.25
-    assert "internal_model_frequency" not in rec and "not_a_parameter" not in rec
-    typed = typed_scenario(metadata_dict(rec))           # from the record's text too
-    assert typed is not None and typed["internal_model"] is True
-    assert typed == typed_scenario(rec)
-    assert typed_scenario({"horizon": "zero"}) is None
-    assert typed_scenario({"T_s": 0.1, "x0": 0.5})["controller"] == "pcac"    # extras ignored
 
 
 def test_run_topics_per_channel_and_namespace():

@@ -38,7 +38,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
 from pcac_ros.offline import schemas as T
-from pcac_ros.core import interfaces, scenario
+from pcac_ros.core import interfaces, record, scenario
 from pcac_ros.core.interfaces import RECORDING_METADATA, SCENARIO_METADATA, STATS_METADATA
 
 try:
@@ -52,7 +52,7 @@ __all__ = [
     "require_topics", "qos_profile", "qos_profiles_yaml", "DEFAULT_QOS_PROFILE",
     "DEFAULT_QOS_YAML", "cdr_float64", "cdr_string", "cdr_clock", "metadata_value",
     "metadata_dict", "SCENARIO_METADATA", "STATS_METADATA", "RECORDING_METADATA", "LIBRARY",
-    "MCAP_MAGIC", "run_topics", "parse_scenario_message", "typed_scenario", "scenario_record",
+    "MCAP_MAGIC", "run_topics", "run_channels", "bag_scenario", "scenario_topics",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -123,88 +123,79 @@ def metadata_dict(values: Mapping[str, Any]) -> dict[str, str]:
     return {str(k): metadata_value(v) for k, v in values.items()}
 
 
-def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:
-    """The topics of a run, in :data:`~pcac_ros.core.interfaces.DEFAULT_TOPICS` order: one
-    topic per channel of ``y``, ``u``, ``w`` and ``y_intersample`` (p, m, l_w of the validated
-    scenario ``params``; None: SISO), resolved in ``namespace`` (``/clock`` stays global)."""
+def run_channels(params: Mapping[str, Any] | None = None,
+                 namespace: str = "/") -> dict[str, list[str]]:
+    """The topics of each signal of a run: ``{default topic: [channel topics]}`` for ``y``,
+    ``u``, ``w`` and ``y_intersample`` (one per channel: p, m, l_w of the validated scenario
+    ``params``; None: SISO), resolved in ``namespace``. The one list of a run's signal topics:
+    :func:`run_topics` (the recorder), scoring and replay read it."""
     p = m = lw = 1
     if params is not None:
         p, m, lw = (scenario.plant_output_count(params), scenario.plant_input_count(params),
                     scenario.plant_disturbance_count(params))
     counts = {interfaces.Y: p, interfaces.U: m, interfaces.W: lw, interfaces.Y_INTERSAMPLE: p}
+    return {t: [interfaces.in_namespace(c, namespace) for c in interfaces.channel_topics(t, n)]
+            for t, n in counts.items()}
+
+
+def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:
+    """The topics of a run, in :data:`~pcac_ros.core.interfaces.DEFAULT_TOPICS` order: the
+    channels of :func:`run_channels`, ``/clock`` (stays global) and the stats topic, resolved
+    in ``namespace``."""
+    channels = run_channels(params, namespace)
     out: list[str] = []
     for topic in interfaces.DEFAULT_TOPICS:
-        for name in interfaces.channel_topics(topic, counts.get(topic, 1)):
-            out.append(interfaces.in_namespace(name, namespace))
+        out += channels.get(topic, [interfaces.in_namespace(topic, namespace)])
     return out
 
 
-def parse_scenario_message(text: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The parameters of a scenario message (``/pcac/scenario``) and what it says about them.
+def scenario_topics(bag: BagData, namespace: str | None = None) -> list[str]:
+    """The bag's scenario topics with a message: ``pcac/scenario`` in any namespace (only
+    ``namespace``'s if given), sorted."""
+    if namespace:
+        wanted = interfaces.in_namespace(interfaces.SCENARIO, "/" + namespace.strip("/"))
+        return [wanted] if bag.count(wanted) else []
+    return sorted(t for t in bag.topics
+                  if (t == interfaces.SCENARIO or t.endswith(interfaces.SCENARIO)) and bag.count(t))
 
-    Accepts the plant's JSON ``{"scenario": {name: value}, "complete": bool, ...}`` (its other
-    keys, e.g. ``params_files``, ``reason``, go to ``info``), a flat JSON or YAML mapping
-    ``{name: value}`` and a ROS 2 params file (sections with ``ros__parameters``). Values are
-    kept as given (numbers, lists, ``null``, or their text). Returns ``(parameters, info)``;
-    ``info`` holds at least ``complete`` (None: not said) and ``source`` (``source`` or the
-    ``params_files``, joined). Raises ValueError for anything else.
+
+def bag_scenario(bag: BagData, namespace: str | None = None,
+                 fallback: dict[str, Any] | None = None) -> tuple[dict[str, Any], str]:
+    """The validated scenario of the run recorded in ``bag`` and where it came from.
+
+    In this order: the ``pcac_ros.scenario`` metadata record (the pcac_ros recorder's, old
+    bags included: :func:`pcac_ros.core.record.decode_record`); the nodes' section messages
+    on a ``pcac/scenario`` topic, as ``ros2 bag record`` keeps them (any namespace, or
+    ``namespace``'s: :func:`pcac_ros.core.record.scenario_from_messages`); ``fallback`` (the
+    validated parameters of ``--config``).
+
+    Raises
+    ------
+    BagError
+        No source, several namespaces' scenarios and no ``namespace``, or an invalid scenario.
     """
-    doc: Any
-    try:
-        doc = json.loads(text)
-    except ValueError:
+    raw = bag.scenario
+    if raw:
         try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ValueError(f"neither JSON nor YAML: {exc}".replace("\n", " ")) from None
-    if not isinstance(doc, dict):
-        raise ValueError(f"expected a mapping, got {type(doc).__name__}")
-    info: dict[str, Any] = {"complete": None, "source": ""}
-    if isinstance(doc.get("scenario"), dict):
-        info = {k: v for k, v in doc.items() if k != "scenario"}
-        complete = doc.get("complete")
-        files = doc.get("params_files")
-        info["complete"] = complete if isinstance(complete, bool) else None
-        info["source"] = str(doc.get("source") or (", ".join(map(str, files))
-                                                    if isinstance(files, list) else ""))
-        doc = doc["scenario"]
-    if any(isinstance(v, dict) and "ros__parameters" in v for v in doc.values()):
-        flat: dict[str, Any] = {}
-        for body in doc.values():          # a params file: every section's parameters
-            if isinstance(body, dict) and isinstance(body.get("ros__parameters"), dict):
-                flat.update(body["ros__parameters"])
-        doc = flat
-    return {str(k): v for k, v in doc.items()}, info
-
-
-def typed_scenario(values: dict[str, Any]) -> dict[str, Any] | None:
-    """The validated scenario of flat ``values`` (typed, or their metadata text), only the
-    parameters of :data:`pcac_ros.core.scenario.PARAMETERS`; None if they do not validate."""
-    flat: dict[str, Any] = {}
-    try:
-        for name, value in values.items():
-            spec = scenario.PARAMETERS.get(name)
-            if spec is None or value is None or (value == "" and spec.type is not str):
-                continue
-            if isinstance(value, str) and spec.type is not str:
-                flat[name] = scenario.parse_value(name, value)
-            else:
-                flat[name] = scenario.coerce(name, list(value) if spec.type is list and
-                                             not isinstance(value, (int, float)) else value)
-        return scenario.validate(flat)
-    except (scenario.ScenarioError, TypeError, ValueError):
-        return None
-
-
-def scenario_record(own: dict[str, Any], plant: dict[str, Any] | None) -> dict[str, Any]:
-    """The ``pcac_ros.scenario`` record: the recorder's own parameters, with the plant's value
-    of every scenario parameter outside the recorder's section (the plant's wins)."""
-    out = dict(own)
-    for name, value in (plant or {}).items():
-        spec = scenario.PARAMETERS.get(name)
-        if spec is not None and spec.section != scenario.RECORDER and value is not None:
-            out[name] = value
-    return out
+            return record.decode_record(raw), f"metadata record {SCENARIO_METADATA}"
+        except scenario.ScenarioError as exc:
+            raise BagError(f"{bag.path}: scenario metadata is invalid: {exc}") from None
+    topics = scenario_topics(bag, namespace)
+    if len(topics) > 1:
+        raise BagError(f"{bag.path}: the scenarios of several namespaces are recorded "
+                       f"({', '.join(topics)}): choose one with --namespace")
+    if topics:
+        topic = topics[0]
+        try:
+            return record.scenario_from_messages(bag.strings(topic)), f"topic {topic}"
+        except ValueError as exc:        # ScenarioError is one
+            raise BagError(f"{bag.path}: the scenario on {topic} is invalid: "
+                           f"{exc}".replace("\n", " ")) from None
+    if fallback is not None:
+        return dict(fallback), "--config"
+    raise BagError(f"{bag.path}: no scenario: no {SCENARIO_METADATA} metadata record and no "
+                   f"message on a {interfaces.SCENARIO} topic (any namespace); give the run's "
+                   "scenario file with --config")
 
 
 def _duration(ns: int | None) -> dict[str, int]:
@@ -274,11 +265,7 @@ _COMPRESSION = {
 
 def _end_chunk(writer: McapWriter) -> None:
     """Force a chunk boundary: write the chunk in progress (+ message indexes) now."""
-    if hasattr(writer, "flush"):  # public in recent mcap (1.6): ends the chunk, flushes
-        writer.flush()
-    else:  # older mcap: the name-mangled private method does the same
-        writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
-        writer._Writer__flush()  # type: ignore[attr-defined]
+    writer.flush()                 # mcap >= 1.6 (pinned): ends the chunk, flushes
 
 
 class BagWriter:
@@ -550,7 +537,13 @@ class BagData:
     @property
     def stats(self) -> dict[str, Any]:
         """Final stats per node: the ``pcac_ros.stats`` record (JSON-decoded), or, for a bag
-        without it (truncated), the stats messages keyed by their ``node`` field."""
+        without it (truncated, or recorded by rosbag2), the stats messages keyed by their
+        ``node`` field."""
+        return self.stats_in("/")
+
+    def stats_in(self, namespace: str = "/") -> dict[str, Any]:
+        """:attr:`stats` of the run in ``namespace`` (its ``pcac/stats`` topic when the bag
+        has no ``pcac_ros.stats`` record)."""
         rec = self.metadata.get(STATS_METADATA)
         out: dict[str, Any] = {}
         if rec:
@@ -560,7 +553,9 @@ class BagData:
                 except ValueError:
                     out[k] = v
             return out
-        for i, text in enumerate(self.stats_messages):
+        topic = interfaces.in_namespace(interfaces.STATS, namespace)
+        texts = self.strings(topic) if topic in self.topics else []
+        for i, text in enumerate(texts):
             try:
                 obj = json.loads(text)
             except ValueError:
@@ -643,16 +638,113 @@ class _Collector:
         return out
 
 
+ROSBAG2_METADATA = "metadata.yaml"
+
+
+def _rosbag2_target(p: str) -> str | None:
+    """What the rosbags reader reads for ``p`` (None: an MCAP file for :func:`_read_mcap`).
+
+    A rosbag2 directory (``metadata.yaml``) in sqlite3 storage or split into several files;
+    a ``.db3`` file; a directory without ``metadata.yaml`` (recording not finished) holding
+    one ``.db3`` (the database itself lists its topics). A rosbag2 directory with one
+    ``.mcap`` is read as that file: the same numbers, and a cut-off file is still read.
+    """
+    if os.path.isfile(p):
+        return p if p.endswith(".db3") else None
+    meta_path = os.path.join(p, ROSBAG2_METADATA)
+    if os.path.isfile(meta_path):
+        try:
+            with open(meta_path, encoding="utf-8") as f:
+                info = (yaml.safe_load(f) or {}).get("rosbag2_bagfile_information", {})
+        except (OSError, yaml.YAMLError, AttributeError) as exc:
+            raise BagError(f"{p}/{ROSBAG2_METADATA}: unreadable rosbag2 metadata: "
+                           f"{exc}".replace("\n", " ")) from None
+        files = info.get("relative_file_paths") or []
+        if info.get("storage_identifier") == "mcap" and len(files) == 1:
+            return None
+        return p
+    db3 = sorted(f for f in os.listdir(p) if f.endswith(".db3"))
+    if len(db3) == 1 and not any(f.endswith(".mcap") for f in os.listdir(p)):
+        return os.path.join(p, db3[0])
+    return None
+
+
 def _resolve_path(path: str | os.PathLike) -> str:
     p = os.fspath(path)
     if os.path.isdir(p):  # a rosbag2 directory holding one .mcap file
         files = sorted(f for f in os.listdir(p) if f.endswith(".mcap"))
         if len(files) != 1:
-            raise BagError(f"{p}: is a directory with {len(files)} .mcap files (need exactly 1)")
+            raise BagError(f"{p}: is a directory with {len(files)} .mcap files and no "
+                           f"{ROSBAG2_METADATA} (need a rosbag2 bag or exactly 1 .mcap)")
         p = os.path.join(p, files[0])
     if not os.path.exists(p):
         raise BagError(f"{p}: no such bag file")
     return p
+
+
+def _cdr_float64(data: bytes) -> float:
+    """``std_msgs/msg/Float64`` from CDR without a type store (the bulk of a run's messages)."""
+    return struct.unpack_from("<d" if data[1] == 1 else ">d", data, 4)[0]
+
+
+def _read_rosbag2(p: str) -> BagData:
+    """A rosbag2 bag through the rosbags reader: log time = rosbag2's receive timestamp,
+    messages in its (time) order; the CDR decoded with rosbags' type store (Float64 directly).
+    A type the store does not know keeps its raw CDR bytes."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    vals: dict[str, list] = {}
+    times: dict[str, list] = {}
+    types: dict[str, str] = {}
+    schemas: dict[str, tuple[str, str]] = {}
+    try:
+        reader = Reader(p)
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - rosbags' errors name the file and the problem
+        raise BagError(f"{p}: not a readable rosbag2 bag: {type(exc).__name__}: "
+                       f"{exc}".replace("\n", " ")) from None
+    try:
+        for conn in reader.connections:
+            vals.setdefault(conn.topic, [])
+            times.setdefault(conn.topic, [])
+            types[conn.topic] = conn.msgtype
+            if conn.msgdef is not None and conn.msgdef.data:
+                schemas[conn.msgtype] = ("ros2msg", conn.msgdef.data)
+        for conn, timestamp, data in reader.messages():
+            tname = conn.msgtype
+            if tname == interfaces.FLOAT64:
+                value: Any = _cdr_float64(data)
+            elif tname in store.types:
+                value = _decode_value(tname, store.deserialize_cdr(data, tname))
+            else:
+                value = bytes(data)
+            vals[conn.topic].append(value)
+            times[conn.topic].append(timestamp)
+        library = f"rosbag2 (read by rosbags; ROS distro {reader.ros_distro or 'not given'})"
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damaged storage
+        raise BagError(f"{p}: damaged rosbag2 bag: {type(exc).__name__}: "
+                       f"{exc}".replace("\n", " ")) from None
+    finally:
+        reader.close()
+    topics = {}
+    for topic, items in vals.items():
+        dtype = _DTYPES.get(types[topic])
+        if dtype is not None:
+            arr = np.asarray(items, dtype=dtype)
+        else:
+            arr = np.empty(len(items), dtype=object)
+            arr[:] = items
+        t = np.asarray(times[topic], dtype=np.int64)
+        topics[topic] = TopicSeries(topic=topic, type_name=types[topic], values=arr,
+                                    log_time_ns=t, publish_time_ns=t.copy())
+    size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(p) for f in fs) \
+        if os.path.isdir(p) else os.path.getsize(p)
+    return BagData(path=p, profile="ros2", library=library, complete=True, truncated=False,
+                   warning=None, metadata={}, topics=topics, schemas=schemas, size=size,
+                   bytes_read=size)
 
 
 def _read_complete(path: str, f) -> tuple[str, str, _Collector]:
@@ -715,7 +807,8 @@ def _read_stream(path: str, f) -> tuple[str, str, _Collector, int, str | None, b
 
 
 def read_bag(path: str | os.PathLike, *, warn: bool = True) -> BagData:
-    """Read a pcac_ros MCAP bag.
+    """Read a bag: a pcac_ros MCAP file, an MCAP file or directory written by rosbag2, or a
+    rosbag2 bag in sqlite3 storage (directory with ``metadata.yaml``, or its ``.db3``).
 
     A cleanly closed bag is read through its summary (``complete=True``). A bag without a
     valid summary/footer (recorder killed) or with a damaged record is read sequentially up
@@ -727,6 +820,11 @@ def read_bag(path: str | os.PathLike, *, warn: bool = True) -> BagData:
     BagError
         Missing, empty or non-MCAP file, or undecodable channels.
     """
+    p0 = os.fspath(path)
+    if os.path.exists(p0):
+        target = _rosbag2_target(p0)
+        if target is not None:
+            return _read_rosbag2(target)
     p = _resolve_path(path)
     size = os.path.getsize(p)
     if size == 0:
