@@ -256,3 +256,25 @@ def test_non_finite_least_squares_data_give_the_fallback():
         res = qp.solve_lsq(M, b, np.array([0.2]))
         assert res.status == "fallback"
         assert np.isfinite(res.U).all() and abs(res.U[0] - 0.2) <= 0.5
+
+
+def test_stationary_point_next_to_large_anchored_gradients_is_verified():
+    """T_s = 0.0138, n_hat = 24, step 247 of 28 985 (the only one of that run that ended
+    ``active_set``): the gradient at the inputs held at a level bound is up to 387, while the
+    free block of inputs 43-46 has a reduced gradient of 2e-16. Summed as a difference of prefix
+    sums over the horizon, the block's sum carried their round-off (9e-13, 55 units of the
+    stationarity bound) and the check refused the optimum. Summed within the block, the plan is
+    verified, its cost is the independent reference's (Clarabel), and LeastSquaresQP.kkt accepts
+    it with the working set it was verified with."""
+    d = np.load(Path(__file__).parent / "data" / "stationary_qp_ts0.0138.npz")
+    M, b, u_k = d["M"], d["b"], d["u_k"]
+    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    qp.last_U, qp.last_y = d["last_U"], d["last_y"]      # the run's warm start of DAQP
+    res = qp.solve_lsq(M, b, u_k)
+    assert res.status == "exact"
+    A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+    U_ref = clarabel_reference(M, b, A, lo, hi)
+    J, J_ref = cost(M, b, res.U), cost(M, b, U_ref)
+    assert abs(J - J_ref) <= 1e-12 * J_ref, (J - J_ref) / J_ref
+    assert qp.lsq.last_stationarity < 1.0
+    assert qp.lsq.kkt(M, b, *qp._bounds(u_k), res.U, qp.last_side)

@@ -20,6 +20,7 @@ Internally inputs are ordered channel by channel (for m = 1 the original order).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,26 +69,41 @@ class LeastSquaresQP:
         self.first[::self.ell] = True                   # i = 0 of each channel: u_1 - u_k row
         self.not_first = ~self.first
         self.max_iterations = 3 * nU if max_iterations is None else int(max_iterations)
+        # the prefix sums of the checks keep a leading 0, so a block's sum is one subtraction
+        self._g0 = np.zeros(nU + 1)
 
     # --- data of one step -----------------------------------------------------------------------
     def _set(self, M, b, lo, hi):
         nU, perm = self.nU, self.perm
-        self.M = M if self.m == 1 else np.ascontiguousarray(M[:, perm])
+        if self.m == 1:                                   # internal order = original order
+            self.M = M
+            self.loL, self.hiL, self.loD, self.hiD = lo[:nU], hi[:nU], lo[nU:], hi[nU:]
+        else:
+            self.M = np.ascontiguousarray(M[:, perm])
+            self.loL, self.hiL = lo[:nU][perm], hi[:nU][perm]
+            self.loD, self.hiD = lo[nU:][perm], hi[nU:][perm]
         self.b = b
-        self.loL, self.hiL = lo[:nU][perm], hi[:nU][perm]
-        self.loD, self.hiD = lo[nU:][perm], hi[nU:][perm]
         self.ftL = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loL), abs(self.hiL)))
         self.ftD = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loD), abs(self.hiD)))
+        # the feasible box with its tolerance, for the checks
+        self.lowL, self.upL = self.loL - self.ftL, self.hiL + self.ftL
+        self.lowD, self.upD = self.loD - self.ftD, self.hiD + self.ftD
         self.Mt = np.ascontiguousarray(self.M.T)          # columns of M as rows: fast sums
         self.absM = abs(self.M)
         self.colnorm = np.sqrt(np.einsum("ij,ij->i", self.Mt, self.Mt))
+        self.colcum = np.zeros(nU + 1)
+        np.cumsum(self.colnorm, out=self.colcum[1:])
+        self.bnorm = math.sqrt(float(b @ b))
+        self.absb = abs(b)
         self._blocks_key = None
 
     def _moves(self, U):
         """Rows (50) of ``D U`` in internal order (the first move of a channel is ``u_1``)."""
-        d = U.copy()
-        d[1:] -= U[:-1]
-        d[self.first] = U[self.first]
+        d = np.empty_like(U)
+        d[0] = U[0]
+        np.subtract(U[1:], U[:-1], out=d[1:])
+        if self.m > 1:
+            d[self.first] = U[self.first]
         return d
 
     def cost(self, U_internal) -> float:
@@ -189,28 +205,33 @@ class LeastSquaresQP:
         bound and ``U`` is feasible; ``worst`` = (kind, index) of the most wrong-signed multiplier.
         """
         link, bid, starts, ends, anc, apos = self._blocks(sL, sD)
-        MU = self.M @ U
-        r = MU - self.b
+        ends1 = ends + 1
+        r = self.M @ U - self.b
         g = self.Mt @ r                                   # half the gradient of |M U - b|^2
-        C = np.cumsum(g)
-        Cm1 = np.concatenate(([0.0], C[:-1]))
-        bsum = C[ends] - Cm1[starts]
+        # every sum over a block adds only the block's own terms: a difference of prefix sums
+        # over the whole horizon carries the round-off of every earlier term, and the gradient
+        # at anchored inputs (absorbed by their multipliers) can be 1e15 times a free block's
+        # reduced gradient: that round-off alone failed the check of a stationary point
+        # (docs/performance.md, T_s = 0.0138, n_hat = 24)
+        bsum = np.add.reduceat(g, starts)
+        absU = abs(U)
         # per block, normwise: eps * (sum of its column norms) * (the size of what r is made of),
         # the columnwise backward error of a QR solution; this bounds the reduced gradient
-        scale = EPS * (np.linalg.norm(r) + self.colnorm @ abs(U) + np.linalg.norm(self.b))
-        T = np.cumsum(self.colnorm)
-        unit = (T[ends] - np.concatenate(([0.0], T[:-1]))[starts]) * scale + 1e-300
-        fixed = apos >= 0
-        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
-            red = abs(bsum[~fixed]) / unit[~fixed]
-        self.last_stationarity = float(red.max()) if red.size else 0.0
-        stationary = self.last_stationarity <= STATIONARITY_TOL
+        scale = EPS * (math.sqrt(float(r @ r)) + float(self.colnorm @ absU) + self.bnorm)
+        unit = (self.colcum[ends1] - self.colcum[starts]) * scale + 1e-300
+        free = apos < 0
         # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming
         # M^T (M U - b) itself; multipliers must have their sign beyond it (the normwise bound
         # can exceed a real wrong-signed multiplier of an inner block by 100x)
-        er = EPS * (self.absM @ abs(U) + abs(self.b) + abs(r))  # round-off of r, per row
-        Tc = np.cumsum(er @ self.absM)
-        unit_c = (Tc[ends] - np.concatenate(([0.0], Tc[:-1]))[starts]) + 1e-300
+        er = EPS * (self.absM @ absU + self.absb + abs(r))  # round-off of r, per row
+        Tc0 = self._g0.copy()
+        np.cumsum(er @ self.absM, out=Tc0[1:])
+        unit_c = (Tc0[ends1] - Tc0[starts]) + 1e-300
+        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
+            red = abs(bsum[free]) / unit[free]
+            ucb = unit_c[bid]
+        self.last_stationarity = float(red.max()) if red.size else 0.0
+        stationary = self.last_stationarity <= STATIONARITY_TOL
         lamL = np.zeros(self.nU)
         lamD = np.zeros(self.nU)
         if anc.size:
@@ -218,21 +239,24 @@ class LeastSquaresQP:
             lvl = sL[anc] != 0
             lamL[anc[lvl]] = na[lvl]
             lamD[anc[~lvl]] = na[~lvl]
-        lk = np.flatnonzero(link)
-        if lk.size:
-            bk = bid[lk]
-            before_anchor = apos[bk] >= lk
-            lamD[lk] = np.where(before_anchor, Cm1[lk] - Cm1[starts[bk]], Cm1[lk] - C[ends[bk]])
+        # a link's multiplier: the block's gradient before it (left of the anchor) or minus the
+        # gradient from it on (right of the anchor, and in a free block), summed in the block
+        for blk in np.flatnonzero(ends > starts).tolist():
+            s0, e1, a = int(starts[blk]), int(ends1[blk]), int(apos[blk])
+            if a < 0:
+                a = s0
+            gb = g[s0:e1]
+            lamD[s0 + 1:a + 1] = np.cumsum(gb[:a - s0])
+            lamD[a + 1:e1] = -np.cumsum(gb[:a - s0:-1])[::-1]
         # wrong-signed multipliers, in units of their block's round-off
         with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
-            wL, wD = sL * lamL / unit_c[bid], sD * lamD / unit_c[bid]
+            wL, wD = sL * lamL / ucb, sD * lamD / ucb
         iL, iD = int(np.argmin(wL)), int(np.argmin(wD))
-        worst = ("L", iL) if wL[iL] <= wD[iD] else ("D", iD)
-        self.last_sign = float(min(wL[iL], wD[iD]))
+        vL, vD = float(wL[iL]), float(wD[iD])
+        worst = ("L", iL) if vL <= vD else ("D", iD)
+        self.last_sign = min(vL, vD)
         signs = self.last_sign >= -SIGN_TOL
-        dU = self._moves(U)
-        feasible = bool((U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
-                        and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
+        feasible = self._feasible_finite(U)
         self.last_feasible = feasible
         return stationary and signs and feasible, stationary, lamL, lamD, worst
 
@@ -300,8 +324,63 @@ class LeastSquaresQP:
                 return None
             x = best[1]
             sL, sD = self._active_at(x)
+        return self._iterate(x, sL, sD, self.max_iterations)
+
+    def solve_warm(self, M, b, lo, hi, side, repairs: int = 2,
+                   max_iterations: int | None = None) -> LSQSolution | None:
+        """Solve from the working set ``side`` of the previous step, without a feasible start.
+
+        The bounds active in the PCAC QPs sit mostly at the end of the horizon and stay there
+        from step to step, so the previous step's working set (not shifted) is usually this
+        step's, or one bound away (docs/performance.md). If its subproblem minimizer is
+        infeasible, the most violated bound joins the working set, at most ``repairs`` times;
+        from the first feasible minimizer the primal active-set iteration of :meth:`solve`
+        goes on, for at most ``max_iterations``. Returns None when no feasible minimizer was
+        reached, or when the iteration did not verify (the caller then starts over from a
+        solver's working set): a result of this method is always verified.
+        """
+        self._set(M, b, lo, hi)
+        nU, perm = self.nU, self.perm
+        gs = np.asarray(side)
+        sL, sD = self._independent(gs[:nU][perm].astype(np.int8),
+                                   gs[nU:][perm].astype(np.int8))
+        for _ in range(repairs + 1):
+            U = self._eqp(sL, sD)
+            if U is None:
+                return None
+            viol = self._violation(U)
+            if viol is None:
+                break
+            kind, j, s = viol
+            (sL if kind == "L" else sD)[j] = s
+            sL, sD = self._independent(sL, sD)
+        else:
+            return None
+        self._last = None
+        done = self._at_minimizer(U, sL, sD, 0)
+        if done is None:
+            done = self._iterate(U, sL, sD, self.max_iterations if max_iterations is None
+                                 else int(max_iterations))
+        return done if done is not None and done.verified else None
+
+    def _violation(self, U):
+        """The most violated bound at ``U`` as ``(kind, index, side)``, or None if feasible."""
+        dU = self._moves(U)
+        worst, out = 0.0, None
+        for kind, v, lo, hi, ft in (("L", U, self.loL, self.hiL, self.ftL),
+                                    ("D", dU, self.loD, self.hiD, self.ftD)):
+            below, above = (lo - ft) - v, v - (hi + ft)
+            i, j = int(np.argmax(below)), int(np.argmax(above))
+            if below[i] > worst:
+                worst, out = float(below[i]), (kind, i, -1)
+            if above[j] > worst:
+                worst, out = float(above[j]), (kind, j, 1)
+        return out
+
+    def _iterate(self, x, sL, sD, max_iterations) -> LSQSolution:
+        """Primal active-set iteration from the feasible ``x`` with working set ``sL, sD``."""
         xW = None
-        for it in range(1, self.max_iterations + 1):
+        for it in range(1, max_iterations + 1):
             xW = self._eqp(sL, sD)
             if xW is None:
                 break
@@ -316,7 +395,7 @@ class LeastSquaresQP:
                 kind, j, side = block
                 (sL if kind == "L" else sD)[j] = side
         _, _, lamL, lamD, _ = self._kkt(x, sL, sD)
-        return self._result(x, False, self.max_iterations, sL, sD, lamL, lamD,
+        return self._result(x, False, max_iterations, sL, sD, lamL, lamD,
                             "iteration limit" if xW is not None else "subproblem failed")
 
     def _at_minimizer(self, x, sL, sD, it) -> LSQSolution | None:
@@ -355,10 +434,13 @@ class LeastSquaresQP:
         return None
 
     def _feasible(self, U) -> bool:
+        return bool(np.isfinite(U).all()) and self._feasible_finite(U)
+
+    def _feasible_finite(self, U) -> bool:
+        """(49)-(50) hold at ``U`` to the feasibility tolerance (NaN fails every comparison)."""
         dU = self._moves(U)
-        return bool(np.isfinite(U).all()
-                    and (U >= self.loL - self.ftL).all() and (U <= self.hiL + self.ftL).all()
-                    and (dU >= self.loD - self.ftD).all() and (dU <= self.hiD + self.ftD).all())
+        return bool((U >= self.lowL).all() and (U <= self.upL).all()
+                    and (dU >= self.lowD).all() and (dU <= self.upD).all())
 
     def _result(self, U, verified, it, sL, sD, lamL, lamD, reason="") -> LSQSolution:
         nU, perm = self.nU, self.perm

@@ -63,6 +63,13 @@ DEFAULT_OSQP_SETTINGS = dict(
 
 #: DAQP settings: primal feasibility to 1e-9; DAQP's point is only a guess of the working set.
 DAQP_SETTINGS = dict(primal_tol=1e-9)
+#: stage 0 (``MPCQP(start_from_previous=True)``): primal active-set iterations and added
+#: violated bounds allowed from the previous working set before DAQP is asked instead. Off by
+#: default: at T_s = 0.05 the previous working set verifies at once in 46 % of the steps, and
+#: one subproblem + check costs more than DAQP, so stage 0 made the step slower
+#: (docs/performance.md)
+WARM_ITERATIONS = 0
+WARM_REPAIRS = 0
 #: the last DAQP attempt when the others fail: automatic proximal regularization, for Hessians
 #: that are numerically singular (cond ~1e23 early in a run at T_s = 5, where DAQP without it
 #: stops with exit flag -2)
@@ -89,11 +96,15 @@ class MPCQP:
     output_weight : float  (q in Q = q I_{ell p})
     move_weight : float    (r in R = r I_{ell m})
     u_min, u_max, du_min, du_max : float or (m,) arrays
+    start_from_previous : bool
+        Stage 0: try the previous step's verified working set first (least-squares finish
+        only) and skip DAQP when it verifies; off by default (slower on the PCAC QPs,
+        docs/performance.md).
     """
 
     def __init__(self, horizon: int, p: int, m: int, output_weight: float, move_weight: float,
                  u_min, u_max, du_min, du_max, osqp_settings: dict | None = None,
-                 max_refine_iterations: int | None = None):
+                 max_refine_iterations: int | None = None, start_from_previous: bool = False):
         self.ell, self.p, self.m = int(horizon), int(p), int(m)
         nU = self.ell * self.m
         self.nU = nU
@@ -130,6 +141,9 @@ class MPCQP:
         self.solver.setup(P, np.zeros(nU), A, lo, hi, **self.settings)
         self.last_U: np.ndarray | None = None
         self.last_y: np.ndarray | None = None
+        #: working set of the last verified plan (rows of ``[I; D]``), stage 0's start
+        self.last_side: np.ndarray | None = None
+        self.start_from_previous = bool(start_from_previous)
         self._usable_status = {int(v) for v in (osqp.SolverStatus.OSQP_SOLVED,
                                                 osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                                 osqp.SolverStatus.OSQP_MAX_ITER_REACHED)}
@@ -203,6 +217,22 @@ class MPCQP:
         u_k = np.asarray(u_k, float).reshape(self.m)
         if not (np.isfinite(M).all() and np.isfinite(b).all()):
             return self._fallback(u_k, "non-finite problem data")
+        if self.start_from_previous and self.last_side is not None:
+            # stage 0: the previous step's working set, completed in least-squares form; when it
+            # verifies, neither the squared form nor DAQP is needed
+            lo, hi = self._bounds(u_k)
+            sol = self.lsq.solve_warm(M, b, lo, hi, self.last_side, repairs=WARM_REPAIRS,
+                                      max_iterations=WARM_ITERATIONS)
+            if sol is not None:
+                # the multipliers in the units of the scaled Hessian form of _solve, whose
+                # diagonal is the squared column norms of M (they warm-start DAQP later)
+                scale = float(self.lsq.colnorm.max()) ** 2
+                if not (scale > 0 and np.isfinite(scale)):
+                    scale = 1.0
+                res = self._accept(sol.U, sol.lam / scale, u_k, "exact", OSQP_NOT_RUN, 0,
+                                   sol.iterations, sol.reason, side=sol.side)
+                res.stats["start"] = "previous"
+                return res
         # the squared form only feeds the fast guess (OSQP, DAQP); the answer is M's
         Mt = M.T
         return self._solve(Mt @ M, -(Mt @ b), u_k, M, b)
@@ -224,6 +254,18 @@ class MPCQP:
         except (np.linalg.LinAlgError, ValueError):
             pass
         return self._solve(H, g, u_k, M, b)
+
+    def hessian_form(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray):
+        """``(H, g, lo, hi)`` of ``|M U - b|^2`` exactly as DAQP receives them in stage 1
+        (cost scaled to an O(1) Hessian): the problem of the solver floor in ``pcac-ros
+        bench``."""
+        Mt = M.T
+        H, g = Mt @ M, -(Mt @ b)
+        cost_scale = float(H.diagonal().max())
+        if not (cost_scale > 0 and np.isfinite(cost_scale)):
+            cost_scale = 1.0
+        lo, hi = self._bounds(np.asarray(u_k, float).reshape(self.m))
+        return H / cost_scale, g / cost_scale, lo, hi
 
     def _shift_rows(self, lam):
         """Multipliers of the rows ``[I; D]`` one step on (receding horizon), 0 appended."""
@@ -255,7 +297,8 @@ class MPCQP:
             if sol is not None:
                 if sol.verified:
                     return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
-                                        OSQP_NOT_RUN, 0, sol.iterations, sol.reason)
+                                        OSQP_NOT_RUN, 0, sol.iterations, sol.reason,
+                                        side=sol.side)
                 best = (self.lsq.cost(sol.U[self.lsq.perm]), sol)
         # stage 2 (DAQP failed, or its working set could not be completed): OSQP, set up once and
         # updated here, warm-started; DAQP from OSQP's multipliers; LSQ finish from that
@@ -283,7 +326,7 @@ class MPCQP:
             if sol is not None:
                 if sol.verified:
                     return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact", osqp_status,
-                                        iters, sol.iterations, sol.reason)
+                                        iters, sol.iterations, sol.reason, side=sol.side)
                 c = self.lsq.cost(sol.U[self.lsq.perm])
                 if best is None or c < best[0]:
                     best = (c, sol)
@@ -298,7 +341,8 @@ class MPCQP:
                                 osqp_status, iters, 0)
         return self._fallback(u_k, osqp_status, iters)
 
-    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref, lsq_reason="") -> QPResult:
+    def _accept(self, U, y, u_k, status, osqp_status, iters, n_ref, lsq_reason="",
+                side=None) -> QPResult:
         # the feasibility checks allow ~1e-10 relative slack; the move actually applied must
         # satisfy (49)-(50) exactly, so it is projected (a no-op beyond that slack)
         U = np.array(U, dtype=float)
@@ -308,6 +352,8 @@ class MPCQP:
         if y is None:
             y = np.zeros(self.A_con.shape[0])
         self.last_U, self.last_y = U, y
+        # only a verified working set is worth starting the next step from
+        self.last_side = side if status == "exact" else None
         return QPResult(U, status, osqp_status, iters, n_ref,
                         {"lsq": lsq_reason} if lsq_reason else {})
 
@@ -319,7 +365,7 @@ class MPCQP:
         # OSQP's iterates may be NaN after a failed solve: restart them from the fallback plan
         zeros = np.zeros(self.A_con.shape[0])
         self.solver.warm_start(x=U, y=zeros)
-        self.last_U, self.last_y = U, zeros
+        self.last_U, self.last_y, self.last_side = U, zeros, None
         return QPResult(U, "fallback", str(osqp_status), iters, 0)
 
     def dense_active_set_solve(self, H, g, lo, hi, dual_start=None):

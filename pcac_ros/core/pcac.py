@@ -78,6 +78,7 @@ class PCAC:
         self.stage_times: dict[str, list[float]] = {"rls": [], "realization": [], "qp": []}
         self.qp.last_U = None
         self.qp.last_y = None
+        self.qp.last_side = None
 
     def model(self):
         """``(A_hat, B_hat, C_hat)`` of the current estimate ``theta_{k+1}``."""

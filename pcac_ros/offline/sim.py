@@ -111,11 +111,10 @@ def cmd_bench(args) -> int:
     else:
         for k, v in report.items():
             print(f"{k:28s} {format_value(v)}")
-        p99 = report["pcac_step_ms_p99"]
-        if args.sample_interval == 0.05 and args.duration == 400.0:
-            print(f"target: PCAC step p99 < 1 ms (T_s = 0.05, 400 s, 2 cores) -> "
-                  f"{'met' if p99 < 1.0 else 'NOT met'} ({p99:.3f} ms; machine noise moves it, "
-                  f"see pcac_step_ms_p99_each_run)")
+        med, p99 = report["step_over_daqp_median"], report["step_over_daqp_p99"]
+        ok = med <= 2.5 and p99 <= 3.0
+        print(f"target: PCAC step median <= 2.5x and p99 <= 3x one cold DAQP solve of the same "
+              f"run -> {'met' if ok else 'NOT met'} ({med:.2f}x, {p99:.2f}x)")
     return EXIT_OK
 
 
