@@ -69,8 +69,6 @@ class LeastSquaresQP:
         self.first[::self.ell] = True                   # i = 0 of each channel: u_1 - u_k row
         self.not_first = ~self.first
         self.max_iterations = 3 * nU if max_iterations is None else int(max_iterations)
-        # the prefix sums of the checks keep a leading 0, so a block's sum is one subtraction
-        self._g0 = np.zeros(nU + 1)
 
     # --- data of one step -----------------------------------------------------------------------
     def _set(self, M, b, lo, hi):
@@ -91,8 +89,6 @@ class LeastSquaresQP:
         self.Mt = np.ascontiguousarray(self.M.T)          # columns of M as rows: fast sums
         self.absM = abs(self.M)
         self.colnorm = np.sqrt(np.einsum("ij,ij->i", self.Mt, self.Mt))
-        self.colcum = np.zeros(nU + 1)
-        np.cumsum(self.colnorm, out=self.colcum[1:])
         self.bnorm = math.sqrt(float(b @ b))
         self.absb = abs(b)
         self._blocks_key = None
@@ -218,15 +214,15 @@ class LeastSquaresQP:
         # per block, normwise: eps * (sum of its column norms) * (the size of what r is made of),
         # the columnwise backward error of a QR solution; this bounds the reduced gradient
         scale = EPS * (math.sqrt(float(r @ r)) + float(self.colnorm @ absU) + self.bnorm)
-        unit = (self.colcum[ends1] - self.colcum[starts]) * scale + 1e-300
+        # (so are the units: the column norms span 1e12 and more at T_s = 5, and a difference of
+        # prefix sums loses a block of small columns behind large earlier ones)
+        unit = np.add.reduceat(self.colnorm, starts) * scale + 1e-300
         free = apos < 0
         # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming
         # M^T (M U - b) itself; multipliers must have their sign beyond it (the normwise bound
         # can exceed a real wrong-signed multiplier of an inner block by 100x)
         er = EPS * (self.absM @ absU + self.absb + abs(r))  # round-off of r, per row
-        Tc0 = self._g0.copy()
-        np.cumsum(er @ self.absM, out=Tc0[1:])
-        unit_c = (Tc0[ends1] - Tc0[starts]) + 1e-300
+        unit_c = np.add.reduceat(er @ self.absM, starts) + 1e-300
         with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
             red = abs(bsum[free]) / unit[free]
             ucb = unit_c[bid]
