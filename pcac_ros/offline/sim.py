@@ -37,11 +37,7 @@ def summarize_controller(controller, result) -> dict:
     ms = result.step_seconds * 1e3
     out["step_ms_median"] = float(np.median(ms)) if ms.size else float("nan")
     out["step_ms_p99"] = float(np.percentile(ms, 99)) if ms.size else float("nan")
-    if getattr(controller, "name", "") == "pcac":
-        out["qp_status"] = dict(controller.status_counts)
-        out["osqp_status"] = dict(controller.osqp_status_counts)
-        out["nonfinite_measurements"] = int(controller.nonfinite_measurements)
-        out["forgetting_factor_final"] = float(controller.rls.lam)
+    out.update(controller.diagnostics())          # the controller's own numbers
     return out
 
 
@@ -49,7 +45,7 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     """Run a validated scenario in-process and return the JSON-able summary."""
     from pcac_ros.core.engine import build_disturbance, build_noise, build_plant, simulate
     from pcac_ros.core.grid import SampleGrid
-    from pcac_ros.core.lqg import LQGDesignError
+    from pcac_ros.core.controller import ControllerDesignError
     from pcac_ros.core.registry import ExternalControllerError, build_controller, controller_label
     t0 = time.perf_counter()
     plant = build_plant(params)
@@ -57,8 +53,9 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
         controller = build_controller(params)
     except ExternalControllerError as exc:
         raise CommandError(f"{config or 'scenario'}: {exc}", EXIT_USAGE) from None
-    except LQGDesignError as exc:
-        raise CommandError(f"LQG design failed for {config or 'scenario'}: {exc}") from None
+    except ControllerDesignError as exc:
+        raise CommandError(f"{params['controller']} design failed for {config or 'scenario'}: "
+                           f"{exc}") from None
     cb, close = progress_bar(SampleGrid.from_params(params).steps,
                              controller_label(params), progress)
     try:
