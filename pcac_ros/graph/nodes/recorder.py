@@ -88,14 +88,16 @@ class Recorder(LoopNode):
                 self.declare_parameter(name, given.value)
         self._bag_closing = False
         self.writer: BagWriter | None = None     # opened once the scenario is known
-        if self.has_parameter("bag_path") and not self.get_parameter("bag_path").value:
-            # given empty: the default (still writable: declared from the overrides above)
-            self.set_parameters([Parameter("bag_path", Parameter.Type.STRING, unique_bag_path())])
-        self.bag_path = str(self._param(
-            "bag_path", unique_bag_path(),
-            "Output MCAP file; default: a new pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap here."))
         self.overwrite = bool(self._param(
             "overwrite", False, "Replace an existing bag_path (else: refuse, exit 2)."))
+        given = self.get_parameter("bag_path").value if self.has_parameter("bag_path") else ""
+        default = "" if given else self._claim_default_bag()
+        if self.has_parameter("bag_path") and not given:
+            # given empty: the default (still writable: declared from the overrides above)
+            self.set_parameters([Parameter("bag_path", Parameter.Type.STRING, default)])
+        self.bag_path = str(self._param(
+            "bag_path", default,
+            "Output MCAP file; default: a new pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap here."))
         topics = self._param("topics", Parameter.Type.STRING_ARRAY,
                              'Topics to record ("name" or "name:pkg/msg/Type"); default: the '
                              "run's topics.")
@@ -112,7 +114,8 @@ class Recorder(LoopNode):
             "Max seconds to keep receiving after a stop request (for the final statistics)."))
         scenario_file = str(self._param(
             "scenario_file", "", "Optional scenario YAML to store in the bag."))
-        self._check_bag_path()
+        if given:
+            self._claim_bag_path()
         if self.clock_mode == "lockstep":
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
@@ -160,24 +163,36 @@ class Recorder(LoopNode):
             f"from {self._scenario_topic})")
         self._constructed = True
 
-    def _check_bag_path(self) -> None:
-        """Fail now, not when the bag opens: an existing file (exit 2, untouched, unless
-        ``overwrite``) or one that cannot be created (exit 1)."""
-        if os.path.exists(self.bag_path) and not self.overwrite:
+    def _claim_bag_path(self) -> None:
+        """Claim ``bag_path`` now, not when the bag opens: created empty and exclusively, so
+        an existing file (another recorder's too) is refused (exit 2, untouched) unless
+        ``overwrite``; one that cannot be created is exit 1."""
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(self.bag_path)), exist_ok=True)
+            if self.overwrite:
+                open(self.bag_path, "ab").close()
+            else:
+                os.close(os.open(self.bag_path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        except FileExistsError:
             size = os.path.getsize(self.bag_path) if os.path.isfile(self.bag_path) else 0
             raise ParameterError(
                 f"bag_path {self.bag_path} exists ({size} bytes): refusing to overwrite it; "
-                "give a new bag_path, or -p overwrite:=true to replace it")
-        try:
-            os.makedirs(os.path.dirname(os.path.abspath(self.bag_path)), exist_ok=True)
-            existed = os.path.exists(self.bag_path)
-            with open(self.bag_path, "ab"):
-                pass
-            if not existed:         # no empty file left behind should the recorder die
-                os.remove(self.bag_path)
+                "give a new bag_path, or -p overwrite:=true to replace it") from None
         except OSError as e:
             raise BagError(f"{self.bag_path}: cannot create bag file: "
                            f"{e.strerror or e}") from None
+
+    @staticmethod
+    def _claim_default_bag() -> str:
+        """A new timestamped name in the working directory, claimed (created exclusively) so
+        that two recorders started in the same second never pick the same one."""
+        while True:
+            path = unique_bag_path()
+            try:
+                os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+                return path
+            except FileExistsError:
+                continue
 
     # --- parameters ---------------------------------------------------------------------
     def _param(self, name: str, default: Any, description: str) -> Any:
@@ -348,7 +363,7 @@ class Recorder(LoopNode):
                 + ("" if PLANT_NODE in self.sections.by_section else
                    " (no plant section: without one, score and replay need --config)"))
         self.writer = BagWriter(self.bag_path, None, flush_interval_s=self.flush_interval_s,
-                                overwrite=self.overwrite)
+                                overwrite=True)      # the file claimed at start
         self._write_scenario_record()
         self.writer.add_metadata(RECORDING_METADATA, {
             "node": self.get_fully_qualified_name(),
