@@ -115,7 +115,8 @@ def test_rosbag2_layouts_have_no_pcac_ros_metadata(run_bags):
     for name in ("mcap_dir", "sqlite3_dir", "mcap_file", "db3_file"):
         b = read_bag(bags[name])
         assert not any(k.startswith("pcac_ros") for k in b.metadata), name
-        assert b.count(interfaces.SCENARIO) == 1 and b.count(interfaces.Y) == res.steps, name
+        # one section per node of the run: plant_sim, disturbance, lqg_controller
+        assert b.count(interfaces.SCENARIO) == 3 and b.count(interfaces.Y) == res.steps, name
     with open(bags["mcap_file"], "rb") as f:            # rosbag2's own record only
         assert [m.name for m in make_reader(f).iter_metadata()] == ["rosbag2"]
 

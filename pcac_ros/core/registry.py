@@ -40,6 +40,10 @@ class ControllerKind:
         The scenario file's section of its own parameters (the node's name, as ROS applies a
         params file; :mod:`pcac_ros.core.scenario` files its parameter rows under it); ``""``:
         it has none.
+    parameters : tuple of dict
+        Parameter rows of a kind whose rows are not in :mod:`pcac_ros.core.scenario`: the
+        keyword arguments of :class:`pcac_ros.core.scenario.Param` but ``section``, with
+        ``range`` as the arguments of :class:`pcac_ros.core.scenario.Range` (a tuple).
     """
 
     kind: str
@@ -48,6 +52,7 @@ class ControllerKind:
     node_module: str = ""
     label: Callable[[dict], str] = lambda params: params["controller"]
     section: str = ""
+    parameters: tuple[dict[str, Any], ...] = ()
 
     @property
     def in_process(self) -> bool:

@@ -245,6 +245,14 @@ PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- recorder ------------------------------------------------------------------------
     Param("bag_path", str, "", "MCAP file to write (recorder)", RECORDER),
 ]}
+# a controller kind may carry its parameter rows in its registry entry (data: the registry
+# imports nothing), filed under its section
+for _kind in CONTROLLERS.values():
+    for _row in _kind.parameters:
+        _row = dict(_row)
+        if _row.get("range") is not None:
+            _row["range"] = Range(*_row["range"])
+        PARAMETERS[_row["name"]] = Param(section=_kind.section, **_row)
 
 
 def parameters_for_node(node: str) -> list[Param]:
