@@ -365,8 +365,8 @@ def score_bag(path, window: float | None = None, *, bag: BagData | None = None,
                            f"{y_all.shape[0]} samples on {', '.join(topics[interfaces.Y])})")
         y_fine = y_fine_all[:complete_steps * N + 1]
         y = y_all[:complete_steps]
-        t_fine = np.arange(y_fine.shape[0]) * h          # the engine's grid, bit for bit
-        t = np.arange(y.shape[0]) * Ts
+        recorded = SampleGrid(Ts, N, complete_steps)      # the run's grid up to its end
+        t_fine, t = recorded.fine_times(), recorded.sample_times()   # the engine's, bit for bit
         first_step = 0
     else:
         # samples missing at the start or in a gap: the block after the last gap, placed by
