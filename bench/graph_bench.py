@@ -150,7 +150,7 @@ def main(argv=None) -> int:
     ms = lambda d: "-" if not d else f"median {d['median']:.3f} / p99 {d['p99']:.3f} / max {d['max']:.1f}"  # noqa
     print(f"machine: {out['machine']}; load average (1/5/15 min) at start {out['load_start']}, "
           f"at end {out['load_end']}")
-    print("\nlock-step, T_s = 0.05 s, %s s (%d samples)" % (duration, pcac["steps"]))
+    print(f"\nlock-step, T_s = 0.05 s, {duration} s ({pcac['steps']:d} samples)")
     print(f"  PCAC graph               {pcac['steps_per_s']:8.0f} steps/s  (compute "
           f"{ms(pcac.get('compute_ms'))} ms; y->u loop {ms(pcac.get('loop_ms'))} ms; "
           f"load after {out['lockstep_pcac']['load_after']})")

@@ -60,25 +60,25 @@ import time
 
 import numpy as np
 
-PING_TOPIC = '/pcac_bench/ping'
-PONG_TOPIC = '/pcac_bench/pong'
-MODES = ('spin_once', 'spin', 'waitset', 'events')
+PING_TOPIC = "/pcac_bench/ping"
+PONG_TOPIC = "/pcac_bench/pong"
+MODES = ("spin_once", "spin", "waitset", "events")
 STOP_VALUE = -1.0
 LATENCY: dict = {}  # round-trip times (ms) of the last run_ping
 
 
 def _setup_env(domain_id: int | None) -> None:
     """Keep DDS traffic on this host and in a private domain (before rclpy is imported)."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if domain_id is not None:
-        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    elif 'ROS_DOMAIN_ID' not in os.environ:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    elif "ROS_DOMAIN_ID" not in os.environ:
         try:  # the project's helper picks a free id, if present
             from pcac_ros.graph import ros_env  # type: ignore[attr-defined]
             ros_env.apply()
         except Exception:  # noqa: BLE001 - module may not exist yet
             pass
-        os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(150, 230)))
+        os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 230)))
 
 
 def _qos():
@@ -114,15 +114,15 @@ class _Waiter:
         self.ep = ep
         self.callback = callback
         self.executor = None
-        if mode in ('spin_once', 'spin'):
+        if mode in ("spin_once", "spin"):
             from rclpy.executors import SingleThreadedExecutor
             self.executor = SingleThreadedExecutor()
-        elif mode == 'events':
+        elif mode == "events":
             from rclpy.experimental import EventsExecutor
             self.executor = EventsExecutor()
         if self.executor is not None:
             self.executor.add_node(ep.node)
-        if mode == 'waitset':
+        if mode == "waitset":
             from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
             self._rclpy = _rclpy
             self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, ep.node.context.handle)
@@ -130,13 +130,13 @@ class _Waiter:
     def run(self, done, timeout_s: float) -> bool:
         """Process messages until done() is true; False on timeout without progress."""
         deadline = time.monotonic() + timeout_s
-        if self.mode == 'spin_once':
+        if self.mode == "spin_once":
             while not done():
                 self.executor.spin_once(timeout_sec=0.2)
                 if time.monotonic() > deadline:
                     return done()
             return True
-        if self.mode in ('spin', 'events'):
+        if self.mode in ("spin", "events"):
             from rclpy.task import Future
             fut = Future()
 
@@ -170,7 +170,7 @@ class _Waiter:
         return True
 
     def after_callback(self) -> None:
-        chk = getattr(self, '_check', None)
+        chk = getattr(self, "_check", None)
         if chk is not None:
             chk()
 
@@ -182,24 +182,24 @@ class _Waiter:
 def run_echo(mode: str) -> int:
     import rclpy
     rclpy.init()
-    state = {'stop': False, 'count': 0}
+    state = {"stop": False, "count": 0}
     ep: _Endpoint | None = None
     waiter: _Waiter | None = None
 
     def on_ping(msg) -> None:
         if msg.data == STOP_VALUE:
-            state['stop'] = True
+            state["stop"] = True
         else:
             ep.send(msg.data)
-            state['count'] += 1
+            state["count"] += 1
         waiter.after_callback()
 
-    ep = _Endpoint('pingpong_echo', PONG_TOPIC, PING_TOPIC, on_ping)
+    ep = _Endpoint("pingpong_echo", PONG_TOPIC, PING_TOPIC, on_ping)
     waiter = _Waiter(mode, ep, on_ping)
-    print('echo ready', flush=True)
+    print("echo ready", flush=True)
     try:
-        while not state['stop']:
-            waiter.run(lambda: state['stop'], timeout_s=60.0)
+        while not state["stop"]:
+            waiter.run(lambda: state["stop"], timeout_s=60.0)
     except KeyboardInterrupt:
         pass
     finally:
@@ -214,51 +214,51 @@ def run_ping(mode: str, n: int, warmup: int, timeout_s: float) -> float:
     import rclpy
     rclpy.init()
     total = warmup + n
-    st = {'sent': 0, 'recv': 0, 't0': None, 't1': None, 'bad': 0}
+    st = {"sent": 0, "recv": 0, "t0": None, "t1": None, "bad": 0}
     stamps = []  # perf_counter at each echo (timed phase)
     ep: _Endpoint | None = None
     waiter: _Waiter | None = None
 
     def on_pong(msg) -> None:
-        expect = float(st['sent'] - 1)
+        expect = float(st["sent"] - 1)
         if msg.data != expect:
             if msg.data < expect:  # duplicate from warm-up re-sends: ignore
                 return
-            st['bad'] += 1
-        st['recv'] += 1
-        if st['recv'] >= warmup:
+            st["bad"] += 1
+        st["recv"] += 1
+        if st["recv"] >= warmup:
             stamps.append(time.perf_counter())
-        if st['recv'] == warmup:
-            st['t0'] = time.perf_counter()
-        if st['recv'] == total:
-            st['t1'] = time.perf_counter()
-        elif st['sent'] < total:
-            ep.send(float(st['sent']))
-            st['sent'] += 1
+        if st["recv"] == warmup:
+            st["t0"] = time.perf_counter()
+        if st["recv"] == total:
+            st["t1"] = time.perf_counter()
+        elif st["sent"] < total:
+            ep.send(float(st["sent"]))
+            st["sent"] += 1
         waiter.after_callback()
 
-    ep = _Endpoint('pingpong_ping', PING_TOPIC, PONG_TOPIC, on_pong)
+    ep = _Endpoint("pingpong_ping", PING_TOPIC, PONG_TOPIC, on_pong)
     waiter = _Waiter(mode, ep, on_pong)
     try:
         # discovery: wait for matching, then re-send the first ping until it comes back
         t_end = time.monotonic() + timeout_s
         while ep.pub.get_subscription_count() < 1 or ep.sub.get_publisher_count() < 1:
             if time.monotonic() > t_end:
-                raise RuntimeError('echo process not discovered')
+                raise RuntimeError("echo process not discovered")
             time.sleep(0.01)
-        while st['recv'] == 0:
-            st['sent'] = 0
+        while st["recv"] == 0:
+            st["sent"] = 0
             ep.send(0.0)
-            st['sent'] = 1
-            waiter.run(lambda: st['recv'] > 0, timeout_s=0.5)
+            st["sent"] = 1
+            waiter.run(lambda: st["recv"] > 0, timeout_s=0.5)
             if time.monotonic() > t_end:
-                raise RuntimeError('no echo received')
+                raise RuntimeError("no echo received")
         if warmup <= 1:
-            st['t0'] = time.perf_counter()
-        ok = waiter.run(lambda: st['recv'] >= total, timeout_s=timeout_s)
+            st["t0"] = time.perf_counter()
+        ok = waiter.run(lambda: st["recv"] >= total, timeout_s=timeout_s)
         if not ok:
             raise RuntimeError(f'timed out after {st["recv"]} of {total} round trips')
-        if st['bad']:
+        if st["bad"]:
             raise RuntimeError(f'{st["bad"]} out-of-order echoes')
         for _ in range(3):
             ep.send(STOP_VALUE)
@@ -267,7 +267,7 @@ def run_ping(mode: str, n: int, warmup: int, timeout_s: float) -> float:
         rtt = np.diff(np.asarray(stamps)) * 1e3
         LATENCY.update(p50=float(np.median(rtt)), p99=float(np.percentile(rtt, 99)),
                        max=float(rtt.max()))
-        return measured / (st['t1'] - st['t0'])
+        return measured / (st["t1"] - st["t0"])
     finally:
         waiter.destroy()
         ep.node.destroy_node()
@@ -277,12 +277,12 @@ def run_ping(mode: str, n: int, warmup: int, timeout_s: float) -> float:
 def measure(mode: str, n: int, warmup: int, timeout_s: float) -> float:
     """Start an echo subprocess (same env) and run the ping side in this process."""
     echo = subprocess.Popen(
-        [sys.executable, os.path.abspath(__file__), '--role', 'echo', '--mode', mode],
+        [sys.executable, os.path.abspath(__file__), "--role", "echo", "--mode", mode],
         env=os.environ.copy(), stdout=subprocess.PIPE, text=True)
     try:
         line = echo.stdout.readline()
-        if 'echo ready' not in line:
-            raise RuntimeError(f'echo process failed to start: {line!r}')
+        if "echo ready" not in line:
+            raise RuntimeError(f"echo process failed to start: {line!r}")
         return run_ping(mode, n, warmup, timeout_s)
     finally:
         try:
@@ -297,22 +297,22 @@ def measure(mode: str, n: int, warmup: int, timeout_s: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--n', type=int, default=5000, help='timed round trips (default 5000)')
-    ap.add_argument('--warmup', type=int, default=500, help='untimed round trips first')
-    ap.add_argument('--mode', default='spin_once', choices=MODES + ('all',))
-    ap.add_argument('--domain-id', type=int, default=None)
-    ap.add_argument('--timeout', type=float, default=60.0, help='seconds per phase')
-    ap.add_argument('--repeat', type=int, default=1,
-                    help='process pairs per mode; the median is reported')
-    ap.add_argument('--role', choices=('main', 'echo'), default='main', help=argparse.SUPPRESS)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=5000, help="timed round trips (default 5000)")
+    ap.add_argument("--warmup", type=int, default=500, help="untimed round trips first")
+    ap.add_argument("--mode", default="spin_once", choices=MODES + ("all",))
+    ap.add_argument("--domain-id", type=int, default=None)
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds per phase")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="process pairs per mode; the median is reported")
+    ap.add_argument("--role", choices=("main", "echo"), default="main", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
 
     _setup_env(args.domain_id)
-    if args.role == 'echo':
+    if args.role == "echo":
         return run_echo(args.mode)
     # each measurement is a fresh process pair; 'all'/--repeat run them one after the other
-    modes = MODES if args.mode == 'all' else (args.mode,)
+    modes = MODES if args.mode == "all" else (args.mode,)
     if len(modes) == 1 and args.repeat <= 1:
         rate = measure(modes[0], args.n, args.warmup, args.timeout)
         lat = LATENCY
@@ -325,24 +325,24 @@ def main(argv: list[str] | None = None) -> int:
         rates, maxes = [], []
         for _ in range(max(1, args.repeat)):
             out = subprocess.run(
-                [sys.executable, os.path.abspath(__file__), '--mode', m, '--n', str(args.n),
-                 '--warmup', str(args.warmup), '--timeout', str(args.timeout)],
+                [sys.executable, os.path.abspath(__file__), "--mode", m, "--n", str(args.n),
+                 "--warmup", str(args.warmup), "--timeout", str(args.timeout)],
                 env=os.environ.copy(), capture_output=True, text=True)
             if out.returncode != 0:
-                print(f'{m}: FAILED\n{out.stderr.strip()}', file=sys.stderr)
+                print(f"{m}: FAILED\n{out.stderr.strip()}", file=sys.stderr)
                 failed = True
                 continue
             line = out.stdout.strip().splitlines()[-1]
             rates.append(float(line.split()[-2]))
-            maxes.append(float(line.split('max=')[1].split(':')[0]))
+            maxes.append(float(line.split("max=")[1].split(":")[0]))
         if rates:
             rates.sort()
             med = rates[len(rates) // 2]
-            print(f'pingpong mode={m} n={args.n}: median {med:.0f} round_trips/s '
-                  f'(min {rates[0]:.0f}, max {rates[-1]:.0f}, {len(rates)} runs; '
-                  f'worst single round trip {max(maxes):.1f} ms)', flush=True)
+            print(f"pingpong mode={m} n={args.n}: median {med:.0f} round_trips/s "
+                  f"(min {rates[0]:.0f}, max {rates[-1]:.0f}, {len(rates)} runs; "
+                  f"worst single round trip {max(maxes):.1f} ms)", flush=True)
     return 1 if failed else 0
 
 
-if __name__ == '__main__':
+if __name__ == "__main__":
     sys.exit(main())

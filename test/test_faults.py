@@ -22,10 +22,10 @@ import uuid
 from pathlib import Path
 
 import pytest
+from test_graph import locked_domain
 
 from pcac_ros.core import interfaces
 from pcac_ros.core.registry import nodes_for
-from test_graph import locked_domain
 from pcac_ros.graph import ros_env
 from pcac_ros.offline import bag as B
 
@@ -262,7 +262,7 @@ def test_ctrl_c_during_the_launchers_start_and_teardown(tmp_path, env, offset):
 
 # --------------------------------------------------------------------------- DDS domain policy
 
-PROBE = textwrap.dedent('''
+PROBE = textwrap.dedent("""
     import sys, time
     import rclpy
     from rclpy.context import Context
@@ -279,7 +279,7 @@ PROBE = textwrap.dedent('''
         time.sleep(0.1)
     node.destroy_node()
     ctx.try_shutdown()
-''')
+""")
 
 
 def test_node_on_its_own_uses_the_ros_default_domain(tmp_path):

@@ -29,12 +29,11 @@ import pytest
 import yaml
 from conftest import exit_code, logs
 
+from pcac_ros.core import interfaces, scenario
 from pcac_ros.core.record import decode_record
-from pcac_ros.offline import bag as B
 from pcac_ros.graph import ros_env
+from pcac_ros.offline import bag as B
 from pcac_ros.offline import schemas as T
-from pcac_ros.core import interfaces
-from pcac_ros.core import scenario
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -183,7 +182,7 @@ def alive(pid: int) -> bool:
 #   controller: answers each y_k with u_{k+1} = values[k] (NaN/inf allowed), optionally late
 #   plant:      publishes y_k = values[k] one at a time (lock-step), collects the answers, then
 #               announces the end of the run like plant_sim and collects the controller's stats
-FAKE = textwrap.dedent('''
+FAKE = textwrap.dedent("""
     import json, math, sys, time
     import rclpy
     from rclpy.qos import (QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
@@ -297,7 +296,7 @@ FAKE = textwrap.dedent('''
         node.destroy_node()
         rclpy.try_shutdown()
     say("done")
-''')
+""")
 
 
 def start_fake(procs, tmp_path, env, role, cfg) -> tuple[subprocess.Popen, Path, Path]:
@@ -626,7 +625,7 @@ def test_launcher_bad_parameter_and_node_start_failure(tmp_path, env):
     assert not bag.exists()
     # a node that fails to start: named with its own message, the others stopped, exit 1
     driver = tmp_path / "driver.py"
-    driver.write_text(textwrap.dedent('''
+    driver.write_text(textwrap.dedent("""
         import sys
         from pcac_ros import cli
         from pcac_ros.graph import launcher
@@ -636,7 +635,7 @@ def test_launcher_bad_parameter_and_node_start_failure(tmp_path, env):
             return cmd + ["-p", "warp_factor:=9"] if node == "pcac_controller" else cmd
         launcher.Graph.command = bad
         sys.exit(cli.main(sys.argv[1:]))
-    '''))
+    """))
     bag = tmp_path / "fail.mcap"
     r = subprocess.run([PY, driver, "run", CONFIG / "pcac_ts0.25.yaml", "--bag", bag],
                        env=env, cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -711,7 +710,7 @@ def test_nonfinite_y_never_reaches_rls_or_qp(tmp_path, env, procs):
 
 # --------------------------------------------------------------------------- 4b. progress topic
 
-PROGRESS_LISTENER = textwrap.dedent('''
+PROGRESS_LISTENER = textwrap.dedent("""
     import json, os, sys, time
     from pcac_ros.diagnostics import dump_stacks_on_sigusr1
     from pcac_ros.graph.progress import ProgressListener
@@ -737,7 +736,7 @@ PROGRESS_LISTENER = textwrap.dedent('''
         time.sleep(0.02)
     json.dump(messages, open(out_path, "w"))
     listener.close()
-''')
+""")
 
 
 def test_plant_reports_start_and_progress_on_the_progress_topic(tmp_path, env, procs):
@@ -866,8 +865,8 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
 def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, needle):
     code = ("import re, time\n"
             "from pcac_ros.graph.runtime.teardown import teardown_guard\n"
-            "with teardown_guard('probe', lambda: 7 if %r != 'pass' else 0, timeout_s=0.5):\n"
-            "    %s\n" % (hang, hang))
+            f"with teardown_guard('probe', lambda: 7 if {hang!r} != 'pass' else 0, timeout_s=0.5):\n"
+            f"    {hang}\n")
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                        timeout=60)

@@ -14,8 +14,17 @@ import numpy as np
 import pytest
 import yaml
 from conftest import exit_code, logs
-from test_graph import (CONFIG, LIB, in_process, locked_domain, node_cmd, params_file, run_cli,
-                        start, wait_until)
+from test_graph import (
+    CONFIG,
+    LIB,
+    in_process,
+    locked_domain,
+    node_cmd,
+    params_file,
+    run_cli,
+    start,
+    wait_until,
+)
 
 from pcac_ros.base import EXIT_ABORTED
 from pcac_ros.core import interfaces

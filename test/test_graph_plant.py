@@ -16,8 +16,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import exit_code, logs
-from test_graph import (LIB, PY, in_process, locked_domain, node_cmd, params_file, start,
-                        start_fake, start_recorder, stop_recorder, wait_until)
+from test_graph import (
+    LIB,
+    PY,
+    in_process,
+    locked_domain,
+    node_cmd,
+    params_file,
+    start,
+    start_fake,
+    start_recorder,
+    stop_recorder,
+    wait_until,
+)
 
 from pcac_ros.core import interfaces, scenario
 from pcac_ros.core.interfaces import channel_topics, in_namespace
@@ -106,7 +117,7 @@ def test_lockstep_with_sensor_noise_equals_in_process(tmp_path, env, procs):
 
 # --------------------------------------------------------------------------- scenario message
 
-SCENARIO_LISTENER = textwrap.dedent('''
+SCENARIO_LISTENER = textwrap.dedent("""
     import json, os, sys, time
     import rclpy
     from std_msgs.msg import String
@@ -137,7 +148,7 @@ SCENARIO_LISTENER = textwrap.dedent('''
     open(out_path, "w").write(json.dumps(got))
     node.destroy_node()
     rclpy.try_shutdown()
-''')
+""")
 
 
 def listen_for_scenario(procs, tmp_path, env, topic=interfaces.SCENARIO):

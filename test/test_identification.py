@@ -10,11 +10,21 @@ from scipy.signal import ss2tf
 
 from pcac_ros.core import engine
 from pcac_ros.core.scenario import validate
-from pcac_ros.offline.identification import (WINDOW_SECONDS, identification_point, mechanism,
-                                             model_step_response, plant_step_response,
-                                             window_model_order)
-from pcac_ros.offline.reproduce import (IDENT_COLUMNS, Grids, identification_points, read_csv,
-                                        reproduce)
+from pcac_ros.offline.identification import (
+    WINDOW_SECONDS,
+    identification_point,
+    mechanism,
+    model_step_response,
+    plant_step_response,
+    window_model_order,
+)
+from pcac_ros.offline.reproduce import (
+    IDENT_COLUMNS,
+    Grids,
+    identification_points,
+    read_csv,
+    reproduce,
+)
 from pcac_ros.offline.reproduce.figures import identification_rows
 
 

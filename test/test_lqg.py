@@ -14,8 +14,14 @@ from scipy.signal import cont2discrete
 from pcac_ros.core import engine, linear_loop
 from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.disturbance import HarmonicDisturbance
-from pcac_ros.core.lqg import (LQGController, LQGDesignError, design_for_paper_plant, design_lqg,
-                               design_lqg_internal_model, internal_model_matrices)
+from pcac_ros.core.lqg import (
+    LQGController,
+    LQGDesignError,
+    design_for_paper_plant,
+    design_lqg,
+    design_lqg_internal_model,
+    internal_model_matrices,
+)
 from pcac_ros.core.plant import SampledPlant, paper_plant
 
 WN = 2 * math.pi
@@ -319,8 +325,9 @@ def test_internal_model_at_the_disturbance_frequency_rejects_it(ts):
      "output_count", 2),
 ])
 def test_linear_loop_refuses_what_it_does_not_simulate(params, name, value):
-    from pcac_ros.core.scenario import validate
     from types import SimpleNamespace
+
+    from pcac_ros.core.scenario import validate
     full = validate({"controller": "open_loop", "duration": 200.0, **params})
     plant = engine.build_plant(full)
     dist = engine.build_disturbance(full)

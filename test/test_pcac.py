@@ -126,7 +126,7 @@ def arx_affine_prediction(F, G, y_hist, u_hist, ell):
 def test_pcac_step_solves_the_paper_qp():
     """At several steps, u_{k+1} equals the first move of the QP (47)-(50) built here from
     theta_{k+1} and the data (y_k, u_k with u_k the input already applied), solved by DAQP."""
-    ts, n, ell = 0.25, 20, 50
+    ts, ell = 0.25, 50
     plant = SampledPlant(paper_plant(), ts)
     ctl = PCAC()
     x = np.zeros(4)
@@ -171,7 +171,7 @@ def test_pcac_nonfinite_measurement():
     for k in range(260):                                   # past tau_d: VRF active
         u_prev = u
         if k in (100, 230, 231):
-            theta, P, lam = ctl.rls.theta.copy(), ctl.rls.P.copy(), ctl.rls.lam
+            theta, P = ctl.rls.theta.copy(), ctl.rls.P.copy()
             bad = np.array([np.nan if k != 231 else np.inf])
             u = ctl.make_step(bad)
             np.testing.assert_array_equal(ctl.rls.theta, theta)

@@ -15,8 +15,8 @@ from scipy.signal import cont2discrete
 from pcac_ros.core import engine
 from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.disturbance import HarmonicDisturbance
-from pcac_ros.core.plant import ContinuousPlant, SampledPlant, paper_plant, peak_frequency
 from pcac_ros.core.grid import SampleGrid, substeps_for
+from pcac_ros.core.plant import ContinuousPlant, SampledPlant, paper_plant, peak_frequency
 from pcac_ros.core.scenario import validate
 
 WN = 2 * math.pi

@@ -13,8 +13,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from pcac_ros.core.lsq import LeastSquaresQP
-from pcac_ros.core.mpc import STATUSES, MPCQP
+from pcac_ros.core.mpc import MPCQP, STATUSES
 
 DATA = Path(__file__).parent / "data" / "recorded_qps.npz"
 Q, R = 1000.0, 1e-4

@@ -3,7 +3,6 @@
 References are independent: the ARX recursion (24) run by hand, closed-form unconstrained
 minimizers (``np.linalg.solve``), DAQP (a dense active-set solver) and a KKT check written here.
 """
-import math
 from pathlib import Path
 
 import daqp
@@ -12,10 +11,14 @@ import pytest
 from scipy.optimize import nnls
 from scipy.signal import cont2discrete
 
-from pcac_ros.core.mpc import STATUSES, MPCQP
+from pcac_ros.core.mpc import MPCQP, STATUSES
 from pcac_ros.core.plant import paper_plant
-from pcac_ros.core.realization import (block_observable_realization, markov_parameters,
-                                       prediction_matrices, state_estimate)
+from pcac_ros.core.realization import (
+    block_observable_realization,
+    markov_parameters,
+    prediction_matrices,
+    state_estimate,
+)
 
 
 # --- ARX helpers (independent of realization.py) ------------------------------------------------
@@ -424,8 +427,12 @@ def test_qp_first_move_respects_bounds_to_round_off_on_hard_qps():
 
 def test_siso_fast_path_equals_general_prediction():
     """lfilter-based free response / Markov parameters == Gamma x and T of (45)-(46)."""
-    from pcac_ros.core.realization import (block_observable_realization, prediction_matrices,
-                                           siso_free_response_and_markov, toeplitz_from_markov)
+    from pcac_ros.core.realization import (
+        block_observable_realization,
+        prediction_matrices,
+        siso_free_response_and_markov,
+        toeplitz_from_markov,
+    )
     rng = np.random.default_rng(7)
     n, ell = 20, 50
     F = 0.2 * rng.normal(size=(n, 1, 1))

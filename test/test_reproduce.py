@@ -22,10 +22,24 @@ from pcac_ros.core.controller import OpenLoop
 from pcac_ros.core.lqg import LQGController, design_for_paper_plant
 from pcac_ros.core.plant import peak_frequency
 from pcac_ros.core.scenario import validate
-from pcac_ros.offline.reproduce import (DEFAULT_ENSEMBLE, FIGURES, NEAR_ALPHA, NEAR_ANGLE,
-                                        NEAR_CIRCLE, NEAR_ZERO, PAPER_TS, SUPPRESS_FRACTION,
-                                        Grids, ReproduceError, Runner, claim4, judge_claims,
-                                        open_loop_point, read_csv, reproduce)
+from pcac_ros.offline.reproduce import (
+    DEFAULT_ENSEMBLE,
+    FIGURES,
+    NEAR_ALPHA,
+    NEAR_ANGLE,
+    NEAR_CIRCLE,
+    NEAR_ZERO,
+    PAPER_TS,
+    SUPPRESS_FRACTION,
+    Grids,
+    ReproduceError,
+    Runner,
+    claim4,
+    judge_claims,
+    open_loop_point,
+    read_csv,
+    reproduce,
+)
 from pcac_ros.offline.reproduce import command as reproduce_command
 
 TEST_GRIDS = Grids(fig3_alphas=Grids.quick().fig3_alphas, fig3_ts=PAPER_TS,

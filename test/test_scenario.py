@@ -7,9 +7,17 @@ import pytest
 import yaml
 
 from pcac_ros.core.registry import controller_label
-from pcac_ros.core.scenario import (PARAMETERS, ScenarioError, defaults,
-                                    dump_scenario_yaml, load_scenario_file, parse_value,
-                                    read_yaml_sections, section_applies, validate)
+from pcac_ros.core.scenario import (
+    PARAMETERS,
+    ScenarioError,
+    defaults,
+    dump_scenario_yaml,
+    load_scenario_file,
+    parse_value,
+    read_yaml_sections,
+    section_applies,
+    validate,
+)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 CONFIG_FILES = sorted(CONFIG.glob("*.yaml"))

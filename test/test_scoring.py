@@ -17,10 +17,9 @@ import numpy as np
 import pytest
 
 from pcac_ros import cli
-from pcac_ros.core import interfaces, registry
-from pcac_ros.offline.bag import BagWriter, cdr_float64, read_bag
-from pcac_ros.core import engine, metrics
+from pcac_ros.core import engine, interfaces, metrics, registry
 from pcac_ros.core.scenario import dump_scenario_yaml, load_scenario_file, validate
+from pcac_ros.offline.bag import BagWriter, cdr_float64, read_bag
 from pcac_ros.offline.replay import replay_bag
 from pcac_ros.offline.scoring import score_bag, write_run_bag
 

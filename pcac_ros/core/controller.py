@@ -1,9 +1,9 @@
 """The one controller interface shared by LQG and PCAC.
 
-Timing (docs/conventions.md, from (6)-(7) and (37)): both controllers are strictly proper. At step ``k``
-:meth:`Controller.make_step` receives ``y_k`` and returns ``u_{k+1}``, the input the plant holds
-over ``[(k+1) T_s, (k+2) T_s)``; ``u_0 = 0``. In a ROS graph this leaves the controller a whole
-sample interval to compute.
+Timing (docs/conventions.md, from (6)-(7) and (37)): both controllers are strictly proper. At
+step ``k`` :meth:`Controller.make_step` receives ``y_k`` and returns ``u_{k+1}``, the input the
+plant holds over ``[(k+1) T_s, (k+2) T_s)``; ``u_0 = 0``. In a ROS graph this leaves the
+controller a whole sample interval to compute.
 """
 from __future__ import annotations
 

@@ -20,8 +20,8 @@ from .disturbance import HarmonicDisturbance, disturbance_from_params
 from .grid import SampleGrid
 from .noise import SensorNoise, noise_from_params
 from .plant import SampledPlant, plant_from_params
-from .scenario import plant_disturbance_count, plant_output_count
 from .registry import build_controller
+from .scenario import plant_disturbance_count, plant_output_count
 
 
 @dataclass
@@ -30,7 +30,8 @@ class RunResult:
 
     ``t_fine``/``y_fine``/``w_fine`` hold every fine point ``i h``, ``i = 0 .. K N``;
     ``t``/``y`` the samples ``y(k T_s)``, ``k = 0 .. K-1``, and ``y_measured`` what the
-    controller saw, ``y(k T_s) + v_k`` (the same array as ``y`` without sensor noise); ``u_applied[k] = u_k`` (held over interval k)
+    controller saw, ``y(k T_s) + v_k`` (the same array as ``y`` without sensor noise);
+    ``u_applied[k] = u_k`` (held over interval k)
     and ``u_command[k] = u_{k+1}`` (what the controller returned at step k).
     """
 

@@ -1,8 +1,8 @@
 """Discrete-time LQG (6)-(11) and LQG with an internal model of the disturbance (12)-(23).
 
 Both are designed from a *model* of the plant whose modal frequency is off by the factor
-``alpha`` (docs/conventions.md): the model's natural frequency is ``alpha * w_n`` (so its peak-amplification
-frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses
+``alpha`` (docs/conventions.md): the model's natural frequency is ``alpha * w_n`` (so its
+peak-amplification frequency is ``alpha * w_p``), ``zeta`` unchanged, and the internal model uses
 ``alpha * internal_model_frequency`` (default ``internal_model_frequency = w_p``: ``alpha * w_p``),
 the same rule as for the other plant models.
 

@@ -38,8 +38,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import daqp
+import numpy as np
 import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
@@ -148,6 +148,12 @@ class MPCQP:
                                                 osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                                 osqp.SolverStatus.OSQP_MAX_ITER_REACHED)}
 
+
+    @property
+    def constraint_rows(self) -> np.ndarray:
+        """The rows ``D`` of the general constraints ``lo <= D U <= hi`` (the moves), as the
+        solver takes them."""
+        return self._D_rows
     def _bounds(self, u_k):
         lo = np.concatenate([self.U_min, self.dU_min])
         hi = np.concatenate([self.U_max, self.dU_max])
@@ -359,7 +365,8 @@ class MPCQP:
 
     def _fallback(self, u_k, osqp_status, iters: int = 0) -> QPResult:
         if self.last_U is not None:
-            U = self.project_plan(np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]]), u_k)
+            shifted = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
+            U = self.project_plan(shifted, u_k)
         else:
             U = np.tile(u_k, self.ell)
         # OSQP's iterates may be NaN after a failed solve: restart them from the fallback plan

@@ -22,9 +22,14 @@ from collections import Counter
 import numpy as np
 
 from .mpc import MPCQP
-from .realization import (block_observable_realization, prediction_matrices,
-                          siso_free_response_and_markov, siso_one_step_state, state_estimate,
-                          toeplitz_from_markov)
+from .realization import (
+    block_observable_realization,
+    prediction_matrices,
+    siso_free_response_and_markov,
+    siso_one_step_state,
+    state_estimate,
+    toeplitz_from_markov,
+)
 from .rls import ConstantForgetting, RecursiveLeastSquares, VariableRateForgetting
 
 

@@ -7,8 +7,9 @@ The plant of the paper is (51)-(53)::
 with a rigid-body mode and a lightly damped mode, realized as (52)-(53) with ``B = D1``
 (matched disturbance).
 
-Sampled-data convention (docs/conventions.md): the input is held at ``u_k`` over ``[k T_s, (k+1) T_s)``; the
-disturbance is continuous in time and is delivered as samples on the fine grid
+Sampled-data convention (docs/conventions.md): the input is held at ``u_k`` over
+``[k T_s, (k+1) T_s)``; the disturbance is continuous in time and is delivered as samples on the
+fine grid
 ``t_i = i h, h = T_s / N``; between fine points it is interpolated by the cubic through the four
 nearest samples of the same interval (``hold = "cubic"``, the default) or linearly
 (``"linear"``, a first-order hold). The integration over each fine step is exact for that input
@@ -77,7 +78,8 @@ class ContinuousPlant:
         return E[:n, :n], E[:n, n:n + m], E[:n, n + m:], self.C.copy()
 
 
-def paper_plant(natural_frequency: float = 2 * math.pi, damping_ratio: float = 0.01) -> ContinuousPlant:
+def paper_plant(natural_frequency: float = 2 * math.pi,
+                damping_ratio: float = 0.01) -> ContinuousPlant:
     """The 4th-order plant (51)-(53): rigid-body mode plus a lightly damped mode."""
     wn2 = natural_frequency ** 2
     A = np.array([[0.0, 1.0, 0.0, 0.0],

@@ -42,7 +42,8 @@ def state_estimate(F: np.ndarray, G: np.ndarray, y: np.ndarray, y_past: np.ndarr
     """``x_hat_k`` of (39)-(40).
 
     ``y_past[j-1] = y_{k-j}``, ``u_past[j-1] = u_{k-j}`` (newest first, at least n-1 rows).
-    ``x_hat_{1,k} = y_k``; ``x_hat_{i,k} = sum_{j=1}^{n-i+1} (-F_{i+j-1} y_{k-j} + G_{i+j-1} u_{k-j})``,
+    ``x_hat_{1,k} = y_k``;
+    ``x_hat_{i,k} = sum_{j=1}^{n-i+1} (-F_{i+j-1} y_{k-j} + G_{i+j-1} u_{k-j})``,
     evaluated as one contraction with a Hankel arrangement of the coefficients.
     """
     n, p, _ = F.shape
@@ -67,7 +68,7 @@ def _siso_hankel_index(n: int):
 
 def siso_one_step_state(f: np.ndarray, g: np.ndarray, y: float, y_past: np.ndarray,
                         u_past: np.ndarray, u_now: float) -> np.ndarray:
-    """p = m = 1 fast path of (37)-(40): ``x_{1|k} = A_hat x_hat_k + B_hat u_k``.
+    """P = m = 1 fast path of (37)-(40): ``x_{1|k} = A_hat x_hat_k + B_hat u_k``.
 
     Same numbers as :func:`state_estimate` with :func:`block_observable_realization` (tested),
     without forming ``A_hat``: with the companion structure (41),
@@ -97,7 +98,8 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: in
     """``Gamma`` (45) and the block lower-triangular Toeplitz ``T`` (46) for ``ell = horizon``.
 
     ``Gamma = [C; C A; ..; C A^{ell-1}]``; ``T`` has a zero first block row and row ``i`` (i >= 2)
-    equal to ``[H_{i-1} .. H_1 0 .. 0]`` with Markov parameters ``H_i = C A^{i-1} B`` (docs/conventions.md),
+    equal to ``[H_{i-1} .. H_1 0 .. 0]`` with Markov parameters ``H_i = C A^{i-1} B``
+    (docs/conventions.md),
     so that ``Y_{1|k} = Gamma x_{1|k} + T U_{1|k}`` (43).
     """
     p, m = C.shape[0], B.shape[1]
@@ -124,7 +126,7 @@ def markov_parameters(A, B, C, count: int) -> np.ndarray:
 
 
 def siso_free_response_and_markov(f: np.ndarray, g: np.ndarray, x1: np.ndarray, horizon: int):
-    """p = m = 1 fast path of (43)-(46): ``Gamma x_{1|k}`` and ``H_1 .. H_{ell-1}``.
+    """P = m = 1 fast path of (43)-(46): ``Gamma x_{1|k}`` and ``H_1 .. H_{ell-1}``.
 
     The block observable canonical form (41) with p = m = 1 is the state of the transposed
     direct-form-II filter ``G(z)/F(z)``, ``F(z) = 1 + f_1 z^-1 + .. + f_n z^-n``,

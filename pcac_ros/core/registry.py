@@ -9,9 +9,9 @@ dependencies installed).
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
-from collections.abc import Callable
 
 
 class ExternalControllerError(ValueError):
@@ -104,7 +104,8 @@ NODE_EXECUTABLES: dict[str, str] = {
 
 
 #: the controller nodes' executables (their statistics carry the controller's numbers)
-CONTROLLER_NODES: tuple[str, ...] = tuple(c.executable for c in CONTROLLERS.values() if c.executable)
+CONTROLLER_NODES: tuple[str, ...] = tuple(c.executable for c in CONTROLLERS.values()
+                                          if c.executable)
 
 
 def controller_kind(params: dict) -> ControllerKind:

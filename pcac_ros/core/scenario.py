@@ -347,7 +347,8 @@ def validate(params: dict[str, Any], node: str | None = None) -> dict[str, Any]:
         if value is None:
             continue
         if not spec.check(value):
-            raise ScenarioError(f"parameter '{name}' = {value!r} is out of range: valid is {spec.valid}")
+            raise ScenarioError(f"parameter '{name}' = {value!r} is out of range: valid is "
+                                f"{spec.valid}")
     if full["score_window"] > full["duration"]:
         raise ScenarioError(f"parameter 'score_window' = {full['score_window']!r} is out of range: "
                             f"valid is > 0 and <= duration ({full['duration']!r})")
@@ -445,12 +446,12 @@ def check_disturbance(params: dict[str, Any]) -> None:
 
 
 def plant_output_count(params: dict[str, Any]) -> int:
-    """p of the scenario's plant."""
+    """P of the scenario's plant."""
     return params["output_count"] if params["plant_model"] == "state_space" else 1
 
 
 def plant_input_count(params: dict[str, Any]) -> int:
-    """m of the scenario's plant."""
+    """M of the scenario's plant."""
     return params["input_count"] if params["plant_model"] == "state_space" else 1
 
 

@@ -41,15 +41,28 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from pcac_ros.base import (EXIT_ABORTED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
-                           EXIT_TERMINATED, EXIT_USAGE, CommandError, format_value, load_params)
+from pcac_ros.base import (
+    EXIT_ABORTED,
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    CommandError,
+    format_value,
+    load_params,
+)
 from pcac_ros.core.grid import SampleGrid
-from pcac_ros.core.registry import (CONTROLLER_NODES, controller_kind, controller_label,
-                                    nodes_for)
+from pcac_ros.core.registry import CONTROLLER_NODES, controller_kind, controller_label, nodes_for
 from pcac_ros.core.scenario import dump_scenario_yaml
 from pcac_ros.graph import ros_env
-from pcac_ros.graph.timing import (ABORT_REPORT_MARGIN_S, EARLY_EXIT_GRACE_S, LAUNCHER_POLL_S,
-                                   NODE_STOP_TIMEOUT_S, PLANT_ABORT_FLUSH_S)
+from pcac_ros.graph.timing import (
+    ABORT_REPORT_MARGIN_S,
+    EARLY_EXIT_GRACE_S,
+    LAUNCHER_POLL_S,
+    NODE_STOP_TIMEOUT_S,
+    PLANT_ABORT_FLUSH_S,
+)
 
 
 def default_bag_path(config: str, mode: str) -> Path:
@@ -224,7 +237,8 @@ class Graph:
             elif rec.returncode in (0, None):
                 why = "the recorder was stopped before it opened the bag"
             else:
-                why = f"the recorder ended ({describe_exit(rec.returncode)}) before it opened the bag"
+                why = (f"the recorder ended ({describe_exit(rec.returncode)}) before it opened "
+                       "the bag")
             return f"no bag was written ({why})"
         try:
             data = read_bag(self.bag, warn=False)
@@ -523,14 +537,16 @@ def add_run_parser(sub):
                    help="override a scenario parameter (repeatable)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="clock mode (default: the "
                    "scenario's clock_mode)")
-    p.add_argument("--bag", type=Path, help="MCAP file to write (default: bags/<scenario>_<mode>_<time>.mcap)")
+    p.add_argument("--bag", type=Path,
+                   help="MCAP file to write (default: bags/<scenario>_<mode>_<time>.mcap)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_run)
 
 
 def demo_graph(args) -> int:
     """README main job: resonance at T_s = 0.25 s, LQG + internal model and PCAC as ROS graphs."""
-    from pcac_ros.base import config_dir, load_params as _load
+    from pcac_ros.base import config_dir
+    from pcac_ros.base import load_params as _load
     rows = []
     for name in ("lqg_im_ts0.25", "pcac_ts0.25"):
         config = str(config_dir() / f"{name}.yaml")

@@ -34,7 +34,7 @@ Use :func:`apply` before importing rclpy, :func:`ros_environ` to build a child's
 Command line (also works as ``python pcac_ros/graph/ros_env.py``, without importing the package)::
 
     python -m pcac_ros.graph.ros_env                print the graph policy as shell `export` lines
-    python -m pcac_ros.graph.ros_env --check        verify <prefix>/lib/pcac_ros/<node> for every node
+    python -m pcac_ros.graph.ros_env --check        verify <prefix>/lib/pcac_ros/<node>, every node
     python -m pcac_ros.graph.ros_env -- CMD [ARG..] exec CMD (a tool that starts a whole graph) with
                                               the graph policy applied (a private domain unless
                                               ROS_DOMAIN_ID is set); the domain-id lock is passed
@@ -51,8 +51,8 @@ import sys
 import threading
 import time
 import warnings
-from pathlib import Path
 from collections.abc import Iterator, Mapping, MutableMapping
+from pathlib import Path
 
 PACKAGE = "pcac_ros"
 
@@ -164,7 +164,8 @@ def acquire_domain_id() -> int:
                 _held_domain = (domain_id, fd)
                 return domain_id
         warnings.warn(
-            f"pcac_ros.graph.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are locked in "
+            f"pcac_ros.graph.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are "
+            "locked in "
             f"{lock_dir()}; using {ids[0]} unlocked",
             RuntimeWarning,
             stacklevel=2,
@@ -194,12 +195,12 @@ def _split(path_list: str | None) -> list[str]:
     return [p for p in (path_list or "").split(os.pathsep) if p]
 
 
-def registers_package(prefix: "os.PathLike[str] | str") -> bool:
+def registers_package(prefix: os.PathLike[str] | str) -> bool:
     """True if ``prefix`` is an ament prefix that registers pcac_ros (the ament index marker)."""
     return (Path(prefix) / _MARKER).is_file()
 
 
-def is_package_prefix(prefix: "os.PathLike[str] | str") -> bool:
+def is_package_prefix(prefix: os.PathLike[str] | str) -> bool:
     """True if ``prefix`` registers pcac_ros *and* has the ``lib/pcac_ros`` executables dir."""
     return registers_package(prefix) and (Path(prefix) / "lib" / PACKAGE).is_dir()
 
@@ -419,7 +420,7 @@ def find_executable(node_name: str) -> str:
         with _ament_prefix_path_set(search):
             try:
                 resolved = get_package_prefix(PACKAGE)
-            except (PackageNotFoundError, EnvironmentError):
+            except (OSError, PackageNotFoundError):
                 resolved = None
     tried: list[str] = []
     for prefix in ([resolved] if resolved else []) + [
@@ -430,7 +431,8 @@ def find_executable(node_name: str) -> str:
         if os.path.isfile(exe) and os.access(exe, os.X_OK):
             return exe
     raise ExecutableNotFoundError(
-        f"pcac_ros executable {node_name!r} not found: looked for <prefix>/lib/{PACKAGE}/{node_name} "
+        f"pcac_ros executable {node_name!r} not found: looked for "
+        f"<prefix>/lib/{PACKAGE}/{node_name} "
         f"with <prefix> = ament_index_python get_package_prefix({PACKAGE!r}) "
         f"(resolved: {resolved or 'package not registered'}; tried: {tried or 'nothing'}) "
         f"on AMENT_PREFIX_PATH={search or '<unset>'!s}. Build the ament prefix with "
@@ -476,7 +478,8 @@ def main(argv: list[str] | None = None) -> int:
     env = graph_environ()      # this command line serves the tools that start a whole graph
     if verbose or (cmd and "--announce" in opts):
         print(
-            "pcac_ros.graph.ros_env: " + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),
+            "pcac_ros.graph.ros_env: "
+            + " ".join(f"{k}={env.get(k, '')}" for k in _POLICY_VARS[:3]),
             file=sys.stderr,
         )
     if not cmd:

@@ -23,9 +23,9 @@ import os
 import struct
 import time
 import warnings
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
-from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -37,9 +37,9 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 
-from pcac_ros.offline import schemas as T
 from pcac_ros.core import interfaces, record, scenario
 from pcac_ros.core.interfaces import RECORDING_METADATA, SCENARIO_METADATA, STATS_METADATA
+from pcac_ros.offline import schemas as T
 
 try:
     from importlib.metadata import version as _pkg_version
@@ -359,9 +359,9 @@ class BagWriter:
                   qos_profiles: None | str | Sequence[Mapping[str, Any]] = None) -> int:
         """Register a channel (idempotent); returns the channel id.
 
-        ``type_name`` defaults to :func:`pcac_ros.offline.schemas.type_for_topic`; ``qos_profiles`` is
-        the offered QoS (YAML text or a list of :func:`qos_profile` dicts; default reliable,
-        keep all).
+        ``type_name`` defaults to :func:`pcac_ros.offline.schemas.type_for_topic`;
+        ``qos_profiles`` is the offered QoS (YAML text or a list of :func:`qos_profile` dicts;
+        default reliable, keep all).
         """
         self._check_open()
         if topic in self._channels:
@@ -472,6 +472,7 @@ class TopicSeries:
     ``values``: float64 for Float64 topics, int64 nanoseconds for Clock, an object array of
     str for String, an object array of decoded messages otherwise.
     """
+
     topic: str
     type_name: str
     values: np.ndarray
@@ -486,6 +487,7 @@ class TopicSeries:
 @dataclass
 class BagData:
     """Everything :func:`read_bag` extracted from one MCAP file."""
+
     path: str
     profile: str
     library: str

@@ -56,13 +56,14 @@ def _keep_qps(qp, steps: int, count: int) -> list:
 def daqp_floor_ms(qp, problems: list) -> np.ndarray:
     """Wall time (ms) of one cold DAQP solve of each kept QP, as stage 1 would call it."""
     import daqp
+
     from pcac_ros.core.mpc import DAQP_SETTINGS
     out = []
     for M, b, u_k in problems:
         H, g, lo, hi = qp.hessian_form(M, b, u_k)
         sense = np.zeros(lo.size, dtype=np.int32)
         t0 = time.perf_counter()
-        daqp.solve(H, g, qp._D_rows, hi, lo, sense, **DAQP_SETTINGS)
+        daqp.solve(H, g, qp.constraint_rows, hi, lo, sense, **DAQP_SETTINGS)
         out.append((time.perf_counter() - t0) * 1e3)
     return np.asarray(out)
 

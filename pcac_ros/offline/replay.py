@@ -26,15 +26,27 @@ import sys
 
 import numpy as np
 
-from pcac_ros.base import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, CommandError, load_params,
-                           parse_overrides)
+from pcac_ros.base import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    EXIT_USAGE,
+    CommandError,
+    load_params,
+    parse_overrides,
+)
 from pcac_ros.core import interfaces
 from pcac_ros.core.controller import ControllerDesignError
 from pcac_ros.core.registry import ExternalControllerError, build_controller, controller_label
 from pcac_ros.core.scenario import ScenarioError, validate
 from pcac_ros.offline.bag import BagData, BagError, bag_scenario, require_topics, run_channels
-from pcac_ros.offline.scoring import (coverage, describe_steps, load_bag, run_namespace,
-                                      scenario_name, signal_values)
+from pcac_ros.offline.scoring import (
+    coverage,
+    describe_steps,
+    load_bag,
+    run_namespace,
+    scenario_name,
+    signal_values,
+)
 
 
 def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
@@ -78,8 +90,9 @@ def replay_bag(path, params: dict | None = None, *, atol: float = 0.0,
     if k[0] != 0 or cov.input_first != 0:
         what = (f"samples y_k start at k = {int(k[0])}" if k[0] != 0 else
                 f"inputs u_(k+1) start at k = {cov.input_first}")
+        first = int(k[0] if k[0] else cov.input_first)
         raise CommandError(f"{bag.path}: the recording does not begin at step 0 ({what}; "
-                           f"missing {describe_steps([(0, int(k[0] if k[0] else cov.input_first) - 1)], Ts)}): "
+                           f"missing {describe_steps([(0, first - 1)], Ts)}): "
                            "a replay needs every step from y_0", EXIT_USAGE)
     n = min(y.shape[0], u.shape[0])
     gaps = np.nonzero(np.diff(k) > 1)[0]

@@ -33,16 +33,23 @@ from pathlib import Path
 
 import numpy as np
 
-from pcac_ros.core import interfaces
-from pcac_ros.core.interfaces import RUN_METADATA
-from pcac_ros.offline.bag import (STATS_METADATA, BagData, BagError, BagWriter, bag_scenario,
-                                  cdr_clock, cdr_float64, read_bag, require_topics,
-                                  run_channels)
-from pcac_ros.core import metrics
+from pcac_ros.core import interfaces, metrics
 from pcac_ros.core.grid import SampleGrid
+from pcac_ros.core.interfaces import RUN_METADATA
 from pcac_ros.core.registry import CONTROLLER_NODES, controller_label
 from pcac_ros.core.scenario import plant_output_count
-
+from pcac_ros.offline.bag import (
+    STATS_METADATA,
+    BagData,
+    BagError,
+    BagWriter,
+    bag_scenario,
+    cdr_clock,
+    cdr_float64,
+    read_bag,
+    require_topics,
+    run_channels,
+)
 
 #: relative tolerance for "at a bound" (the applied move is projected exactly onto the bounds)
 BOUND_RTOL = 1e-9
@@ -495,7 +502,8 @@ def write_run_bag(result, params: dict, path, *, scenario: str = "",
     writer = BagWriter(path, params, fsync=False, flush_interval_s=1e9)
     writer.add_metadata(RUN_METADATA, {"scenario": scenario or
                                        f"{controller_label(params)}_ts{Ts:g}",
-                                       "source": "pcac_ros.offline.scoring.write_run_bag (in-process)"})
+                                       "source": "pcac_ros.offline.scoring.write_run_bag "
+                                                 "(in-process)"})
     for topic in [clock, *ys, *([] if open_loop else us), *yfs, *ws]:
         writer.add_topic(topic)
     fine_ns = [int(round(i * h * 1e9)) for i in range(result.y_fine.shape[0])]
@@ -598,8 +606,14 @@ def _public(r: dict) -> dict:
 
 
 def cmd_score(args) -> int:
-    from pcac_ros.base import (EXIT_FAILURE, EXIT_INCOMPLETE, EXIT_OK, EXIT_USAGE, CommandError,
-                               load_params)
+    from pcac_ros.base import (
+        EXIT_FAILURE,
+        EXIT_INCOMPLETE,
+        EXIT_OK,
+        EXIT_USAGE,
+        CommandError,
+        load_params,
+    )
     if args.window is not None and not args.window > 0:
         raise CommandError(f"--window must be > 0, got {args.window:g}", EXIT_USAGE)
     fallback = load_params(args.config, None) if args.config else None

@@ -43,9 +43,9 @@ def summarize_controller(controller, result) -> dict:
 
 def sim_result(params: dict, config: str | None = None, progress: bool = False) -> dict:
     """Run a validated scenario in-process and return the JSON-able summary."""
+    from pcac_ros.core.controller import ControllerDesignError
     from pcac_ros.core.engine import build_disturbance, build_noise, build_plant, simulate
     from pcac_ros.core.grid import SampleGrid
-    from pcac_ros.core.controller import ControllerDesignError
     from pcac_ros.core.registry import ExternalControllerError, build_controller, controller_label
     t0 = time.perf_counter()
     plant = build_plant(params)
@@ -128,7 +128,8 @@ def demo_in_process() -> int:
             print(f"running {path.name} ...", file=sys.stderr, flush=True)
             out = sim_result(params, str(path), progress=sys.stderr.isatty())
             rows.append(out)
-    print(f"{'scenario':24s} {'T_s':>6s} {'RMS (intersample)':>18s} {'RMS (samples)':>14s} {'wall s':>7s}")
+    print(f"{'scenario':24s} {'T_s':>6s} {'RMS (intersample)':>18s} {'RMS (samples)':>14s} "
+          f"{'wall s':>7s}")
     for r in rows:
         name = Path(r["scenario"]).stem
         print(f"{name:24s} {r['sample_interval']:6.2f} {r['rms']:18.6g} {r['rms_sampled']:14.6g} "

@@ -30,8 +30,7 @@ from pcac_ros.core import interfaces
 from pcac_ros.core.engine import build_noise, build_plant
 from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.interfaces import channel_topics, node_relative
-from pcac_ros.core.scenario import (plant_disturbance_count, plant_input_count,
-                                    plant_output_count)
+from pcac_ros.core.scenario import plant_disturbance_count, plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.progress import progress_message
 from pcac_ros.graph.qos import LATCHED_QOS
@@ -40,10 +39,10 @@ from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
 from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
-from pcac_ros.graph.runtime.start_gate import StartGate
-from pcac_ros.graph.runtime.ticks import TickStatistics
 from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
+from pcac_ros.graph.runtime.start_gate import StartGate
 from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publish_stats
+from pcac_ros.graph.runtime.ticks import TickStatistics
 
 
 def _stamp(t_seconds: float) -> Time:

@@ -42,8 +42,14 @@ from pcac_ros.graph.runtime.sections import ScenarioSections
 from pcac_ros.graph.runtime.signals import stop_count, stop_requested
 from pcac_ros.graph.runtime.stats import PLANT_NODE, end_event, ignore_late_stops
 from pcac_ros.offline import schemas as T
-from pcac_ros.offline.bag import (RECORDING_METADATA, STATS_METADATA, BagError, BagWriter,
-                                  qos_profiles_yaml, run_topics)
+from pcac_ros.offline.bag import (
+    RECORDING_METADATA,
+    STATS_METADATA,
+    BagError,
+    BagWriter,
+    qos_profiles_yaml,
+    run_topics,
+)
 
 NODE_NAME = "recorder"
 READY_TEXT = "recorder ready"

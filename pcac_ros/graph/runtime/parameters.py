@@ -12,8 +12,7 @@ import math
 import sys
 
 import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 
 from pcac_ros.core import scenario
@@ -118,8 +117,11 @@ def declare_scenario_parameters(node: Node, node_name: str) -> dict:
 
 
 def _declare(node: Node, spec: scenario.Param, default, desc: ParameterDescriptor):
-    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                                  ParameterException)
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterException,
+    )
     Type = rclpy.parameter.Parameter.Type
     override = node._parameter_overrides.get(spec.name)                # noqa: SLF001
     converted = None

@@ -22,7 +22,7 @@ _INFINITE_NS = 9223372036854775807
 
 
 def _duration_ns(d: Any) -> int | None:
-    """rclpy Duration -> ns, None for 'infinite' (or unspecified, which DDS treats so)."""
+    """Rclpy Duration -> ns, None for 'infinite' (or unspecified, which DDS treats so)."""
     try:
         ns = int(d.nanoseconds)
     except AttributeError:
@@ -33,7 +33,7 @@ def _duration_ns(d: Any) -> int | None:
 
 
 def qos_to_dict(q: QoSProfile) -> dict[str, Any]:
-    """rclpy QoSProfile -> :func:`pcac_ros.offline.bag.qos_profile` dict (rosbag2 spelling)."""
+    """Rclpy QoSProfile -> :func:`pcac_ros.offline.bag.qos_profile` dict (rosbag2 spelling)."""
     def name(policy: Any) -> str:
         return getattr(policy, "name", str(policy)).lower()
     return qos_profile(

@@ -120,7 +120,7 @@ class StartGate:
         return own
 
     def peer_requirements(self) -> dict:
-        """role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}, with
+        """Role -> {"pub:<topic>" | "sub:<topic>": matched count it must announce}, with
         resolved topic names (what the peers' announcers report)."""
         p = self.plant
         rec = 1 if self.waits_for_recorder() else 0

@@ -592,8 +592,8 @@ class SweepPlan:
             res.pcac = sweep_pcac(runner, self._pcac)
             res.timing["pcac_sweep_s"] = time.perf_counter() - t0
         if self._ident:
-            from pcac_ros.offline.identification import identification_point
             from pcac_ros.core.scenario import validate
+            from pcac_ros.offline.identification import identification_point
             keys = list(self._ident)
             costs = [_pcac_cost(validate(self._ident[k]["params"])) for k in keys]
             t0 = time.perf_counter()
