@@ -59,7 +59,7 @@ GROUPS = {
     "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
     "test_cli": "offline", "test_identification": "offline",
     "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",
-    "test_faults": "graph",
+    "test_faults": "graph", "test_ros_tools": "graph", "test_hand_recipe": "graph",
 }
 #: groups that take minutes rather than seconds
 SLOW_GROUPS = ("graph",)
