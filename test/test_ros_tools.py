@@ -81,9 +81,16 @@ def env(setup_bash_vars):
 
 
 def ros2(tools: Path, env: dict, *args, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([str(tools / "bin" / "ros2"), *map(str, args)], env=env, cwd=REPO,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    """``ros2 ARGS``; retried while the CLI's own node has not discovered the target yet
+    (``--no-daemon``: each call is a fresh participant, slow to discover on a busy machine)."""
+    end = time.monotonic() + timeout
+    while True:
+        r = subprocess.run([str(tools / "bin" / "ros2"), *map(str, args)], env=env, cwd=REPO,
+                           capture_output=True, text=True, timeout=timeout,
+                           stdin=subprocess.DEVNULL)
+        if "Node not found" not in r.stdout + r.stderr or time.monotonic() > end:
+            return r
+        time.sleep(0.5)
 
 
 def start_group(procs, cmd, env, log: Path, cwd=REPO) -> subprocess.Popen:
@@ -394,13 +401,14 @@ def test_recorder_refuses_an_existing_bag(env, procs, tmp_path):
 
 
 def test_recorder_overwrites_when_told(env, procs, tmp_path):
-    """`-p overwrite:=true`: the existing file is replaced by a valid bag."""
+    """`-p overwrite:=true`: the existing file is replaced by a valid bag (a recorder stopped
+    before any plant came opens and finalizes an empty one)."""
     bag = tmp_path / "old.mcap"
     bag.write_bytes(b"not a bag")
     rec = start(procs, [LIB / "recorder", "--ros-args", "-p", f"bag_path:={bag}",
                         "-p", "overwrite:=true"], env, tmp_path / "recorder.log")
-    wait_until(lambda: "bag opened" in (tmp_path / "recorder.log").read_text(errors="replace"),
-               60, "the recorder opens its bag", rec)
+    wait_until(lambda: "recorder ready" in (tmp_path / "recorder.log").read_text(
+        errors="replace"), 60, "the recorder is up", rec)
     rec.send_signal(signal.SIGINT)
     assert exit_code(procs, rec, 30) == 0, logs(procs)
     assert B.read_bag(bag).complete
@@ -408,11 +416,12 @@ def test_recorder_overwrites_when_told(env, procs, tmp_path):
 
 def test_recorder_default_bag_names_are_unique(env, procs, tmp_path):
     """A recorder without bag_path writes a timestamped bag (as rosbag2 names its bags); two
-    started in the same second in the same directory write two bags."""
+    started at once (normally in the same second) in the same directory write two bags,
+    neither refused nor overwritten."""
     recs = [_start_in(procs, env, tmp_path, i) for i in range(2)]
     for i, rec in enumerate(recs):
-        wait_until(lambda: "bag opened" in (tmp_path / f"recorder{i}.log").read_text(
-            errors="replace"), 60, "the recorder opens its bag", rec)
+        wait_until(lambda: "recorder ready" in (tmp_path / f"recorder{i}.log").read_text(
+            errors="replace"), 60, "the recorder is up", rec)
     for rec in recs:
         rec.send_signal(signal.SIGINT)
     for rec in recs:
