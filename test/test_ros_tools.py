@@ -259,7 +259,7 @@ def test_ros2_launch_complete_bag_equals_sim(config, namespace, ros2tools, env, 
     data = B.read_bag(bag)
     assert data.complete
     assert set(nodes) <= set(data.stats), sorted(data.stats)
-    assert json.loads(data.stats["plant_sim"])["event"] == "end"
+    assert data.stats["plant_sim"]["event"] == "end"
     ns = f"/{namespace}" if namespace else "/"
     ref = in_process(params)
     assert np.array_equal(data.values(in_namespace(interfaces.Y, ns)), ref.y[:, 0])
@@ -305,7 +305,7 @@ def test_ros2_launch_sigint_mid_run_loses_nothing(how, ros2tools, env, procs, tm
     assert data.complete
     missing = {"plant_sim", "disturbance", "lqg_controller"} - set(data.stats)
     assert not missing, f"final statistics missing from the bag: {sorted(missing)}\n{text}"
-    assert json.loads(data.stats["plant_sim"])["event"] == "stopped"
+    assert data.stats["plant_sim"]["event"] == "stopped"
     ref = in_process(params)
     y = data.values(interfaces.Y)
     u = data.values(interfaces.U)
@@ -314,7 +314,7 @@ def test_ros2_launch_sigint_mid_run_loses_nothing(how, ros2tools, env, procs, tm
     assert np.array_equal(y, ref.y[:len(y), 0])
     assert np.array_equal(u, ref.u_command[:len(u), 0])
     assert np.array_equal(yf, ref.y_fine[:len(yf), 0])
-    plant = json.loads(data.stats["plant_sim"])
+    plant = data.stats["plant_sim"]
     # the plant integrated `steps` intervals: all of their samples are in the bag
     assert len(y) >= plant["steps"] and len(yf) >= plant["steps"] * 50 + 1, (len(y), plant)
 
@@ -508,7 +508,7 @@ def test_external_controller_example_in_lockstep(env, procs, tmp_path):
     assert r["controller"] == "external" and r["complete"] and r["steps"] == K
     c = run_cli(["score", bag, "--json"], env)
     assert c.returncode == 0, c.stderr
-    assert json.loads(c.stdout)["controller"] == "external"
+    assert [s["controller"] for s in json.loads(c.stdout)] == ["external"]
     rep = run_cli(["replay", bag], env)
     assert rep.returncode == 2, rep.stdout + rep.stderr
     assert "external" in rep.stderr and "Traceback" not in rep.stderr, rep.stderr
