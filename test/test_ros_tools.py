@@ -418,6 +418,9 @@ def test_recorder_default_bag_names_are_unique(env, procs, tmp_path):
     """A recorder without bag_path writes a timestamped bag (as rosbag2 names its bags); two
     started at once (normally in the same second) in the same directory write two bags,
     neither refused nor overwritten."""
+    # just after a second boundary, so that both pick their name within one second (the case
+    # that collides when a name is only a timestamp)
+    time.sleep(1.05 - time.time() % 1.0)
     recs = [_start_in(procs, env, tmp_path, i) for i in range(2)]
     for i, rec in enumerate(recs):
         wait_until(lambda: "recorder ready" in (tmp_path / f"recorder{i}.log").read_text(
