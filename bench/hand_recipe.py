@@ -46,7 +46,15 @@ DEFAULT_OVERRIDES = {"duration": 25.0, "score_window": 10.0}
 
 def ros2tools() -> Path:
     """The scratch venv's ``ros2`` (built once by scripts/ros2tools.sh)."""
-    r = subprocess.run(["bash", str(REPO / "scripts" / "ros2tools.sh")], cwd=REPO,
+    import importlib.metadata
+    env = dict(os.environ)
+    for distro in ("jazzy", "kilted"):      # the distro of this venv's rclpy wheel
+        try:
+            importlib.metadata.version(f"ros-{distro}-rclpy")
+            env.setdefault("PCAC_ROS_DISTRO", distro)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    r = subprocess.run(["bash", str(REPO / "scripts" / "ros2tools.sh")], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=1800, stdin=subprocess.DEVNULL)
     if r.returncode != 0:
         raise SystemExit(f"scripts/ros2tools.sh failed (exit {r.returncode}): {r.stderr[-2000:]}")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import exit_code, logs
+from conftest import exit_code, logs, ros_distro
 from test_graph import CONFIG, LIB, REPO, in_process, locked_domain, run_cli, start, wait_until
 from test_graph_nodes import sim_json
 
@@ -52,7 +52,9 @@ def ros2tools() -> Path:
     if not HAVE_TOOLS:
         pytest.skip(f"no {SHARED_TOOLS}/ros2cli")
     t0 = time.monotonic()
-    r = subprocess.run(["bash", str(REPO / "scripts" / "ros2tools.sh")], cwd=REPO,
+    # the tools of the distro the product venv runs (.venv may point at either)
+    env = dict(os.environ, PCAC_ROS_DISTRO=ros_distro() or "jazzy")
+    r = subprocess.run(["bash", str(REPO / "scripts" / "ros2tools.sh")], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=1800, stdin=subprocess.DEVNULL)
     if r.returncode == 3:
         pytest.skip(r.stderr.strip())
