@@ -186,12 +186,15 @@ def test_ros2_param_dump_lists_every_parameter(node, ros2tools, env, procs, tmp_
         ["--params-file", CONFIG / f"{config}.yaml"]
     p = start_group(procs, [ros2tools / "bin" / "ros2", "run", "pcac_ros", node, "--ros-args",
                             *args], env, tmp_path / f"{node}.log")
-    dumped = dump_when_up(ros2tools, env, node, p)
+    dump_when_up(ros2tools, env, node, p)
+    # list first, then dump: whatever was declared when listed is in the later dump (a node
+    # may declare more in between, e.g. the recorder when it opens its bag)
     listed = ros2(ros2tools, env, "param", "list", f"/{node}", "--no-daemon")
     assert listed.returncode == 0, listed.stderr
+    dumped = dump_when_up(ros2tools, env, node, p)
     names = {n.strip() for n in listed.stdout.splitlines() if n.strip()}
     assert names, listed.stdout
-    assert names == set(dumped), f"listed but not dumped: {sorted(names - set(dumped))}"
+    assert names <= set(dumped), f"listed but not dumped: {sorted(names - set(dumped))}"
     assert all(v is not None for v in dumped.values()), dumped
     if config is None:
         assert dumped["bag_path"] == str(bag)
