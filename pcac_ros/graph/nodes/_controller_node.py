@@ -28,7 +28,7 @@ from pcac_ros.core.interfaces import channel_topics, node_relative
 from pcac_ros.core.scenario import plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
-from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
+from pcac_ros.graph.runtime.handshake import ReadyAnnouncer, SectionPublisher
 from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
@@ -72,15 +72,18 @@ class ControllerNode(LoopNode):
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "controller",
                                         [pub.publisher for pub in self.pubs_u],
-                                        [self.subscription(i) for i in self.subs_y])
+                                        [self.subscription(i) for i in self.subs_y],
+                                        section=self.node_name)
+        self.section = SectionPublisher(self, self.node_name, p)
+        self.section.publish()
 
     def build(self, params):
+        from pcac_ros.core.controller import ControllerDesignError
         from pcac_ros.core.registry import build_controller
-        from pcac_ros.core.lqg import LQGDesignError
         try:
             return build_controller(params)
-        except LQGDesignError as exc:
-            raise ParameterError(f"LQG design failed: {exc}") from None
+        except ControllerDesignError as exc:
+            raise ParameterError(f"{params['controller']} design failed: {exc}") from None
 
     def warm_up(self, params) -> float:
         """One step of a throwaway controller built from the same parameters: the first
@@ -192,12 +195,7 @@ class ControllerNode(LoopNode):
                                         for k in slow},
                "nonfinite_y": self.nonfinite_y, "scheduling": self.scheduling,
                "warm_up_ms": round(self.warm_up_s * 1e3, 3)}
-        c = self.controller
-        if hasattr(c, "status_counts"):
-            out["qp_status"] = dict(c.status_counts)
-            out["osqp_status"] = dict(c.osqp_status_counts)
-        if hasattr(c, "nonfinite_measurements"):
-            out["nonfinite_measurements"] = int(c.nonfinite_measurements)
+        out.update(self.controller.diagnostics())     # the controller's own numbers
         return out
 
     def finish(self):
