@@ -61,7 +61,7 @@ GROUPS = {
     "test_cli": "offline", "test_identification": "offline", "test_rosbag2": "offline",
     "test_incomplete": "offline",
     "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",
-    "test_faults": "graph",
+    "test_faults": "graph", "test_ros_tools": "graph", "test_hand_recipe": "graph",
 }
 #: groups that take minutes rather than seconds
 SLOW_GROUPS = ("graph",)
