@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, help="also write the numbers as JSON here")
     args = ap.parse_args(argv)
 
-    from pcac_ros.offline import bag as B
     from pcac_ros.core import interfaces, scenario
+    from pcac_ros.offline import bag as B
 
     bag = args.bag or Path(tempfile.mkdtemp(prefix="pcac_ros_soak_")) / "soak.mcap"
     params = ["sample_interval=0.01", f"duration={args.duration:g}", "score_window=10"]

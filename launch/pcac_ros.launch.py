@@ -33,11 +33,11 @@ import os
 from datetime import datetime
 
 import yaml
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration
 from launch_ros.actions import Node
 
+from launch import LaunchDescription
 from pcac_ros.core.registry import CONTROLLERS, GRAPH_NODES
 
 ALWAYS = tuple(GRAPH_NODES)
@@ -124,7 +124,8 @@ def generate_launch_description() -> LaunchDescription:
         [
             DeclareLaunchArgument(
                 "params_file",
-                description="Scenario ROS 2 params YAML (config/<controller>_ts<T_s>.yaml); required",
+                description="Scenario ROS 2 params YAML (config/<controller>_ts<T_s>.yaml); "
+                            "required",
             ),
             DeclareLaunchArgument(
                 "bag_path",
