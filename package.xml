@@ -5,8 +5,8 @@
   <version>0.1.0</version>
   <description>
     Predictive cost adaptive control (PCAC: RLS with variable-rate forgetting, block observable
-    canonical realization, MPC on OSQP) and LQG with an internal model, applied to a sampled-data
-    LTI plant with a harmonic disturbance; ROS 2 nodes (plant_sim, disturbance, lqg_controller,
+    canonical realization, MPC as a QP solved by DAQP and verified optimal) and LQG with an
+    internal model, applied to a sampled-data LTI plant with a harmonic disturbance; ROS 2 nodes (plant_sim, disturbance, lqg_controller,
     pcac_controller, recorder), an MCAP recorder and the pcac-ros command-line tool.
   </description>
   <maintainer email="maintainers@pcac-ros.invalid">pcac_ros maintainers</maintainer>

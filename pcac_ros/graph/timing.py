@@ -39,12 +39,25 @@ PEER_ABORT_FLUSH_S = 2.0
 #: with its code (twice this: faulthandler dumps the stacks and exits 1) [s]
 TEARDOWN_TIMEOUT_S = 15.0
 
+#: how long a /clock publisher of another node may stay nameless (its node not discovered yet)
+#: before the lock-step plant refuses to start without naming it [s]
+CLOCK_NAME_GRACE_S = 2.0
+#: stop signals within this long of the first are one stop: a terminal's Ctrl-C reaches the
+#: whole foreground process group, and ros2 launch forwards it to its nodes as well [s]
+SAME_STOP_S = 1.0
+
 # --- the recorder --------------------------------------------------------------------------------
 #: on a stop, the recorder's drain ends after this long without a message [s]
 RECORDER_QUIET_S = 0.3
 #: on a stop, the recorder records at most this long for the other nodes' final statistics
 #: (their flush is bounded by PLANT_ABORT_FLUSH_S after a stop) [s]
 RECORDER_STOP_DRAIN_S = PLANT_ABORT_FLUSH_S + 2.0
+#: data arrived before every expected scenario section: the recorder opens the bag after this
+#: long (with the sections there are; a later record completes them) [s]
+SECTIONS_AFTER_DATA_S = 0.5
+#: after the plant's end of the run: at most this long for the others' statistics and for the
+#: plant to leave the graph (longer than the plant's flush after an abort) [s]
+END_DRAIN_S = PLANT_ABORT_FLUSH_S + 2.0
 #: how often the recorder spins its executor, announces its matches and looks at the graph [s]
 RECORDER_SERVICE_PERIOD_S = 0.05
 #: default of ``PCAC_ROS_RECORDER_BATCH_S``: while data keeps coming, sleep this long between

@@ -56,11 +56,7 @@ READY_TEXT = "recorder ready"
 
 #: sleep between takes while data keeps coming (``PCAC_ROS_RECORDER_BATCH_S``, 0: never)
 BATCH_S = float(os.environ.get("PCAC_ROS_RECORDER_BATCH_S", str(timing.RECORDER_BATCH_S)))
-#: data arrived before every expected scenario section: open the bag after this long [s]
-SECTIONS_AFTER_DATA_S = 0.5
-#: after the plant's end of the run: at most this long for the others' statistics and for the
-#: plant to leave the graph (longer than the plant's flush after an abort) [s]
-END_DRAIN_S = timing.PLANT_ABORT_FLUSH_S + 2.0
+SECTIONS_AFTER_DATA_S, END_DRAIN_S = timing.SECTIONS_AFTER_DATA_S, timing.END_DRAIN_S
 #: the data signals whose channel topics (``<signal>_<j>``) the recorder looks for in the graph
 _CHANNEL_SIGNALS = (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE)
 

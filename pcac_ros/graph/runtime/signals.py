@@ -8,10 +8,9 @@ from __future__ import annotations
 import signal
 import time
 
+from pcac_ros.graph import timing
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: signals within this long of the first are the same stop: a terminal's Ctrl-C reaches the
-#: whole foreground process group, and ros2 launch forwards it to its nodes as well [s]
-SAME_STOP_S = 1.0
 
 _STOP = {"signum": None, "count": 0, "first": 0.0}
 
@@ -25,7 +24,7 @@ def _on_signal(signum, _frame):
     now = time.monotonic()
     if _STOP["count"] == 0:
         _STOP["first"] = now
-    if _STOP["count"] == 0 or now - _STOP["first"] > SAME_STOP_S:
+    if _STOP["count"] == 0 or now - _STOP["first"] > timing.SAME_STOP_S:
         _STOP["count"] += 1
     _STOP["signum"] = signum
 
@@ -44,8 +43,9 @@ def stop_requested() -> bool:
 
 
 def stop_count() -> int:
-    """How many stops were asked for (signals within :data:`SAME_STOP_S` of the first are
-    one); the recorder finalizes at once on the second."""
+    """How many stops were asked for (signals within
+    :data:`pcac_ros.graph.timing.SAME_STOP_S` of the first are one); the recorder finalizes at
+    once on the second."""
     return _STOP["count"]
 
 

@@ -27,9 +27,6 @@ from pcac_ros.graph.runtime.parameters import ParameterError
 SILENT = "(silent) "
 #: what rmw reports for an endpoint whose node is not discovered yet
 NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
-#: how long a /clock publisher of another node may stay nameless (its node not discovered yet)
-#: before the plant refuses to start without naming it [s]
-CLOCK_NAME_GRACE_S = 2.0
 
 
 class StartGate:
@@ -209,7 +206,7 @@ class StartGate:
         now = time.monotonic()
         self._clock_conflict_since = self._clock_conflict_since or now
         if "a node not discovered yet" in others and \
-                now - self._clock_conflict_since < CLOCK_NAME_GRACE_S:
+                now - self._clock_conflict_since < timing.CLOCK_NAME_GRACE_S:
             return
         raise ParameterError(
             f"another node publishes {interfaces.CLOCK} in {self.domain_text()}: "
