@@ -32,18 +32,15 @@ wheels the unmodified upstream sources installed by ../shared/tools/ros2launch/i
 import os
 from datetime import datetime
 
-import yaml
 from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration
 from launch_ros.actions import Node
 
 from launch import LaunchDescription
+from pcac_ros.core import scenario  # the schema and the params-file reader: no numerics
 from pcac_ros.core.registry import CONTROLLERS, GRAPH_NODES
 
 ALWAYS = tuple(GRAPH_NODES)
-#: the scenario schema's default controller (pcac_ros.core.scenario.PARAMETERS; not imported: it
-#: needs numpy and scipy, which the launch process's Python need not have; a test checks it)
-DEFAULT_CONTROLLER = "pcac"
 
 
 class LaunchArgumentError(RuntimeError):
@@ -52,14 +49,12 @@ class LaunchArgumentError(RuntimeError):
 
 def _controller_from_file(params_file: str) -> str:
     """The scenario's controller: the file's shared `controller`, else the schema's default
-    (what every node will use)."""
+    (what every node will use); read with the package's one params-file reader."""
     try:
-        with open(params_file, encoding="utf-8") as f:
-            doc = yaml.safe_load(f) or {}
-    except OSError as exc:
+        shared = scenario.read_yaml_sections(params_file).get(scenario.SHARED, {})
+    except scenario.ScenarioError as exc:
         raise LaunchArgumentError(f"pcac_ros.launch.py: params_file: {exc}") from None
-    shared = (doc.get("/**") or {}).get("ros__parameters") or {}
-    return str(shared.get("controller", DEFAULT_CONTROLLER))
+    return str(shared.get("controller", scenario.PARAMETERS["controller"].default))
 
 
 def default_bag_path(now: datetime | None = None) -> str:

@@ -92,16 +92,3 @@ def config_dir() -> Path:
     except Exception:  # noqa: BLE001
         return Path(sys.prefix) / "share" / "pcac_ros" / "config"
 
-
-def unique_bag_path(directory: str | Path = ".", prefix: str = "pcac_ros",
-                    suffix: str = ".mcap") -> str:
-    """A bag name that does not exist yet, timestamped as rosbag2 names its bags
-    (``pcac_ros_2026_12_21-18_30_05.mcap``; ``_1``, ``_2`` ... within one second)."""
-    import time
-    stamp = time.strftime("%Y_%m_%d-%H_%M_%S")
-    path = Path(directory) / f"{prefix}_{stamp}{suffix}"
-    n = 0
-    while path.exists():
-        n += 1
-        path = Path(directory) / f"{prefix}_{stamp}_{n}{suffix}"
-    return str(path)

@@ -252,3 +252,20 @@ def test_bootstrap_stamp_changes_with_the_registry_and_the_node_modules(tmp_path
     (tmp_path / "pcac_ros/graph/nodes/recorder.py").rename(
         tmp_path / "pcac_ros/graph/nodes/recorder_old.py")
     assert stamp() != first
+
+
+def test_the_params_file_reader_needs_no_numerics():
+    """The launch file reads its params file with core.scenario (the package's one reader) in
+    the launch process, whose Python need not have numpy or SciPy: importing the schema and
+    reading a file must not load them."""
+    import subprocess
+    import sys
+    code = ("import sys\n"
+            "from pcac_ros.core import scenario\n"
+            "s = scenario.read_yaml_sections('config/pcac_ts0.25.yaml')\n"
+            "assert s['/**']['controller'] == 'pcac'\n"
+            "print(sorted(m for m in ('numpy', 'scipy') if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

@@ -433,7 +433,6 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["clock_mode"] == "realtime" and res["steps"] == 200
-    assert isinstance(res["deadline_misses"], int) and 0 <= res["deadline_misses"] <= 200
     for key in ("jitter_ms", "compute_ms"):
         assert set(res[key]) >= {"median", "p99", "max"}, key
         assert 0 <= res[key]["median"] <= res[key]["p99"] <= res[key]["max"]
@@ -443,6 +442,11 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     assert bag.complete and decode_record(bag.scenario)["clock_mode"] == "realtime"
     plant = bag.stats["plant_sim"]                    # metadata record pcac_ros.stats
     assert plant["deadline_misses"] == res["deadline_misses"]
+    # each miss is a tick of its own (itemized up to 100), and a controller step that fits the
+    # period cannot miss every tick
+    misses, ticks = plant["deadline_misses"], plant["deadline_miss_ticks"]
+    assert ticks == sorted(set(ticks)) and len(ticks) == min(misses, 100)
+    assert all(1 <= k <= 200 for k in ticks) and misses < 200
     assert plant["jitter_ms"] == res["jitter_ms"]
     # diagnostics of late ticks: the VM's steal time (Linux) and where slow ticks went
     assert isinstance(plant["slow_tick_phases_ms"], dict)

@@ -374,13 +374,6 @@ def test_launch_default_bag_path_is_unique(ros2tools, tmp_path):
                          "pcac_ros_2026_01_02-03_04_05_3.mcap")
 
 
-def test_launch_file_default_controller_is_the_schemas():
-    """The launch file cannot import the schema (numpy/scipy in the launch process): its copy
-    of the default controller must be the schema's."""
-    m = re.search(r'^DEFAULT_CONTROLLER = "(\w+)"$', LAUNCH_FILE.read_text(), re.M)
-    assert m and m.group(1) == scenario.PARAMETERS["controller"].default
-
-
 # --------------------------------------------------------------------------- never overwrite
 
 def test_recorder_refuses_an_existing_bag(env, procs, tmp_path):

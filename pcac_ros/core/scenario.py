@@ -26,7 +26,6 @@ from typing import Any
 
 import yaml
 
-from .plant import peak_frequency
 from .registry import CONTROLLERS
 
 #: values of ``plant_model``
@@ -360,6 +359,7 @@ def validate(params: dict[str, Any], node: str | None = None) -> dict[str, Any]:
                             f"range: valid is > 0 and <= duration ({full['duration']!r})")
     check_plant(full)
     check_disturbance(full)
+    from .plant import peak_frequency  # here: reading a params file needs no numerics
     visible = set(PARAMETERS) if node is None else {p.name for p in parameters_for_node(node)}
     if full["frequency"] is None and "frequency" in visible:
         if full["plant_model"] != "paper":

@@ -53,6 +53,7 @@ __all__ = [
     "DEFAULT_QOS_YAML", "cdr_float64", "cdr_string", "cdr_clock", "metadata_value",
     "metadata_dict", "SCENARIO_METADATA", "STATS_METADATA", "RECORDING_METADATA", "LIBRARY",
     "MCAP_MAGIC", "run_topics", "run_channels", "bag_scenario", "scenario_topics",
+    "claim_bag_file", "new_bag_file", "clock_ns_of_cdr",
 ]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -92,6 +93,15 @@ def cdr_clock(time_ns: int) -> bytes:
     """CDR serialization of ``rosgraph_msgs/msg/Clock`` at ``time_ns`` nanoseconds."""
     sec, nsec = divmod(int(time_ns), 1_000_000_000)
     return _CDR_LE + struct.pack("<iI", sec, nsec)
+
+
+def clock_ns_of_cdr(data: bytes, default: int) -> int:
+    """Time (ns) of a serialized ``rosgraph_msgs/msg/Clock`` (CDR, either endianness);
+    ``default`` for a message too short to hold one."""
+    if len(data) < 12:
+        return default
+    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def metadata_value(value: Any) -> str:
@@ -266,6 +276,33 @@ _COMPRESSION = {
 def _end_chunk(writer: McapWriter) -> None:
     """Force a chunk boundary: write the chunk in progress (+ message indexes) now."""
     writer.flush()                 # mcap >= 1.6 (pinned): ends the chunk, flushes
+
+
+def claim_bag_file(path: str | os.PathLike, overwrite: bool = False) -> None:
+    """Create ``path`` empty and exclusively (its directory too), so that an existing file --
+    another recorder's as well -- is never replaced: raises FileExistsError unless
+    ``overwrite``; OSError if it cannot be created. The writer then opens its own file."""
+    path = os.fspath(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if overwrite:
+        open(path, "ab").close()
+    else:
+        os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+
+
+def new_bag_file(directory: str | os.PathLike = ".", prefix: str = "pcac_ros") -> str:
+    """Claim a new bag name in ``directory``, timestamped as rosbag2 names its bags
+    (``pcac_ros_2026_12_21-18_30_05.mcap``; ``_1``, ``_2`` ... within one second): two
+    recorders started in the same second never get the same one."""
+    stamp = time.strftime("%Y_%m_%d-%H_%M_%S")
+    for n in range(10_000):
+        path = os.path.join(os.fspath(directory), f"{prefix}_{stamp}{f'_{n}' if n else ''}.mcap")
+        try:
+            claim_bag_file(path)
+            return path
+        except FileExistsError:
+            continue
+    raise BagError(f"no free bag name {prefix}_{stamp}_N.mcap in {directory}")
 
 
 class BagWriter:

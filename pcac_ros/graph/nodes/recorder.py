@@ -18,35 +18,36 @@ import importlib
 import json
 import os
 import re
-import struct
 import sys
 import time
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from pcac_ros.base import EXIT_ABORTED, unique_bag_path
+from pcac_ros.base import EXIT_ABORTED
 from pcac_ros.core import interfaces, record, scenario
 from pcac_ros.core.interfaces import SCENARIO_FILE_METADATA, SCENARIO_METADATA, node_relative
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS, RECORD_QOS
 from pcac_ros.graph.runtime.handshake import ReadyAnnouncer
 from pcac_ros.graph.runtime.loop import LoopNode
-from pcac_ros.graph.runtime.parameters import ParameterError
+from pcac_ros.graph.runtime.parameters import ParameterError, declare_read_only, declared_values
 from pcac_ros.graph.runtime.publishers import NODE_NAME_UNKNOWN, PublisherLedger, qos_to_dict
 from pcac_ros.graph.runtime.run import run_node
 from pcac_ros.graph.runtime.sections import ScenarioSections
 from pcac_ros.graph.runtime.signals import stop_count, stop_requested
-from pcac_ros.graph.runtime.stats import PLANT_NODE, end_event, ignore_late_stops
+from pcac_ros.graph.runtime.stats import PLANT_NODE, StatisticsLog, ignore_late_stops
 from pcac_ros.offline import schemas as T
 from pcac_ros.offline.bag import (
     RECORDING_METADATA,
     STATS_METADATA,
     BagError,
     BagWriter,
+    claim_bag_file,
+    clock_ns_of_cdr,
+    new_bag_file,
     qos_profiles_yaml,
     run_topics,
 )
@@ -56,17 +57,8 @@ READY_TEXT = "recorder ready"
 
 #: sleep between takes while data keeps coming (``PCAC_ROS_RECORDER_BATCH_S``, 0: never)
 BATCH_S = float(os.environ.get("PCAC_ROS_RECORDER_BATCH_S", str(timing.RECORDER_BATCH_S)))
-SECTIONS_AFTER_DATA_S, END_DRAIN_S = timing.SECTIONS_AFTER_DATA_S, timing.END_DRAIN_S
 #: the data signals whose channel topics (``<signal>_<j>``) the recorder looks for in the graph
 _CHANNEL_SIGNALS = (interfaces.Y, interfaces.U, interfaces.W, interfaces.Y_INTERSAMPLE)
-
-
-def _clock_ns(data: bytes, default: int) -> int:
-    """Time (ns) of a serialized rosgraph_msgs/Clock (CDR, either endianness)."""
-    if len(data) < 12:
-        return default
-    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
-    return sec * 1_000_000_000 + nsec
 
 
 def _msg_class(type_name: str) -> Any:
@@ -90,31 +82,31 @@ class Recorder(LoopNode):
                 self.declare_parameter(name, given.value)
         self._bag_closing = False
         self.writer: BagWriter | None = None     # opened once the scenario is known
-        self.overwrite = bool(self._param(
+        self.overwrite = bool(declare_read_only(self,
             "overwrite", False, "Replace an existing bag_path (else: refuse, exit 2)."))
         given = self.get_parameter("bag_path").value if self.has_parameter("bag_path") else ""
-        default = "" if given else self._claim_default_bag()
+        default = "" if given else new_bag_file()
         if self.has_parameter("bag_path") and not given:
             # given empty: the default (still writable: declared from the overrides above)
             self.set_parameters([Parameter("bag_path", Parameter.Type.STRING, default)])
-        self.bag_path = str(self._param(
+        self.bag_path = str(declare_read_only(self,
             "bag_path", default,
             "Output MCAP file; default: a new pcac_ros_<YYYY_MM_DD-HH_MM_SS>.mcap here."))
-        topics = self._param("topics", Parameter.Type.STRING_ARRAY,
+        topics = declare_read_only(self, "topics", Parameter.Type.STRING_ARRAY,
                              'Topics to record ("name" or "name:pkg/msg/Type"); default: the '
                              "run's topics.")
         if isinstance(topics, str):  # tolerate a single string / comma separated list
             topics = [t.strip() for t in topics.split(",") if t.strip()]
         self._explicit_topics = bool(topics)
         self._clock_given = "clock_mode" in self._parameter_overrides   # noqa: SLF001
-        self.clock_mode = str(self._param(
+        self.clock_mode = str(declare_read_only(self,
             "clock_mode", "lockstep", "lockstep: sim time from /clock; else wall time."))
-        self.flush_interval_s = float(self._param(
+        self.flush_interval_s = float(declare_read_only(self,
             "flush_interval_s", 0.5, "Max seconds between chunk end + fsync."))
-        self.drain_s = float(self._param(
+        self.drain_s = float(declare_read_only(self,
             "drain_s", timing.RECORDER_STOP_DRAIN_S,
             "Max seconds to keep receiving after a stop request (for the final statistics)."))
-        scenario_file = str(self._param(
+        scenario_file = str(declare_read_only(self,
             "scenario_file", "", "Optional scenario YAML to store in the bag."))
         if given:
             self._claim_bag_path()
@@ -126,9 +118,7 @@ class Recorder(LoopNode):
         self._early: list[tuple[str, bytes, dict[str, Any], int]] = []   # before the bag opens
         self._early_since: float | None = None
 
-        self._stats_texts: list[tuple[str, str]] = []  # (json text, publishing node name)
-        self._stats_nodes: set[str] = set()      # nodes whose statistics were recorded
-        self._end_event: str | None = None       # the plant's end of the run
+        self.statistics = StatisticsLog()
         self._lost: dict[str, int] = {}
         self._subs: dict[str, Any] = {}          # resolved topic -> subscription
         self._types: dict[str, str] = {}
@@ -166,15 +156,11 @@ class Recorder(LoopNode):
         self._constructed = True
 
     def _claim_bag_path(self) -> None:
-        """Claim ``bag_path`` now, not when the bag opens: created empty and exclusively, so
-        an existing file (another recorder's too) is refused (exit 2, untouched) unless
-        ``overwrite``; one that cannot be created is exit 1."""
+        """Claim ``bag_path`` now, not when the bag opens (:func:`claim_bag_file`): an existing
+        file is refused (exit 2, untouched) unless ``overwrite``; one that cannot be created
+        is exit 1."""
         try:
-            os.makedirs(os.path.dirname(os.path.abspath(self.bag_path)), exist_ok=True)
-            if self.overwrite:
-                open(self.bag_path, "ab").close()
-            else:
-                os.close(os.open(self.bag_path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+            claim_bag_file(self.bag_path, self.overwrite)
         except FileExistsError:
             size = os.path.getsize(self.bag_path) if os.path.isfile(self.bag_path) else 0
             raise ParameterError(
@@ -183,54 +169,6 @@ class Recorder(LoopNode):
         except OSError as e:
             raise BagError(f"{self.bag_path}: cannot create bag file: "
                            f"{e.strerror or e}") from None
-
-    @staticmethod
-    def _claim_default_bag() -> str:
-        """A new timestamped name in the working directory, claimed (created exclusively) so
-        that two recorders started in the same second never pick the same one."""
-        while True:
-            path = unique_bag_path()
-            try:
-                os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
-                return path
-            except FileExistsError:
-                continue
-
-    # --- parameters ---------------------------------------------------------------------
-    def _param(self, name: str, default: Any, description: str) -> Any:
-        """Declare (or adopt the auto-declared override of) a read-only parameter.
-
-        ``default`` may be ``Parameter.Type.STRING_ARRAY``: not given, its value is then ``[]``
-        (a parameter without a value would make ``ros2 param dump`` print nothing)."""
-        desc = ParameterDescriptor(description=description, read_only=True)
-        if default == Parameter.Type.STRING_ARRAY and not self.has_parameter(name):
-            # writable until the value is in: rclpy refuses to set a read-only parameter
-            self.declare_parameter(name, default, ParameterDescriptor(description=description))
-            self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, [])])
-            desc.type = Parameter.Type.STRING_ARRAY.value
-            self.set_descriptor(name, desc)
-            return []
-        if self.has_parameter(name):  # came from the command line / params file
-            param = self.get_parameter(name)
-            desc.type = param.type_.value
-            try:
-                self.set_descriptor(name, desc)
-            except Exception:  # noqa: BLE001 - descriptor is documentation only
-                pass
-            return param.value
-        return self.declare_parameter(name, default, desc).value
-
-    def _all_parameters(self) -> dict[str, Any]:
-        from rclpy.exceptions import ParameterUninitializedException
-        out = {}
-        for name in self.list_parameters([], 0).names:
-            try:
-                value = self.get_parameter(name).value
-            except ParameterUninitializedException:     # declared by type, not given
-                continue
-            if value is not None:
-                out[name] = value
-        return out
 
     def _load_scenario_file(self, path: str) -> dict[str, str] | None:
         """The ``pcac_ros.scenario_file`` record: the file as given (kept, not read)."""
@@ -245,7 +183,7 @@ class Recorder(LoopNode):
         """The scenario of the recorder's own parameters (to choose its first topics only;
         never the bag's record), None if they do not validate."""
         try:
-            return record.decode_values({k: v for k, v in self._all_parameters().items()
+            return record.decode_values({k: v for k, v in declared_values(self).items()
                                          if k in scenario.PARAMETERS})
         except (scenario.ScenarioError, TypeError, ValueError):
             return None
@@ -345,12 +283,12 @@ class Recorder(LoopNode):
 
     def _should_open(self) -> bool:
         """Open once every expected section is in, or when data has waited
-        :data:`SECTIONS_AFTER_DATA_S` (then with the sections there are, or none: a later
+        :data:`timing.SECTIONS_AFTER_DATA_S` (then with the sections there are, or none: a later
         record completes it). Never labelled with a guess, data never long in memory only."""
         if self.sections.complete():
             return True
         return self._early_since is not None and \
-            time.monotonic() - self._early_since >= SECTIONS_AFTER_DATA_S
+            time.monotonic() - self._early_since >= timing.SECTIONS_AFTER_DATA_S
 
     def open_bag(self) -> None:
         """Open the bag with its scenario record (the plant's, else the recorder's own), then
@@ -424,7 +362,7 @@ class Recorder(LoopNode):
         if type_name is None:                 # unsubscribed meanwhile
             return
         if type_name == interfaces.CLOCK_TYPE and topic == self._clock_topic:
-            self._sim_now = _clock_ns(data, self._sim_now)
+            self._sim_now = clock_ns_of_cdr(data, self._sim_now)
         if self._sim_from_clock:
             now = self._sim_now
         else:
@@ -449,18 +387,7 @@ class Recorder(LoopNode):
                 text = deserialize_message(data, String).data
             except Exception:  # noqa: BLE001
                 return
-            node = self.ledger.node_of(topic, info)
-            self._stats_texts.append((text, node))
-            try:
-                obj = json.loads(text)
-            except ValueError:
-                obj = None
-            if isinstance(obj, dict) and obj.get("node"):
-                node = str(obj["node"])
-            if node:
-                self._stats_nodes.add(node)
-            if self._end_event is None:
-                self._end_event = end_event(text)
+            self.statistics.add(text, self.ledger.node_of(topic, info))
 
     def take_all(self) -> int:
         """Take every message waiting in the subscriptions (no executor), write them in
@@ -512,9 +439,9 @@ class Recorder(LoopNode):
             self.writer.maybe_flush()
 
     def run(self) -> int:
-        while self.context.ok() and not stop_requested() and self._end_event is None:
+        while self.context.ok() and not stop_requested() and self.statistics.end_event is None:
             self.step(timing.POLL_S)
-        if self._end_event is not None and not stop_requested():
+        if self.statistics.end_event is not None and not stop_requested():
             self._drain_end()
         if stop_requested():
             # drain: the other nodes publish their final statistics as they shut down (a
@@ -528,7 +455,7 @@ class Recorder(LoopNode):
                 self.step(timing.RECORDER_SERVICE_PERIOD_S)
             if stop_count() < 2:
                 self.take_all()
-        if self._end_event == "abort":
+        if self.statistics.end_event == "abort":
             self.get_logger().warning("the plant aborted the run: the bag holds what was "
                                       f"recorded; exit {EXIT_ABORTED}")
             self.exit_code = EXIT_ABORTED
@@ -536,11 +463,12 @@ class Recorder(LoopNode):
 
     def _drain_end(self) -> None:
         """After the plant's end of the run: record until every node with a statistics
-        publisher has reported and the plant has left the graph (at most END_DRAIN_S), then
+        publisher has reported and the plant has left the graph (at most timing.END_DRAIN_S), then
         until nothing arrived for RECORDER_QUIET_S."""
-        self.get_logger().info(f"the plant reported the end of the run ({self._end_event}): "
-                               "recording the other nodes' statistics")
-        end = time.monotonic() + END_DRAIN_S
+        self.get_logger().info("the plant reported the end of the run "
+                               f"({self.statistics.end_event}): recording the other nodes' "
+                               "statistics")
+        end = time.monotonic() + timing.END_DRAIN_S
         quiet_from = None
         while self.context.ok() and not stop_requested() and time.monotonic() < end:
             self.step(timing.RECORDER_SERVICE_PERIOD_S)
@@ -555,52 +483,38 @@ class Recorder(LoopNode):
         else:
             if not stop_requested() and quiet_from is None:
                 self.get_logger().warning(
-                    f"finalizing after {END_DRAIN_S:g} s without: "
+                    f"finalizing after {timing.END_DRAIN_S:g} s without: "
                     + ", ".join(self._end_waits_for()))
         if not stop_requested():
             self.take_all()
 
-    def _awaited_statistics(self) -> list[str]:
-        """The nodes with a publisher on a recorded statistics topic that have not reported."""
-        return [w for w in self._end_waits_for() if not w.endswith("to leave the graph")]
-
-    def _end_waits_for(self) -> list[str]:
-        """What the end of the run still waits for: statistics of nodes with a publisher on a
-        recorded stats topic, and the plant's leaving the graph."""
-        waiting = []
+    def _statistics_publishers(self) -> set[str]:
         present: set[str] = set()
         for topic in self._stats_topics:
             try:
                 present |= {i.node_name for i in self.get_publishers_info_by_topic(topic)}
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - a graph lookup never stops the recording
                 pass
-        present.discard(NODE_NAME_UNKNOWN)
-        waiting += [f"the statistics of {n}" for n in sorted(present - self._stats_nodes)]
-        if PLANT_NODE in present:
-            waiting.append(f"{PLANT_NODE} to leave the graph")
-        return waiting
+        return present - {NODE_NAME_UNKNOWN}
+
+    def _awaited_statistics(self) -> list[str]:
+        """The nodes with a publisher on a recorded statistics topic that have not reported."""
+        return self.statistics.awaited(self._statistics_publishers())
+
+    def _end_waits_for(self) -> list[str]:
+        """What the end of the run still waits for: the statistics of nodes with a publisher
+        on a recorded statistics topic, and the plant's leaving the graph."""
+        present = self._statistics_publishers()
+        return self.statistics.awaited(present) + \
+            ([f"{PLANT_NODE} to leave the graph"] if PLANT_NODE in present else [])
 
     # --- shutdown -----------------------------------------------------------------------
     def final_stats(self) -> dict[str, str]:
-        """The ``pcac_ros.stats`` record: each node's last stats JSON + the recorder's."""
-        out: dict[str, str] = {}
-        for i, (text, publisher_node) in enumerate(self._stats_texts):
-            key = publisher_node or f"stats_{i}"
-            try:
-                obj = json.loads(text)
-                if isinstance(obj, dict) and obj.get("node"):
-                    key = str(obj["node"])
-            except ValueError:
-                pass
-            out[key] = text  # a node's last stats message wins
-        out[NODE_NAME] = json.dumps({
-            "node": NODE_NAME,
-            "message_counts": self.writer.message_counts,
-            "messages_lost": self._lost,
-            "flushes": self.writer.flush_count,
-            "wall_duration_s": round(time.monotonic() - self._started, 6),
-        })
-        return out
+        """The ``pcac_ros.stats`` record: each node's last statistics + the recorder's."""
+        return {**self.statistics.record(), NODE_NAME: json.dumps({
+            "node": NODE_NAME, "message_counts": self.writer.message_counts,
+            "messages_lost": self._lost, "flushes": self.writer.flush_count,
+            "wall_duration_s": round(time.monotonic() - self._started, 6)})}
 
     def close_bag(self) -> None:
         """Finalize the bag, once: empty channels, stats record, summary, footer."""

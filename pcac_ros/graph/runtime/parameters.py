@@ -159,3 +159,41 @@ def _declare(node: Node, spec: scenario.Param, default, desc: ParameterDescripto
         return scenario.coerce(spec.name, value)
     except scenario.ScenarioError as exc:
         raise ParameterError(str(exc)) from None
+
+
+def declare_read_only(node: Node, name: str, default, description: str):
+    """Declare (or adopt the override of) a read-only parameter outside the schema; returns its
+    value. ``default`` may be ``Parameter.Type.STRING_ARRAY``: not given, the value is ``[]``
+    (a parameter without a value would make ``ros2 param dump`` print nothing)."""
+    Parameter = rclpy.parameter.Parameter
+    desc = ParameterDescriptor(description=description, read_only=True)
+    if default == Parameter.Type.STRING_ARRAY and not node.has_parameter(name):
+        # writable until the value is in: rclpy refuses to set a read-only parameter
+        node.declare_parameter(name, default, ParameterDescriptor(description=description))
+        node.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, [])])
+        desc.type = Parameter.Type.STRING_ARRAY.value
+        node.set_descriptor(name, desc)
+        return []
+    if node.has_parameter(name):          # came from the command line / params file
+        param = node.get_parameter(name)
+        desc.type = param.type_.value
+        try:
+            node.set_descriptor(name, desc)
+        except Exception:  # noqa: BLE001 - the descriptor is documentation only
+            pass
+        return param.value
+    return node.declare_parameter(name, default, desc).value
+
+
+def declared_values(node: Node) -> dict:
+    """Every declared parameter with a value: name -> value."""
+    from rclpy.exceptions import ParameterUninitializedException
+    out = {}
+    for name in node.list_parameters([], 0).names:
+        try:
+            value = node.get_parameter(name).value
+        except ParameterUninitializedException:     # declared by type, not given
+            continue
+        if value is not None:
+            out[name] = value
+    return out

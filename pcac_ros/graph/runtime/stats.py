@@ -94,3 +94,41 @@ def ignore_late_stops(code: int) -> int:
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     return code
+
+
+class StatisticsLog:
+    """The statistics messages a recorder took: each node's last, and the plant's end of the
+    run (``event``); what the end of a recording waits for, and its ``pcac_ros.stats`` record.
+    """
+
+    def __init__(self):
+        self.texts: list[tuple[str, str]] = []   # (json text, publishing node name)
+        self.nodes: set[str] = set()             # nodes whose statistics were taken
+        self.end_event: str | None = None        # the plant's end of the run
+
+    def add(self, text: str, publisher_node: str) -> None:
+        self.texts.append((text, publisher_node))
+        node = self._node_of(text) or publisher_node
+        if node:
+            self.nodes.add(node)
+        if self.end_event is None:
+            self.end_event = end_event(text)
+
+    @staticmethod
+    def _node_of(text: str) -> str:
+        try:
+            obj = json.loads(text)
+        except ValueError:
+            return ""
+        return str(obj["node"]) if isinstance(obj, dict) and obj.get("node") else ""
+
+    def awaited(self, publishers: set[str]) -> list[str]:
+        """The nodes among ``publishers`` (of a statistics topic) that have not reported."""
+        return [f"the statistics of {n}" for n in sorted(publishers - self.nodes)]
+
+    def record(self) -> dict[str, str]:
+        """Node -> its last statistics JSON (unnamed ones by their order)."""
+        out: dict[str, str] = {}
+        for i, (text, publisher_node) in enumerate(self.texts):
+            out[self._node_of(text) or publisher_node or f"stats_{i}"] = text
+        return out
