@@ -173,11 +173,6 @@ def acquire_domain_id() -> int:
         return ids[0]
 
 
-def held_domain_id() -> int | None:
-    """The domain id this process holds a lock for, if any."""
-    return None if _held_domain is None else _held_domain[0]
-
-
 def release_domain_id() -> None:
     """Release this process's domain-id lock (the next :func:`acquire_domain_id` picks anew)."""
     global _held_domain

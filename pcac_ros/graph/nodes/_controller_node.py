@@ -67,7 +67,6 @@ class ControllerNode(LoopNode):
             self.channels = [deque() for _ in range(self.outputs)]
             self.subs_y = [self.subscribe(Float64, node_relative(t), self.channel_handler(j))
                            for j, t in enumerate(channel_topics(interfaces.Y, self.outputs))]
-        self.SUB_Y = self.subs_y[0]
         self.subscribe(String, node_relative(interfaces.STATS), self.on_stats, LATCHED_QOS)
         self.open_inbox()
         self.announcer = ReadyAnnouncer(self, "controller",

@@ -98,7 +98,6 @@ class PlantSim(LoopNode):
                        for j, t in enumerate(self.u_topics)]
         self.SUB_WS = [self.subscribe(Float64, node_relative(t), self._w_handler(j))
                        for j, t in enumerate(self.w_topics)]
-        self.SUB_U, self.SUB_W = self.SUB_US[0], self.SUB_WS[0]
         self.gate = StartGate(self, bool(p["wait_for_recorder"]))
         self.open_inbox()
 
