@@ -63,6 +63,17 @@ def channel_topics(topic: str, count: int) -> list[str]:
     return [f"{topic}_{j + 1}" for j in range(count)]
 
 
+def run_channels(outputs: int = 1, inputs: int = 1, disturbances: int = 1,
+                 namespace: str = "/") -> dict[str, list[str]]:
+    """The topics of each signal of a run: ``{default topic: [channel topics]}`` for ``y``,
+    ``u``, ``w`` and ``y_intersample`` (one per channel: p, m, l_w), resolved in
+    ``namespace``. The one list of a run's signal topics: the plant and its start gate, the
+    recorder, scoring and replay read it."""
+    counts = {Y: outputs, U: inputs, W: disturbances, Y_INTERSAMPLE: outputs}
+    return {t: [in_namespace(c, namespace) for c in channel_topics(t, n)]
+            for t, n in counts.items()}
+
+
 # --- message types -----------------------------------------------------------------------------
 FLOAT64 = "std_msgs/msg/Float64"
 STRING = "std_msgs/msg/String"

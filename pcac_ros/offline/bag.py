@@ -135,17 +135,13 @@ def metadata_dict(values: Mapping[str, Any]) -> dict[str, str]:
 
 def run_channels(params: Mapping[str, Any] | None = None,
                  namespace: str = "/") -> dict[str, list[str]]:
-    """The topics of each signal of a run: ``{default topic: [channel topics]}`` for ``y``,
-    ``u``, ``w`` and ``y_intersample`` (one per channel: p, m, l_w of the validated scenario
-    ``params``; None: SISO), resolved in ``namespace``. The one list of a run's signal topics:
-    :func:`run_topics` (the recorder), scoring and replay read it."""
-    p = m = lw = 1
-    if params is not None:
-        p, m, lw = (scenario.plant_output_count(params), scenario.plant_input_count(params),
-                    scenario.plant_disturbance_count(params))
-    counts = {interfaces.Y: p, interfaces.U: m, interfaces.W: lw, interfaces.Y_INTERSAMPLE: p}
-    return {t: [interfaces.in_namespace(c, namespace) for c in interfaces.channel_topics(t, n)]
-            for t, n in counts.items()}
+    """:func:`pcac_ros.core.interfaces.run_channels` of a validated scenario ``params`` (its
+    p, m, l_w; None: SISO), resolved in ``namespace``."""
+    if params is None:
+        return interfaces.run_channels(namespace=namespace)
+    return interfaces.run_channels(scenario.plant_output_count(params),
+                                   scenario.plant_input_count(params),
+                                   scenario.plant_disturbance_count(params), namespace)
 
 
 def run_topics(params: Mapping[str, Any] | None = None, namespace: str = "/") -> list[str]:

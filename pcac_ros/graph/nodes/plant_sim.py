@@ -29,7 +29,7 @@ from pcac_ros.base import EXIT_ABORTED
 from pcac_ros.core import interfaces
 from pcac_ros.core.engine import build_noise, build_plant
 from pcac_ros.core.grid import SampleGrid
-from pcac_ros.core.interfaces import channel_topics, node_relative
+from pcac_ros.core.interfaces import node_relative
 from pcac_ros.core.scenario import plant_disturbance_count, plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.progress import progress_message
@@ -68,10 +68,10 @@ class PlantSim(LoopNode):
         self.inputs = plant_input_count(p)
         self.channels = plant_disturbance_count(p)
         self.siso = self.outputs == self.inputs == self.channels == 1
-        self.y_topics = channel_topics(interfaces.Y, self.outputs)
-        self.yf_topics = channel_topics(interfaces.Y_INTERSAMPLE, self.outputs)
-        self.u_topics = channel_topics(interfaces.U, self.inputs)
-        self.w_topics = channel_topics(interfaces.W, self.channels)
+        topics = interfaces.run_channels(self.outputs, self.inputs, self.channels)
+        self.y_topics, self.yf_topics, self.u_topics, self.w_topics = (
+            topics[t] for t in (interfaces.Y, interfaces.Y_INTERSAMPLE, interfaces.U,
+                                interfaces.W))
 
         # real time publishes no /clock: sim time would be global to the domain
         self.pub_clock = self.fast_publisher(Clock, interfaces.CLOCK) if self.lockstep else None
