@@ -7,8 +7,8 @@ equal ``pcac-ros sim`` to the last bit?
 
 The nodes' command lines are the recipe's, nothing added::
 
-    ros2 run pcac_ros recorder --ros-args -p bag_path:=BAG [-r __ns:=/NS]
-    ros2 run pcac_ros <node> --ros-args --params-file config/<scenario>.yaml [-p duration:=D ...] [-r __ns:=/NS]
+    ros2 run pcac_ros recorder --ros-args --params-file config/<scenario>.yaml [-p duration:=D ...] -p bag_path:=BAG [-r __ns:=/NS]
+    ros2 run pcac_ros <node>   --ros-args --params-file config/<scenario>.yaml [-p duration:=D ...] [-r __ns:=/NS]
 
 with the real ``ros2`` (scripts/ros2tools.sh builds it from ../shared/tools). The user exports no
 ROS_DOMAIN_ID; this tool starts whole graphs, so, by the project's policy for such tools, each
@@ -75,7 +75,8 @@ def node_commands(ros2: Path, config: str, controller_exe: str, bag: Path,
     ns = ["-r", f"__ns:=/{namespace}"] if namespace else []
     over = [a for k, v in overrides.items() for a in ("-p", f"{k}:={v}")]
     scen = ["--params-file", str(CONFIG / f"{config}.yaml"), *over]
-    cmds = {"recorder": [str(ros2), "run", "pcac_ros", "recorder", "--ros-args",
+    # the README's recipe: the recorder gets the scenario file too, and its bag_path
+    cmds = {"recorder": [str(ros2), "run", "pcac_ros", "recorder", "--ros-args", *scen,
                          "-p", f"bag_path:={bag}", *ns]}
     for node in ("plant_sim", "disturbance", controller_exe):
         if node:
