@@ -230,6 +230,11 @@ class Graph:
         """What is true about the bag now: finalized, readable up to the last flush, unreadable,
         or never written (and why, as far as the recorder's exit says)."""
         from pcac_ros.offline.bag import BagError, read_bag
+        if self.bag.exists() and self.bag.stat().st_size == 0 and all(
+                p.poll() is not None for p in self.procs.values()):
+            # the recorder claims its file at start: gone before it opened the bag, the claim
+            # is all there is (a killed recorder cannot remove it)
+            self.bag.unlink()
         if not self.bag.exists():
             rec = self.procs.get("recorder")
             if rec is None:

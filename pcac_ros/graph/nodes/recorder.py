@@ -86,6 +86,7 @@ class Recorder(LoopNode):
             "overwrite", False, "Replace an existing bag_path (else: refuse, exit 2)."))
         given = self.get_parameter("bag_path").value if self.has_parameter("bag_path") else ""
         default = "" if given else new_bag_file()
+        self._claimed = not given
         if self.has_parameter("bag_path") and not given:
             # given empty: the default (still writable: declared from the overrides above)
             self.set_parameters([Parameter("bag_path", Parameter.Type.STRING, default)])
@@ -161,6 +162,7 @@ class Recorder(LoopNode):
         is exit 1."""
         try:
             claim_bag_file(self.bag_path, self.overwrite)
+            self._claimed = True
         except FileExistsError:
             size = os.path.getsize(self.bag_path) if os.path.isfile(self.bag_path) else 0
             raise ParameterError(
@@ -538,10 +540,15 @@ class Recorder(LoopNode):
         self.close_bag()
 
     def close(self) -> None:
-        """Finalize the bag (if not done yet) and release the runtime's handles."""
+        """Finalize the bag (if not done yet) and release the runtime's handles; a claimed
+        file that never became a bag (stopped while starting) is removed."""
         try:
             self.close_bag()
         finally:
+            path = getattr(self, "bag_path", None)
+            if getattr(self, "_claimed", False) and getattr(self, "writer", None) is None \
+                    and os.path.isfile(path) and os.path.getsize(path) == 0:
+                os.remove(path)
             super().close()
 
 
