@@ -220,6 +220,11 @@ def _check_interrupted(launcher: Launcher, code: int, what: str) -> None:
     stderr = launcher.stderr()
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
     print(f"\nSIGINT {what}: exit {code}: {' | '.join(lines)}")
+    if code == -signal.SIGINT and not stderr.strip():
+        # SIGINT before CPython installed its handler (a busy machine's slow start-up): the
+        # default action ended the process before any code of ours ran
+        assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
+        pytest.skip(f"SIGINT {what} landed before CPython's own handler (exit -2, no output)")
     if "init_import_site" in stderr or ("Traceback" in stderr and "pcac_ros" not in stderr):
         # CPython's own start-up (site, .pth files): before the first line of pcac_ros
         assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
