@@ -61,6 +61,13 @@ def env():
         yield e
 
 
+def _as_in_a_terminal() -> None:
+    """SIGINT as in a terminal's foreground job: a test session started in the background of a
+    non-interactive shell inherits it ignored, and a launcher that inherits that would never
+    see the Ctrl-C the tests send (CPython keeps an ignored SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_processes(tag: str) -> list[str]:
     """Command lines of every process whose command line holds ``tag`` (the bag's name)."""
     out = subprocess.run(["pgrep", "-af", tag], capture_output=True, text=True).stdout
@@ -93,7 +100,7 @@ class Launcher:
             self.proc = subprocess.Popen(
                 PCAC_ROS + ["run", str(CONFIG / f"{config}.yaml"), "--json", "--bag",
                             str(self.bag), *extra], env=env, cwd=REPO, stdout=subprocess.PIPE,
-                stderr=fh, stdin=subprocess.DEVNULL, text=True)
+                stderr=fh, stdin=subprocess.DEVNULL, text=True, preexec_fn=_as_in_a_terminal)
 
     def stderr(self) -> str:
         return self.err.read_text(errors="replace")
