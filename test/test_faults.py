@@ -232,7 +232,11 @@ def _check_interrupted(launcher: Launcher, code: int, what: str) -> None:
         # default action ended the process before any code of ours ran
         assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
         pytest.skip(f"SIGINT {what} landed before CPython's own handler (exit -2, no output)")
-    if "init_import_site" in stderr or ("Traceback" in stderr and "pcac_ros" not in stderr):
+    before_main = "KeyboardInterrupt" in stderr and ", in main" not in stderr
+    if "init_import_site" in stderr or ("Traceback" in stderr and
+                                        ("pcac_ros" not in stderr or before_main)):
+        # in CPython's start-up or in the import of the entry module, before main() could
+        # install anything: the interpreter's own KeyboardInterrupt report
         # CPython's own start-up (site, .pth files): before the first line of pcac_ros
         assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
         pytest.skip(f"SIGINT {what} landed in CPython's start-up, before pcac_ros code")
