@@ -395,13 +395,19 @@ def test_graph_bags_read_by_both_readers(lockstep_runs):
         assert all(q["history"] in ("keep_all", "unknown") for q in qos), ch.topic
         want = "transient_local" if ch.topic == interfaces.STATS else "volatile"
         assert all(q["durability"] == want for q in qos), ch.topic
-    # every scenario parameter, with its value (as the launcher resolved it)
+    # every scenario parameter, with its value (as the launcher resolved it), in the record the
+    # recorder made of the nodes' sections, read by the plain mcap reader
     meta = metadata[B.SCENARIO_METADATA]
+    assert json.loads(meta["sections"]) == ["plant_sim", "disturbance", "lqg_controller"]
+    typed = json.loads(meta["scenario"])
     resolved = dict(params, scenario_name="lqg_im_ts0.25", wait_for_recorder=True,
                     bag_path=str(bag_path))
-    for name, value in resolved.items():
-        assert name in meta, name
-        assert scenario.parse_value(name, meta[name]) == value, name
+    owned = {q.name for n in ("plant_sim", "disturbance", "lqg_controller")
+             for q in scenario.parameters_for_node(n)} | {"bag_path"}
+    assert set(typed) == owned                   # the run's nodes' own parameters, no guess
+    for name in owned:
+        assert typed[name] == resolved[name], name
+    assert decode_record(meta) == resolved       # the rest: the schema's defaults
     assert set(json.loads(metadata[B.STATS_METADATA]["plant_sim"])) >= {"steps", "event"}
     assert [m.data for m in decoded[interfaces.Y]] == ref.y[:, 0].tolist()
     assert [m.data for m in decoded[interfaces.U]] == ref.u_command[:, 0].tolist()
