@@ -65,6 +65,10 @@ GROUPS = {
 }
 #: groups that take minutes rather than seconds
 SLOW_GROUPS = ("graph",)
+#: modules that drive the real ``ros2`` CLI and ``ros2 launch`` (../shared/tools), marked
+#: ``ros_tools``: CI runs them on Jazzy only (Kilted has no ``ros2 launch`` and its support ends
+#: 2026-12-31; the CLI drives the same pcac_ros code on both)
+ROS_TOOLS_MODULES = ("test_ros_tools", "test_hand_recipe")
 
 
 def ros_distro() -> str | None:
@@ -91,7 +95,8 @@ def pytest_configure(config):
                        ("offline", "bags, scoring, replay, figures, command line"),
                        ("graph", "ROS 2 graphs of separate processes (slow)"),
                        ("slow", "takes minutes: the graph tests"),
-                       ("ros", "starts ROS 2 processes (nodes or the recorder)")):
+                       ("ros", "starts ROS 2 processes (nodes or the recorder)"),
+                       ("ros_tools", "drives the real ros2 CLI / ros2 launch (../shared/tools)")):
         config.addinivalue_line("markers", f"{name}: {text}")
 
 
@@ -109,5 +114,7 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(getattr(pytest.mark, group))
         if group in SLOW_GROUPS:
             item.add_marker(pytest.mark.slow)
+        if module in ROS_TOOLS_MODULES:
+            item.add_marker(pytest.mark.ros_tools)
         if group == "graph" or "recorder" in item.name or "real_ros" in item.name:
             item.add_marker(pytest.mark.ros)

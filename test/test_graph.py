@@ -868,8 +868,9 @@ def test_fastdds_profile_is_set_unless_the_user_chose_one_and_parses(env, tmp_pa
 
 @pytest.mark.parametrize("hang, expected_code, needle", [
     ("time.sleep(30)", 7, "teardown did not finish within 0.5 s; exiting with code 7"),
-    # a C call that never releases the GIL: only faulthandler's C thread can act (exit 1)
-    ("re.match(r'(a+)+$', 'a' * 60 + 'b')", 1, "most recent call first"),
+    # a C call that never releases the GIL: faulthandler's C thread dumps the stacks, libc's
+    # timer thread exits with the node's code
+    ("re.match(r'(a+)+$', 'a' * 60 + 'b')", 7, "most recent call first"),
     ("pass", 0, None),
 ])
 def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, needle):

@@ -167,6 +167,9 @@ def dump_when_up(tools, env, node: str, proc, timeout: float = 60) -> dict:
 NODE_CONFIG = {"plant_sim": "lqg_im_ts0.25", "disturbance": "lqg_im_ts0.25",
                "lqg_controller": "lqg_im_ts0.25", "pcac_controller": "pcac_ts0.25",
                "recorder": None}
+#: alone, the plant gives up on its graph after max(input_timeout, 30 s); a dozen fresh ``ros2``
+#: participants on a busy machine take longer than that
+NODE_OVERRIDES = {"plant_sim": {"input_timeout": 3600.0}}
 #: the recorder's own parameters (besides the schema's bag_path)
 RECORDER_OWN = ("topics", "flush_interval_s", "drain_s", "scenario_file")
 
@@ -181,8 +184,11 @@ def test_ros2_param_dump_lists_every_parameter(node, ros2tools, env, procs, tmp_
     list` names has a value, and a read-only parameter cannot be set mid-run."""
     config = NODE_CONFIG[node]
     bag = tmp_path / "dump.mcap"
+    overrides = NODE_OVERRIDES.get(node, {})
     args = ["-p", f"bag_path:={bag}"] if config is None else \
         ["--params-file", CONFIG / f"{config}.yaml"]
+    # node-qualified: a plain `-p` (/**) loses to the params file's node section
+    args += [a for name, value in overrides.items() for a in ("-p", f"{node}:{name}:={value}")]
     p = start_group(procs, [ros2tools / "bin" / "ros2", "run", "pcac_ros", node, "--ros-args",
                             *args], env, tmp_path / f"{node}.log")
     dump_when_up(ros2tools, env, node, p)
@@ -199,7 +205,7 @@ def test_ros2_param_dump_lists_every_parameter(node, ros2tools, env, procs, tmp_
         assert dumped["bag_path"] == str(bag)
         assert set(RECORDER_OWN) <= set(dumped), sorted(dumped)
     else:
-        want = effective(scenario.load_scenario_file(CONFIG / f"{config}.yaml"))
+        want = effective(scenario.load_scenario_file(CONFIG / f"{config}.yaml")) | overrides
         missing = [s.name for s in scenario.parameters_for_node(node) if s.name not in dumped]
         assert not missing, f"{node}: not in the dump: {missing}\n{dumped}"
         wrong = {s.name: (dumped[s.name], want[s.name]) for s in scenario.parameters_for_node(node)
@@ -211,10 +217,12 @@ def test_ros2_param_dump_lists_every_parameter(node, ros2tools, env, procs, tmp_
         assert "Set parameter successful" not in r.stdout, r.stdout
         assert "read-only" in (r.stdout + r.stderr).lower(), r.stdout + r.stderr
         g = ros2(ros2tools, env, "param", "get", f"/{node}", "sample_interval", "--no-daemon")
+        assert p.poll() is None, logs(procs)
         assert g.stdout.strip() == f"Double value is: {want['sample_interval']}", g.stdout
     if node == "disturbance":
         g = ros2(ros2tools, env, "param", "get", "/disturbance", "frequency", "--no-daemon")
         assert g.stdout.strip() == f"Double value is: {want['frequency']}", g.stdout
+    assert p.poll() is None, logs(procs)
     ctrl_c(p)
     assert exit_code(procs, p, 30) == 0, logs(procs)
 

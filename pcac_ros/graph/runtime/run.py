@@ -93,10 +93,11 @@ def run_node(factory, args=None) -> int:
             # left to the interpreter's exit, the middleware's threads may still run
             node = take_partial_node()
         leave_realtime_priority()
-        with teardown_guard(name, lambda: code):
+        with teardown_guard(name, lambda: code) as guard:
             if node is not None:
                 fails = getattr(node, "shutdown_errors_fail", False)
                 for step in (node.close, node.destroy_node):
                     code = _shutdown_step(name, step, code, fails)
+                    guard.code_changed()
             rclpy.try_shutdown()
     return code
