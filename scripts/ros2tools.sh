@@ -13,12 +13,8 @@
 # Usage: scripts/ros2tools.sh      env: PCAC_ROS_DISTRO (jazzy), PCAC_PYTHON, PCAC_ROS_SHARED
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
+# the distros and their CPython are scripts/bootstrap.sh's: the product venv it built is the test
 DISTRO="${PCAC_ROS_DISTRO:-jazzy}"
-case "$DISTRO" in
-    jazzy)  PYVER=3.12 ;;
-    kilted) PYVER=3.11 ;;
-    *) echo "[ros2tools] unknown distro $DISTRO" >&2; exit 1 ;;
-esac
 SHARED="${PCAC_ROS_SHARED:-$ROOT/../shared}"
 CLI="$SHARED/tools/ros2cli"
 LAUNCH="$SHARED/tools/ros2launch"

@@ -90,7 +90,22 @@ def ros_distro() -> str | None:
 DISTRO_KNOWN_FAILURES: dict[str, tuple[str, str]] = {}
 
 
+def _own_domain_per_xdist_worker() -> None:
+    """With ``-n N`` (pytest-xdist) each worker takes a private domain of its own: the one
+    ``run_tests.sh`` picked is held by the controller, and two workers' graphs must not meet.
+    A domain the user exported stays theirs."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    from pcac_ros.graph import ros_env
+    picked = dict(ros_env._policy_marks(os.environ)).get("ROS_DOMAIN_ID")   # noqa: SLF001
+    if picked is None or picked != os.environ.get("ROS_DOMAIN_ID"):
+        return
+    del os.environ["ROS_DOMAIN_ID"]
+    ros_env.apply(private_domain=True)
+
+
 def pytest_configure(config):
+    _own_domain_per_xdist_worker()
     for name, text in (("core", "numerical core: ROS-free, fast"),
                        ("offline", "bags, scoring, replay, figures, command line"),
                        ("graph", "ROS 2 graphs of separate processes (slow)"),

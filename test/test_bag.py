@@ -36,13 +36,26 @@ PY = sys.executable
 
 # --------------------------------------------------------------------------- helpers
 
-_DOMAIN_IDS = random.Random(os.getpid() ^ time.time_ns()).sample(range(150, 231), 60)
+_DOMAIN_IDS = random.Random(os.getpid() ^ time.time_ns()).sample(range(150, 231), 81)
+_HELD_DOMAIN_LOCKS: list[int] = []      # flock fds, kept for the session (pytest -n workers)
+
+
+def _free_domain() -> int:
+    """An id of 150..230 that no other test process holds (ros_env's lock files)."""
+    from pcac_ros.graph import ros_env as policy
+    while _DOMAIN_IDS:
+        domain = _DOMAIN_IDS.pop()
+        fd = policy._try_lock(domain)                     # noqa: SLF001
+        if fd is not None:
+            _HELD_DOMAIN_LOCKS.append(fd)
+            return domain
+    pytest.skip("every ROS domain id 150..230 is locked")
 
 
 def ros_env() -> dict:
     """Environment for one ROS test: its own domain id, localhost-only discovery."""
     env = os.environ.copy()
-    env["ROS_DOMAIN_ID"] = str(_DOMAIN_IDS.pop())
+    env["ROS_DOMAIN_ID"] = str(_free_domain())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"]
                                      if env.get("PYTHONPATH") else "")
