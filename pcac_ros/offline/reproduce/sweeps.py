@@ -15,6 +15,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from pcac_ros.base import BLAS_THREAD_VARIABLES
+
 #: The sample intervals of the paper's Fig. 3 and of Fig. 4's stars [s].
 PAPER_TS = (0.05, 0.25, 5.0)
 #: Largest sample interval that avoids aliasing the 1 Hz mode (two samples per period) [s].
@@ -389,8 +391,8 @@ class _pool:
     """A ProcessPoolExecutor on the forkserver context whose workers run single-threaded BLAS.
 
     Forkserver is safe with threads in the parent (tqdm, Dask); one BLAS thread per worker
-    because each worker is already one of N parallel runs (unless the user set
-    OPENBLAS_NUM_THREADS / OMP_NUM_THREADS).
+    because each worker is already one of N parallel runs (unless the user set one of
+    :data:`pcac_ros.base.BLAS_THREAD_VARIABLES`).
     """
 
     def __init__(self, workers: int):
@@ -401,7 +403,7 @@ class _pool:
         from concurrent.futures import ProcessPoolExecutor
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload([__name__])
-        saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+        saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARIABLES}
         for k, v in saved.items():
             if v is None:
                 os.environ[k] = "1"
