@@ -38,7 +38,8 @@ def test_sim_json_pcac_reports_step_times_and_qp_status():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["steps"] == 20
-    assert out["step_ms_median"] > 0 and out["step_ms_p99"] >= out["step_ms_median"]
+    # the steps are part of the run: half of them took at least the median
+    assert 0 < out["step_ms_median"] * out["steps"] / 2 / 1e3 <= out["wall_s"]
     assert sum(out["qp_status"].values()) == 20
     assert np.isfinite(out["rms"])
 

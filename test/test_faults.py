@@ -249,8 +249,17 @@ def _check_interrupted(launcher: Launcher, code: int, what: str) -> None:
         assert B.read_bag(launcher.bag, warn=False).complete
     elif "no bag was written" in final[0]:
         assert not launcher.bag.exists()
-    elif "all nodes stopped" in final[0]:
-        assert "readable up to" in final[0] or "not readable" in final[0], final[0]
+    elif "readable up to" in final[0]:
+        b = B.read_bag(launcher.bag, warn=False)
+        assert b.truncated and not b.complete, final[0]
+        said = int(re.search(r"(\d+) messages", final[0])[1])
+        assert sum(len(s) for s in b.topics.values()) == said, final[0]
+    elif "not readable" in final[0]:
+        with pytest.raises((B.BagError, OSError)):
+            B.read_bag(launcher.bag, warn=False)
+    else:
+        # interrupted before the graph (its argument parsing, its imports): no bag to speak of
+        assert not launcher.bag.exists(), final[0]
 
 
 #: after the launcher's start line (its own code runs): node start, the progress participant's

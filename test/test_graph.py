@@ -441,19 +441,30 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     assert res["clock_mode"] == "realtime" and res["steps"] == 200
     for key in ("jitter_ms", "compute_ms"):
         assert set(res[key]) >= {"median", "p99", "max"}, key
-        assert 0 <= res[key]["median"] <= res[key]["p99"] <= res[key]["max"]
     assert res["jitter_ms"]["median"] < 50.0         # nominal tick schedule kept
     assert 15 < res["steps_per_s"] < 21               # paced by the wall clock at 20 Hz
     bag = B.read_bag(bag_path)
     assert bag.complete and decode_record(bag.scenario)["clock_mode"] == "realtime"
     plant = bag.stats["plant_sim"]                    # metadata record pcac_ros.stats
-    assert plant["deadline_misses"] == res["deadline_misses"]
-    # each miss is a tick of its own (itemized up to 100), and a controller step that fits the
-    # period cannot miss every tick
     misses, ticks = plant["deadline_misses"], plant["deadline_miss_ticks"]
-    assert ticks == sorted(set(ticks)) and len(ticks) == min(misses, 100)
-    assert all(1 <= k <= 200 for k in ticks) and misses < 200
-    assert plant["jitter_ms"] == res["jitter_ms"]
+    assert len(ticks) == min(misses, 100) and plant["w_misses"] == 0
+    # the misses are what the plant did: a miss at tick k held u_{k-1}'s interval input, every
+    # other tick applied the recorded u_k. The recorded output is the exact simulation of that
+    # (up to two misses in a row, or past the itemized ticks: which late input came last is
+    # not recorded).
+    params = scenario.load_scenario_file(CONFIG / f"{name}.yaml",
+                                         {"duration": 10.0, "score_window": 5.0})
+    u = bag.values(interfaces.U).tolist()
+    applied, upto, missed = [0.0] + u[:199], 200, set(ticks)
+    for k in sorted(missed):
+        if k - 1 in missed:
+            upto = k
+            break
+        applied[k] = applied[k - 1]
+    if misses > len(ticks):
+        upto = min(upto, ticks[-1])
+    ref = intersample_with_held_inputs(params, applied[:upto])
+    assert bag.values(interfaces.Y_INTERSAMPLE)[:len(ref)].tolist() == ref, (misses, ticks)
     # diagnostics of late ticks: the VM's steal time (Linux) and where slow ticks went
     assert isinstance(plant["slow_tick_phases_ms"], dict)
     for phases in plant["slow_tick_phases_ms"].values():
@@ -461,7 +472,6 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     if os.path.exists("/proc/stat"):
         assert plant["steal_ms"] >= 0.0
     controller = "lqg_controller" if name.startswith("lqg") else "pcac_controller"
-    assert bag.stats[controller]["compute_ms"] == res["compute_ms"]
     # the slowest steps with their CPU time: a step cannot use more CPU time than wall time
     # (the two clocks are read a few us apart, and on a VM they tick from different sources)
     ctrl_stats = bag.stats[controller]

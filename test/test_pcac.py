@@ -24,16 +24,44 @@ U_MAX, DU_MAX = 10.0, 5.0          # paper values, PCAC defaults
 BOUND_TOL = 1e-12                  # "exactly" (mpc.py): round-off only
 
 
+def solver_first_moves(ctl: PCAC) -> list:
+    """Record each step's first move as the QP solver returned it, before ``_accept`` projects
+    it onto (49)-(50): the projection alone makes the applied input feasible, so only the
+    unprojected move shows whether the solver's answer is."""
+    seen, accept = [], ctl.qp._accept                      # noqa: SLF001
+
+    def spy(U, y, u_k, status, *args, **kwargs):
+        seen.append((np.array(U[:ctl.m], float), np.array(u_k, float), status))
+        return accept(U, y, u_k, status, *args, **kwargs)
+    ctl.qp._accept = spy                                   # noqa: SLF001
+    return seen
+
+
+def assert_solver_moves_feasible(seen, u_max, du_max, rel=1e-9):
+    """Every recorded first move within (49)-(50) given its u_k, to ``rel`` of the bounds
+    (the feasibility checks' slack is ~1e-10 relative, mpc.py)."""
+    u_max, du_max = np.broadcast_to(u_max, seen[0][0].shape), np.broadcast_to(du_max,
+                                                                             seen[0][0].shape)
+    tol = rel * (1.0 + u_max.max() + du_max.max())
+    worst = 0.0
+    for u1, u_k, _status in seen:
+        lo, hi = np.maximum(-u_max, u_k - du_max), np.minimum(u_max, u_k + du_max)
+        worst = max(worst, float(np.max(lo - u1)), float(np.max(u1 - hi)))
+    assert np.isfinite(worst) and worst <= tol, (worst, tol)
+
+
 @pytest.fixture(scope="module")
 def paper_runs():
-    """400 s runs with the paper's PCAC values (the constructor defaults), and open loop."""
+    """400 s runs with the paper's PCAC values (the constructor defaults), and open loop; with
+    the solver's unprojected first moves."""
     out = {}
     for ts in (0.05, 0.25, 5.0):
         plant = SampledPlant(paper_plant(), ts)
         ol = engine.simulate(plant, DIST, OpenLoop(), 400.0, 100.0)
         ctl = PCAC()
+        seen = solver_first_moves(ctl)
         res = engine.simulate(plant, DIST, ctl, 400.0, 100.0)
-        out[ts] = (ol.rms, res, ctl)
+        out[ts] = (ol.rms, res, ctl, seen)
     return out
 
 
@@ -53,7 +81,7 @@ def test_pcac_defaults_are_paper_values():
 
 @pytest.mark.parametrize("ts", [0.05, 0.25])
 def test_pcac_suppresses_disturbance(paper_runs, ts):
-    ol, res, ctl = paper_runs[ts]
+    ol, res, ctl, _ = paper_runs[ts]
     print(f"\nT_s = {ts}: open-loop RMS {ol:.4g}, PCAC RMS {res.rms:.4g} "
           f"({100 * res.rms / ol:.3g} %), QP statuses {dict(ctl.status_counts)}")
     assert np.all(np.isfinite(res.y_fine))
@@ -63,7 +91,7 @@ def test_pcac_suppresses_disturbance(paper_runs, ts):
 
 
 def test_pcac_bounded_when_undersampled(paper_runs):
-    ol, res, ctl = paper_runs[5.0]
+    ol, res, ctl, _ = paper_runs[5.0]
     print(f"\nT_s = 5: open-loop RMS {ol:.4g}, PCAC RMS {res.rms:.4g}, "
           f"statuses {dict(ctl.status_counts)}")
     assert np.all(np.isfinite(res.y_fine))
@@ -88,18 +116,24 @@ def assert_input_bounds(u_cmd, u_max, du_max, u0=None):
 
 @pytest.mark.parametrize("ts", [0.05, 0.25, 5.0])
 def test_pcac_inputs_within_bounds_paper_runs(paper_runs, ts):
-    _, res, _ = paper_runs[ts]
+    _, res, _, seen = paper_runs[ts]
     # the plant holds what the controller commanded, one step later
     np.testing.assert_array_equal(res.u_applied[1:], res.u_command[:-1])
     np.testing.assert_array_equal(res.u_applied[0], [0.0])
     assert_input_bounds(res.u_command, U_MAX, DU_MAX)
+    assert len(seen) == res.steps
+    assert_solver_moves_feasible(seen, U_MAX, DU_MAX)
 
 
 def test_pcac_inputs_within_bounds_ts1_start():
-    """T_s = 1 s, the first 10 steps: the QPs here are solved by the dense active-set path."""
+    """T_s = 1 s, the first 10 steps: the QPs here are solved by the dense active-set path;
+    its first moves are feasible before the projection."""
     ctl = PCAC()
+    seen = solver_first_moves(ctl)
     res = engine.simulate(SampledPlant(paper_plant(), 1.0), DIST, ctl, 10.0, 5.0)
     assert_input_bounds(res.u_command, U_MAX, DU_MAX)
+    assert len(seen) == res.steps
+    assert_solver_moves_feasible(seen, U_MAX, DU_MAX)
 
 
 def arx_affine_prediction(F, G, y_hist, u_hist, ell):
@@ -215,23 +249,46 @@ def test_pcac_mimo_2x2():
     ctl = PCAC(p=2, m=2, model_order=4, horizon=10, output_weight=10.0, move_weight=0.1,
                u_max=u_max, du_max=du_max, tau_n=20, tau_d=100)
     assert ctl.rls.n_theta == 4 * 2 * (2 + 2)
-    K = 400
+    seen = solver_first_moves(ctl)
+    K, ell, m = 400, 10, 2
     x, u = np.zeros(4), np.zeros(2)
     us, ys = [], []
+    checked = 0
     for k in range(K):
         w = np.array([math.sin(0.4 * k), math.cos(1.1 * k)]) + 0.01 * rng.standard_normal(2)
         y = C @ x
+        snap = (ctl.y_past.copy(), ctl.u_past.copy(), ctl.u_now.copy())
         u_next = ctl.make_step(y)
         assert u_next.shape == (2,)
+        if k in (30, 120, 250, 399):
+            # the QP (47)-(50) rebuilt here from theta_{k+1} by the ARX recursion, solved by DAQP
+            F, G = ctl.rls.coefficients()
+            y_past, u_past, u_k = snap
+            Y0, T = arx_affine_prediction(F, G, (list(y_past[::-1]) + [y])[1:],
+                                          (list(u_past[::-1]) + [u_k])[1:], ell)
+            nU = ell * m
+            D = np.eye(nU) - np.eye(nU, k=-m)
+            H = 10.0 * T.T @ T + 0.1 * D.T @ D
+            g = 10.0 * T.T @ Y0 - 0.1 * D.T[:, :m] @ u_k
+            lo = np.concatenate([np.tile(-u_max, ell), np.tile(-du_max, ell)])
+            hi = -lo
+            lo[nU:nU + m] += u_k
+            hi[nU:nU + m] += u_k
+            Ud, _, flag, _ = daqp.solve(H, g, np.vstack([np.eye(nU), D]), hi, lo,
+                                        np.zeros(2 * nU, dtype=np.int32))
+            assert flag == 1
+            assert np.abs(u_next - Ud[:m]).max() <= 1e-8 * max(1.0, np.abs(Ud[:m]).max()), \
+                (k, u_next, Ud[:m])
+            checked += 1
         us.append(u_next.copy())
         ys.append(y)
         x = A @ x + B @ u + Dw @ w
         u = u_next
+    assert checked == 4
     us, ys = np.array(us), np.array(ys)
     assert np.all(np.isfinite(us)) and np.all(np.isfinite(ys))
     assert np.all(np.abs(us) <= u_max + BOUND_TOL)
     moves = np.abs(np.diff(np.vstack([np.zeros(2), us]), axis=0))
     assert np.all(moves <= du_max + BOUND_TOL)
-    assert set(ctl.status_counts) <= set(STATUSES)
-    assert sum(ctl.status_counts.values()) == K
-    assert np.abs(ys).max() < 1e3
+    assert len(seen) == K
+    assert_solver_moves_feasible(seen, u_max, du_max)

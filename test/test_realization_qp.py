@@ -404,25 +404,35 @@ def test_qp_recovers_after_garbage_input(kind):
 
 
 def test_qp_first_move_respects_bounds_to_round_off_on_hard_qps():
-    """The first move satisfies (49)-(50) to round-off (mpc.py: 'exactly') on the paper-plant QPs
-    at large T_s, where cond(H) ~ 1e12-1e15 and the dense active-set path is used."""
+    """On the paper-plant QPs at large T_s, where cond(H) ~ 1e12-1e15: the solver's whole plan
+    (before the first move's projection) satisfies (49)-(50) to round-off, and its cost is an
+    interior-point solver's (Clarabel, SOC form) to 1e-9 relative."""
+    from test_qp_lsq import clarabel_reference, cost, rows_and_bounds
     rng = np.random.default_rng(308)
-    worst = 0.0
+    worst = excess = 0.0
     for ts in (1.0, 2.0, 5.0):
         Gamma, T = paper_T(ts)
         qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
+        raw, accept = [], qp._accept                      # noqa: SLF001
+        # the solver's plan before _accept projects its first move (the projection alone
+        # would make any first move feasible)
+        qp._accept = lambda U, *a, **kw: (raw.append(np.array(U, float)), accept(U, *a, **kw))[1]
         u_k = np.zeros(1)
         for _ in range(12):
             x1 = 2 * rng.standard_normal(4)
             res = qp.solve(Gamma @ x1, T, u_k)
-            assert res.status in STATUSES
-            u1 = res.U[0]
-            assert np.isfinite(u1)
-            lo, hi = max(-10.0, u_k[0] - 5.0), min(10.0, u_k[0] + 5.0)
-            worst = max(worst, lo - u1, u1 - hi)
-            u_k = np.array([u1])
-    print(f"\nworst first-move bound violation on hard QPs: {worst:.3e}")
-    assert worst <= 1e-12
+            assert res.status in STATUSES and np.isfinite(res.U).all()
+            A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+            plan = raw[-1]
+            worst = max(worst, float(np.max(lo - A @ plan)), float(np.max(A @ plan - hi)))
+            # against an interior-point solver of the same least-squares QP (another family)
+            M, b = qp.least_squares_data(Gamma @ x1, T, u_k)
+            ref = clarabel_reference(M, b, A, lo, hi)
+            c_ref = cost(M, b, ref)
+            excess = max(excess, (cost(M, b, res.U) - c_ref) / max(c_ref, 1e-300))
+            u_k = res.U[:1].copy()
+    print(f"\nhard QPs: worst bound violation of the plan {worst:.3e}, cost excess {excess:.3e}")
+    assert worst <= 1e-9 * 20 and excess <= 1e-9
 
 
 def test_siso_fast_path_equals_general_prediction():

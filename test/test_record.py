@@ -32,6 +32,8 @@ def test_union_of_sections_is_the_scenario_file(config):
     params = scenario.load_scenario_file(CONFIG / f"{config}.yaml")
     union = record.union_sections(sections_of(params))
     assert union["conflicts"] == {}
+    # the decoder fills a missing parameter with its default: the union must carry them all
+    assert set(union["parameters"]) == set(scenario.PARAMETERS) - {"bag_path"}
     decoded = record.decode_record(record.encode_record(union["parameters"],
                                                         sections=union["sections"]))
     expected = {k: v for k, v in params.items() if k != "bag_path"}

@@ -416,7 +416,6 @@ def test_fig4_ensemble_and_window_rule(tmp_path):
     for (rule, ts), (med, lo, hi) in data["fig4_bands"].items():
         v = [r["rms"] for r in rows if r["n_hat_rule"] == rule and r["sample_interval"] == ts]
         assert len(v) == 3 and lo == min(v) and hi == max(v) and med == float(np.median(v))
-        assert all(lo <= x <= hi for x in v)
     # 3 x 3 paper runs + 3 window-rule runs at T_s = 0.0125, nothing duplicated
     assert len(data["pcac"]) == 12
 

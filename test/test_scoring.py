@@ -340,12 +340,9 @@ def test_real_ros_bag_score_equals_sim(capsys, ros_bag):
     sim = json.loads(out)
     b = read_bag(bag, warn=False)
     counts = {t: b.count(t) for t in (interfaces.Y_INTERSAMPLE, interfaces.Y, interfaces.U)}
-    if counts[interfaces.Y_INTERSAMPLE] < sim["steps"] * sim["substeps"] + 1:
-        pytest.xfail(f"the ROS run's recorder kept {counts[interfaces.Y_INTERSAMPLE]} of "
-                     f"{sim['steps'] * sim['substeps'] + 1} fine points on "
-                     f"{interfaces.Y_INTERSAMPLE} (messages lost at the end of the run: a "
-                     "recorder/launcher issue, not scoring); the recorded part is checked by "
-                     "test_real_ros_bag_numbers_equal_in_process")
+    # nothing lost: every fine point, sample and input of the run is in the bag
+    assert counts == {interfaces.Y_INTERSAMPLE: sim["steps"] * sim["substeps"] + 1,
+                      interfaces.Y: sim["steps"], interfaces.U: sim["steps"]}, counts
     code, out, err = cli_run(capsys, "score", bag, "--json")
     assert code == 0 and err == ""
     (r,) = json.loads(out)
