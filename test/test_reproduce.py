@@ -463,3 +463,37 @@ def test_cli_ensemble_and_figure_names(monkeypatch, tmp_path):
     assert seen["grids"].ensemble == DEFAULT_ENSEMBLE and seen["grids"].name == "quick"
     assert Grids.full().ensemble == DEFAULT_ENSEMBLE
     assert cli.main(["reproduce", "fig4", "--ensemble", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_a_run_of_another_true_plant_derives_its_own_disturbance():
+    """fig3-pcac's runs have a true plant with w_n = 2 pi / alpha, and the disturbance stays at
+    that plant's w_p (docs/reproduction.md). A value derived for the nominal plant (a resolved
+    change_frequency with change_time 0) once put every such PCAC run's disturbance at the
+    nominal w_p, and made the open-loop reference refuse to run."""
+    from pcac_ros.offline.reproduce import sweeps
+    shared = sweeps._shared(sweeps.base_params(Grids.quick()))          # noqa: SLF001
+    wn = 2 * math.pi / 0.8
+    params = validate({**shared, "sample_interval": 0.25, "natural_frequency": wn,
+                       "controller": "pcac"})
+    dist = engine.build_disturbance(params)
+    assert params["frequency"] == peak_frequency(wn, params["damping_ratio"])
+    assert not dist.changes
+    t = np.arange(0.0, 20.0, 0.005)
+    np.testing.assert_array_equal(dist.fine_samples(0, t.size, 0.005),
+                                  np.sin(params["frequency"] * t))
+    # the open-loop reference of that plant (exact recursion) equals the step-by-step engine
+    got = open_loop_point({"params": {**shared, "sample_interval": 0.25,
+                                      "natural_frequency": wn}})
+    ref = engine.simulate(engine.build_plant(params), dist, OpenLoop(), params["duration"],
+                          params["score_window"])
+    assert math.isclose(got["rms"], ref.rms, rel_tol=1e-9), (got["rms"], ref.rms)
+
+
+def test_unsupported_loop_error_crosses_a_process_boundary():
+    """A worker's UnsupportedLoopError reaches the parent with its message (it broke the
+    process pool when it could not be unpickled)."""
+    import pickle
+    exc = linear_loop.UnsupportedLoopError("change_frequency", 6.28, "not generated")
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is type(exc) and str(back) == str(exc)
+    assert (back.parameter, back.value) == ("change_frequency", 6.28)

@@ -31,9 +31,13 @@ class UnsupportedLoopError(ValueError):
     """
 
     def __init__(self, parameter: str, value, why: str):
-        self.parameter, self.value = parameter, value
+        self.parameter, self.value, self.why = parameter, value, why
         super().__init__(f"simulate_linear cannot simulate parameter '{parameter}' = {value!r}: "
                          f"{why}; run the step-by-step engine (engine.simulate) instead")
+
+    def __reduce__(self):
+        # picklable with its arguments: a worker process (reproduce) reports it to the parent
+        return type(self), (self.parameter, self.value, self.why)
 
 
 def check_supported(plant: SampledPlant, disturbance: HarmonicDisturbance,

@@ -131,6 +131,12 @@ PLANT, DIST, RECORDER = "plant_sim", "disturbance", "recorder"
 #: a controller's section is its registry entry's (ControllerKind.section)
 LQG, PCAC = CONTROLLERS["lqg"].section, CONTROLLERS["pcac"].section
 
+#: parameters whose default (None) :func:`validate` derives from others (w_p of the paper plant,
+#: the first harmonic's values): a validated scenario carries them resolved, so a template for
+#: runs with another plant must leave them out and let each run derive its own
+DERIVED_DEFAULTS = ("frequency", "change_frequency", "change_amplitude",
+                    "internal_model_frequency")
+
 PARAMETERS: dict[str, Param] = {p.name: p for p in [
     # --- shared --------------------------------------------------------------------------
     Param("controller", str, "pcac", "controller in the loop", SHARED,

@@ -115,10 +115,11 @@ def base_params(grids: Grids, **overrides) -> dict:
 
 
 def _shared(params: dict) -> dict:
-    """The scenario parameters a task needs (plain, picklable)."""
-    from pcac_ros.core.scenario import PARAMETERS
+    """The scenario parameters a task needs (plain, picklable): not the derived ones, which
+    each task derives for its own plant (a true plant with another w_n has another w_p)."""
+    from pcac_ros.core.scenario import DERIVED_DEFAULTS, PARAMETERS
     return {k: v for k, v in params.items() if k in PARAMETERS and v is not None
-            and k not in ("bag_path",)}
+            and k not in ("bag_path", *DERIVED_DEFAULTS)}
 
 
 # --- tasks (module level: picklable for processes and Dask) ---------------------------------
@@ -430,7 +431,7 @@ def sweep_open_loop(runner: Runner, grids: Grids, points: list[tuple]) -> dict:
     """Open-loop RMS at ``points`` = [(T_s, natural_frequency)], keyed by the point."""
     points = sorted(set(points))
     base = base_params(grids)
-    shared = {k: v for k, v in _shared(base).items() if k != "frequency"}
+    shared = _shared(base)
     tasks = [{"params": {**shared, "sample_interval": ts, "natural_frequency": wn}}
              for ts, wn in points]
     res = runner.map(open_loop_point, tasks, "open loop", runs=None)
@@ -528,7 +529,7 @@ class SweepPlan:
         self._stars = False
         self._pcac: dict = {}
         self._ident: dict = {}
-        self._pcac_base = {k: v for k, v in _shared(self.base).items() if k != "frequency"}
+        self._pcac_base = _shared(self.base)
         self.base_order = int(self.base["model_order"])
 
     def open_loop(self, points) -> None:
