@@ -497,3 +497,27 @@ def test_unsupported_loop_error_crosses_a_process_boundary():
     back = pickle.loads(pickle.dumps(exc))
     assert type(back) is type(exc) and str(back) == str(exc)
     assert (back.parameter, back.value) == ("change_frequency", 6.28)
+
+
+def test_fig3_pcac_end_to_end_on_processes(tmp_path):
+    """fig3-pcac on worker processes (the path that broke): each row's disturbance is at its
+    true plant's w_p, its open-loop reference is that plant's (the engine, run here), and the
+    PCAC row equals an in-process run of the same scenario."""
+    from pcac_ros.core.registry import build_controller
+    from pcac_ros.offline.reproduce import sweeps
+    grids = Grids(fig3_alphas=(1.0,), fig3_ts=(0.25,), pcac_alphas=(0.8, 1.25),
+                  pcac_alpha_ts=(0.25,), duration=60.0, score_window=20.0, name="test")
+    reproduce(["fig3-pcac"], tmp_path, grids, workers=2, progress=False)
+    rows = read_csv(tmp_path / "fig3_pcac.csv")
+    assert sorted(float(r["alpha"]) for r in rows) == [0.8, 1.25]
+    shared = sweeps._shared(sweeps.base_params(grids))                   # noqa: SLF001
+    for r in rows:
+        wn = 2 * math.pi / float(r["alpha"])
+        params = validate({**shared, "sample_interval": 0.25, "natural_frequency": wn,
+                           "controller": "pcac"})
+        assert float(r["disturbance_frequency"]) == peak_frequency(wn, params["damping_ratio"])
+        plant, dist = engine.build_plant(params), engine.build_disturbance(params)
+        ol = engine.simulate(plant, dist, OpenLoop(), 60.0, 20.0)
+        assert math.isclose(float(r["rms_open_loop"]), ol.rms, rel_tol=1e-9)
+        pc = engine.simulate(plant, dist, build_controller(params), 60.0, 20.0)
+        assert math.isclose(float(r["rms"]), pc.rms, rel_tol=1e-9), (r["rms"], pc.rms)
