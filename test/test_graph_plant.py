@@ -312,3 +312,47 @@ def test_realtime_graphs_in_two_namespaces_run_side_by_side(tmp_path, env, procs
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# --------------------------------------------------------------------------- per-tick columns
+
+def test_series_behaves_as_the_list_it_replaces_in_8_bytes_a_value():
+    """runtime.series.Series against a list fed the same values: length, truth, elements
+    (Python scalars, bit for bit), slices, negative indices, iteration, np.asarray, growth past
+    its first capacity; and its memory per value (tracemalloc) against the list's."""
+    import math
+    import tracemalloc
+
+    from pcac_ros.graph.runtime.series import Series
+    rng = np.random.default_rng(7)
+    values = rng.standard_normal(5000).tolist() + [math.inf, -0.0, 5e-324]
+    s, ref = Series(np.float64, capacity=100), []
+    assert not s and len(s) == 0
+    for v in values:
+        s.append(v)
+        ref.append(v)
+    assert s and len(s) == len(ref)
+    for i in (0, 1, 99, 100, 101, 4999, -1, -3):
+        assert type(s[i]) is float and math.copysign(1, s[i]) == math.copysign(1, ref[i])
+        assert s[i] == ref[i] or (math.isnan(s[i]) and math.isnan(ref[i]))
+    assert s[10:20].tolist() == ref[10:20] and s[:].tolist() == ref
+    assert list(s) == ref and np.asarray(s, dtype=float).tolist() == ref
+    with pytest.raises(IndexError):
+        s[len(ref)]
+    stamps = Series(np.int64, 4)
+    for t in (1_797_887_263_350_303_665, 0, 2**62):
+        stamps.append(t)
+    assert list(stamps) == [1_797_887_263_350_303_665, 0, 2**62] and type(stamps[0]) is int
+
+    def bytes_per_value(make, n=200_000):
+        tracemalloc.start()
+        col = make()
+        for i in range(n):
+            col.append(i * 0.5 + 0.25)
+        size, _ = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return size / n
+    as_series = bytes_per_value(lambda: Series(np.float64, 200_000))
+    as_list = bytes_per_value(list)
+    print(f"\nbytes per value: Series {as_series:.1f}, list {as_list:.1f}")
+    assert as_series <= 8.5 and as_list >= 3 * as_series

@@ -24,6 +24,7 @@ import numpy as np
 from std_msgs.msg import Float64, String
 
 from pcac_ros.core import interfaces
+from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.interfaces import channel_topics, node_relative
 from pcac_ros.core.scenario import plant_input_count, plant_output_count
 from pcac_ros.graph import timing
@@ -32,6 +33,7 @@ from pcac_ros.graph.runtime.handshake import ReadyAnnouncer, SectionPublisher
 from pcac_ros.graph.runtime.loop import LoopNode
 from pcac_ros.graph.runtime.parameters import ParameterError, declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
+from pcac_ros.graph.runtime.series import Series
 from pcac_ros.graph.runtime.signals import StopRequested
 from pcac_ros.graph.runtime.stats import percentiles_ms, plant_end_event, publish_final
 
@@ -48,8 +50,9 @@ class ControllerNode(LoopNode):
         self.outputs, self.inputs = plant_output_count(p), plant_input_count(p)
         self.controller = self.build(p)
         self.warm_up_s = self.warm_up(p)
-        self.compute_seconds: list[float] = []
-        self.compute_cpu_seconds: list[float] = []
+        steps = SampleGrid.from_params(p).steps
+        self.compute_seconds = Series(np.float64, steps)
+        self.compute_cpu_seconds = Series(np.float64, steps)
         self.nonfinite_y = 0
         # SISO: the samples as floats; else complete steps as fresh arrays of the p values
         self.pending: list = []

@@ -39,6 +39,7 @@ from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
 from pcac_ros.graph.runtime.parameters import declare_scenario_parameters
 from pcac_ros.graph.runtime.realtime import use_realtime_priority
 from pcac_ros.graph.runtime.run import run_node
+from pcac_ros.graph.runtime.series import Series
 from pcac_ros.graph.runtime.signals import StopRequested, stop_requested, stop_signal_name
 from pcac_ros.graph.runtime.start_gate import StartGate
 from pcac_ros.graph.runtime.stats import flush_publishers, percentiles_ms, publish_stats
@@ -85,8 +86,8 @@ class PlantSim(LoopNode):
                                                   LATCHED_QOS)
         self.section = SectionPublisher(self, self.node_name, p)
 
-        self.u_channels: list[list[float]] = [[] for _ in range(self.inputs)]
-        self.u_recv_ns: list[list[int]] = [[] for _ in range(self.inputs)]
+        self.u_channels = [Series(np.float64, self.K + 1) for _ in range(self.inputs)]
+        self.u_recv_ns = [Series(np.int64, self.K + 1) for _ in range(self.inputs)]
         self.u_received = self.u_channels[0]         # u_received[j] = u_{j+1} (answer to y_j)
         self.u_count = 0                             # complete input vectors received
         self.w = np.zeros(self.K * self.N + 1) if self.channels == 1 else \
@@ -103,11 +104,11 @@ class PlantSim(LoopNode):
 
         self.x = np.zeros(self.plant.plant.n)
         self.u_applied = np.zeros(self.inputs)       # u_k, held over interval k; u_0 = 0
-        self.y_pub_ns: list[int] = []                # wall time each y_k was published (ns)
+        self.y_pub_ns = Series(np.int64, self.K + 1)  # wall time each y_k was published (ns)
         self.k = 0
         self.started = False
         self.finished = False
-        self.ticks = TickStatistics(self.Ts)         # real time
+        self.ticks = TickStatistics(self.Ts, self.K + 1)     # real time
         self.start_wall = None
         self.scheduling = "normal"
         self._progress_every = max(1, self.K // 100)     # look at the clock every 1 % of K

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from pcac_ros.graph.runtime.realtime import steal_ms
+from pcac_ros.graph.runtime.series import Series
 from pcac_ros.graph.runtime.stats import percentiles_ms
 
 #: at most this many ticks are itemized per kind (the counts are always complete)
@@ -19,13 +20,15 @@ class TickStatistics:
     ----------
     period : float
         The tick period T_s [s].
+    ticks : int
+        The ticks expected (room is made for them at once).
     """
 
-    def __init__(self, period: float):
+    def __init__(self, period: float, ticks: int = 1024):
         self.period = period
-        self.times: list[float] = []             # actual tick times (monotonic)
-        self.nominal: list[float] = []
-        self.work: list[float] = []              # time spent in each tick
+        self.times = Series(np.float64, ticks)    # actual tick times (monotonic)
+        self.nominal = Series(np.float64, ticks)
+        self.work = Series(np.float64, ticks)     # time spent in each tick
         self.late_ticks = 0                      # processed more than one period late
         self.miss_ticks: list[int] = []          # ticks with a deadline miss
         self.steal_at_late: dict[int, float] = {}    # VM steal (ms) before late ticks
