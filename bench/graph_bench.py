@@ -4,7 +4,8 @@
 In one run:
 
 1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s
-   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics),
+   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics) and
+   each node process's CPU time per sample (user / system, from its final statistics),
    next to the in-process engine on the same scenario (``pcac-ros sim``: the ceiling that the
    PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
    controller costs ~0.05 ms, so it shows what the messaging alone allows);
@@ -66,7 +67,25 @@ def graph_run(config: str, tmp: Path, *params, mode: str = "lockstep") -> dict:
     t0 = time.monotonic()
     res = run_json(PCAC_ROS + args)
     res["command_wall_s"] = time.monotonic() - t0
+    res["node_cpu"] = node_cpu(bag, res.get("steps") or 0)
     return res
+
+
+def node_cpu(bag: Path, steps: int) -> dict:
+    """Each node process's CPU time per sample of its run (since it was built: no imports, no
+    design), its user share (Python and numerics) against system time (DDS, syscalls) and its
+    peak RSS, from the final statistics in the bag."""
+    sys.path.insert(0, str(REPO))
+    from pcac_ros.offline.bag import read_bag
+    out = {}
+    for node, st in sorted(read_bag(bag, warn=False).stats.items()):
+        if "cpu_since_built_s" not in st or not steps:
+            continue
+        total = st["cpu_user_s"] + st["cpu_system_s"]
+        out[node] = {"cpu_ms_per_sample": round(st["cpu_since_built_s"] / steps * 1e3, 4),
+                     "user_share": round(st["cpu_user_s"] / total, 3) if total else None,
+                     "max_rss_mib": st["max_rss_mib"]}
+    return out
 
 
 def pingpong(mode: str, n: int) -> dict:
@@ -96,7 +115,7 @@ def main(argv=None) -> int:
     window = f"score_window={min(100, int(duration))}"
     pcac = graph_run("pcac_ts0.05.yaml", tmp, f"duration={duration}", window)
     out["lockstep_pcac"] = {k: pcac.get(k) for k in (
-        "steps", "steps_per_s", "compute_ms", "loop_ms", "rms", "command_wall_s")}
+        "steps", "steps_per_s", "compute_ms", "loop_ms", "rms", "command_wall_s", "node_cpu")}
     out["lockstep_pcac"]["load_after"] = load()
     sim = run_json(PCAC_ROS + ["sim", REPO / "config" / "pcac_ts0.05.yaml", "--json",
                                "--param", f"duration={duration}", "--param", window])
@@ -157,6 +176,9 @@ def main(argv=None) -> int:
     print(f"  PCAC in-process engine   {out['in_process_pcac']['steps_per_s']:8.0f} steps/s  "
           f"(same rms: {out['in_process_pcac']['rms_equal']}; PCAC graph / engine = "
           f"{pcac['steps_per_s'] / out['in_process_pcac']['steps_per_s']:.2f})")
+    for node, c in out["lockstep_pcac"]["node_cpu"].items():
+        print(f"    {node:<22} {c['cpu_ms_per_sample']:.3f} ms CPU per sample "
+              f"({100 * (c['user_share'] or 0):.0f} % user), peak RSS {c['max_rss_mib']} MiB")
     print(f"  LQG+IM graph             {lqg['steps_per_s']:8.0f} steps/s  (compute "
           f"{ms(lqg.get('compute_ms'))} ms; load after {out['lockstep_lqg_im']['load_after']})")
     print("\nFloat64 ping-pong (bench/pingpong.py, 5000 round trips)")

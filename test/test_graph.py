@@ -472,6 +472,13 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
     if os.path.exists("/proc/stat"):
         assert plant["steal_ms"] >= 0.0
     controller = "lqg_controller" if name.startswith("lqg") else "pcac_controller"
+    # what each node cost: its run's CPU time is part of the process's, within what the cores
+    # could give over the run's 10 s plus the start, and its peak RSS is that of a Python process
+    for node in ("plant_sim", "disturbance", controller):
+        st = bag.stats[node]
+        assert 0 < st["cpu_since_built_s"] <= st["cpu_user_s"] + st["cpu_system_s"], st
+        assert st["cpu_since_built_s"] <= (os.cpu_count() or 1) * 60.0, st
+        assert 20 < st["max_rss_mib"] < 2000, st
     # the slowest steps with their CPU time: a step cannot use more CPU time than wall time
     # (the two clocks are read a few us apart, and on a VM they tick from different sources)
     ctrl_stats = bag.stats[controller]

@@ -13,6 +13,7 @@ from pcac_ros.graph.runtime.parameters import ParameterError
 from pcac_ros.graph.runtime.process import dds_policy_line
 from pcac_ros.graph.runtime.realtime import freeze_heap, leave_realtime_priority
 from pcac_ros.graph.runtime.signals import StopRequested, install_stop_handlers
+from pcac_ros.graph.runtime.stats import mark_node_built
 from pcac_ros.graph.runtime.teardown import teardown_guard
 
 
@@ -69,6 +70,7 @@ def run_node(factory, args=None) -> int:
     try:
         node = factory()
         take_partial_node()
+        mark_node_built()
         # once built: a node refused for a bad parameter says that in one line, nothing else
         log_dds_policy(name)
         freeze_heap()          # after the imports and the controller's warm-up step

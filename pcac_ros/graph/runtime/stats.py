@@ -28,8 +28,35 @@ def percentiles_ms(seconds) -> dict:
             "max": float(np.max(a))}
 
 
+_cpu_when_built: list[float] = []        # user + system CPU seconds once the node was built
+
+
+def _cpu_seconds() -> tuple[float, float]:
+    import resource
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime, usage.ru_stime
+
+
+def mark_node_built() -> None:
+    """Note the CPU time the process has used by now (imports, rclpy init, the node's design
+    and warm-up), so its statistics can tell the run's share (:func:`process_usage`)."""
+    _cpu_when_built[:] = [sum(_cpu_seconds())]
+
+
+def process_usage() -> dict:
+    """The process's CPU time so far (user, system), the part since the node was built (its
+    run: ``bench/graph_bench.py`` divides it by the samples) and its peak resident memory."""
+    import resource
+    user, system = _cpu_seconds()
+    out = {"cpu_user_s": round(user, 3), "cpu_system_s": round(system, 3)}
+    if _cpu_when_built:
+        out["cpu_since_built_s"] = round(user + system - _cpu_when_built[0], 3)
+    out["max_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return out
+
+
 def publish_stats(node: Node, publisher, stats: dict) -> None:
-    stats = {"node": node.get_name(), **stats}
+    stats = {"node": node.get_name(), **stats, **process_usage()}
     node.get_logger().info("statistics: " + json.dumps(stats))
     publisher.publish(String(data=json.dumps(stats)))
 
