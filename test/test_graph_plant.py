@@ -172,8 +172,10 @@ def test_every_node_publishes_its_own_section(tmp_path, env, procs):
     """Each node's message holds the parameters it owns (shared + its section), as declared,
     derived defaults resolved and -p overrides applied; their union is the run's scenario."""
     from pcac_ros.core import record
+    # real time: the plant lives 10 s, so the listener (not a recorder: nobody waits for it)
+    # has time to discover its latched section; in lock-step the run can end first under load
     pfile, params = params_file(tmp_path, "lqg_im_ts0.25", duration=10.0, score_window=10.0,
-                                wait_for_recorder=False)
+                                wait_for_recorder=False, clock_mode="realtime")
     listener, out, log = listen_for_scenario(procs, tmp_path, env)
     extra = ["-p", "noise_seed:=7"]
     start(procs, node_cmd("disturbance", "--params-file", pfile, *extra), env, tmp_path / "d.log")
@@ -183,6 +185,7 @@ def test_every_node_publishes_its_own_section(tmp_path, env, procs):
     wait_until(lambda: "got 2" in log.read_text(), 60, "two sections heard", listener)
     plant = start(procs, node_cmd("plant_sim", "--params-file", pfile, *extra), env,
                   tmp_path / "p.log")
+    wait_until(lambda: "got 3" in log.read_text(), 60, "the plant's section heard", listener)
     assert exit_code(procs, plant, 120) == 0, logs(procs)
     assert exit_code(procs, ctrl, 60) == 0, logs(procs)
     messages = [record.parse_section_message(t) for t in stop_listener(procs, listener, out)]
