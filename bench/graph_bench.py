@@ -75,7 +75,6 @@ def node_cpu(bag: Path, steps: int) -> dict:
     """Each node process's CPU time per sample of its run (since it was built: no imports, no
     design), its user share (Python and numerics) against system time (DDS, syscalls) and its
     peak RSS, from the final statistics in the bag."""
-    sys.path.insert(0, str(REPO))
     from pcac_ros.offline.bag import read_bag
     out = {}
     for node, st in sorted(read_bag(bag, warn=False).stats.items()):

@@ -235,9 +235,8 @@ def _check_interrupted(launcher: Launcher, code: int, what: str) -> None:
     before_main = "KeyboardInterrupt" in stderr and ", in main" not in stderr
     if "init_import_site" in stderr or ("Traceback" in stderr and
                                         ("pcac_ros" not in stderr or before_main)):
-        # in CPython's start-up or in the import of the entry module, before main() could
-        # install anything: the interpreter's own KeyboardInterrupt report
-        # CPython's own start-up (site, .pth files): before the first line of pcac_ros
+        # in CPython's start-up (site, .pth files) or in the import of the entry module, before
+        # main() could install anything: the interpreter's own KeyboardInterrupt report
         assert not wait_gone(launcher.tag), f"left behind: {run_processes(launcher.tag)}"
         pytest.skip(f"SIGINT {what} landed in CPython's start-up, before pcac_ros code")
     assert "Traceback" not in stderr, stderr

@@ -340,6 +340,9 @@ def test_series_behaves_as_the_list_it_replaces_in_8_bytes_a_value():
         assert s[i] == ref[i] or (math.isnan(s[i]) and math.isnan(ref[i]))
     assert s[10:20].tolist() == ref[10:20] and s[:].tolist() == ref
     assert list(s) == ref and np.asarray(s, dtype=float).tolist() == ref
+    copied = np.array(s, copy=True)
+    copied[0] += 1.0
+    assert s[0] == ref[0]                                  # a copy when asked for one
     with pytest.raises(IndexError):
         s[len(ref)]
     stamps = Series(np.int64, 4)

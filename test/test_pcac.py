@@ -24,27 +24,28 @@ U_MAX, DU_MAX = 10.0, 5.0          # paper values, PCAC defaults
 BOUND_TOL = 1e-12                  # "exactly" (mpc.py): round-off only
 
 
-def solver_first_moves(ctl: PCAC) -> list:
-    """Record each step's first move as the QP solver returned it, before ``_accept`` projects
-    it onto (49)-(50): the projection alone makes the applied input feasible, so only the
-    unprojected move shows whether the solver's answer is."""
-    seen, accept = [], ctl.qp._accept                      # noqa: SLF001
+def solver_plans(qp) -> list:
+    """Record each solve's plan U as the QP solver returned it, with u_k and the status, before
+    ``MPCQP._accept`` projects the first move onto (49)-(50): the projection alone makes the
+    applied input feasible, so only the unprojected plan shows whether the solver's answer is."""
+    seen, accept = [], qp._accept                          # noqa: SLF001
 
     def spy(U, y, u_k, status, *args, **kwargs):
-        seen.append((np.array(U[:ctl.m], float), np.array(u_k, float), status))
+        seen.append((np.array(U, float), np.array(u_k, float), status))
         return accept(U, y, u_k, status, *args, **kwargs)
-    ctl.qp._accept = spy                                   # noqa: SLF001
+    qp._accept = spy                                       # noqa: SLF001
     return seen
 
 
 def assert_solver_moves_feasible(seen, u_max, du_max, rel=1e-9):
-    """Every recorded first move within (49)-(50) given its u_k, to ``rel`` of the bounds
+    """Every recorded plan's first move within (49)-(50) given its u_k, to ``rel`` of the bounds
     (the feasibility checks' slack is ~1e-10 relative, mpc.py)."""
-    u_max, du_max = np.broadcast_to(u_max, seen[0][0].shape), np.broadcast_to(du_max,
-                                                                             seen[0][0].shape)
+    m = seen[0][1].size
+    u_max, du_max = np.broadcast_to(u_max, (m,)), np.broadcast_to(du_max, (m,))
     tol = rel * (1.0 + u_max.max() + du_max.max())
     worst = 0.0
-    for u1, u_k, _status in seen:
+    for U, u_k, _status in seen:
+        u1 = U[:m]
         lo, hi = np.maximum(-u_max, u_k - du_max), np.minimum(u_max, u_k + du_max)
         worst = max(worst, float(np.max(lo - u1)), float(np.max(u1 - hi)))
     assert np.isfinite(worst) and worst <= tol, (worst, tol)
@@ -59,7 +60,7 @@ def paper_runs():
         plant = SampledPlant(paper_plant(), ts)
         ol = engine.simulate(plant, DIST, OpenLoop(), 400.0, 100.0)
         ctl = PCAC()
-        seen = solver_first_moves(ctl)
+        seen = solver_plans(ctl.qp)
         res = engine.simulate(plant, DIST, ctl, 400.0, 100.0)
         out[ts] = (ol.rms, res, ctl, seen)
     return out
@@ -129,7 +130,7 @@ def test_pcac_inputs_within_bounds_ts1_start():
     """T_s = 1 s, the first 10 steps: the QPs here are solved by the dense active-set path;
     its first moves are feasible before the projection."""
     ctl = PCAC()
-    seen = solver_first_moves(ctl)
+    seen = solver_plans(ctl.qp)
     res = engine.simulate(SampledPlant(paper_plant(), 1.0), DIST, ctl, 10.0, 5.0)
     assert_input_bounds(res.u_command, U_MAX, DU_MAX)
     assert len(seen) == res.steps
@@ -249,7 +250,7 @@ def test_pcac_mimo_2x2():
     ctl = PCAC(p=2, m=2, model_order=4, horizon=10, output_weight=10.0, move_weight=0.1,
                u_max=u_max, du_max=du_max, tau_n=20, tau_d=100)
     assert ctl.rls.n_theta == 4 * 2 * (2 + 2)
-    seen = solver_first_moves(ctl)
+    seen = solver_plans(ctl.qp)
     K, ell, m = 400, 10, 2
     x, u = np.zeros(4), np.zeros(2)
     us, ys = [], []

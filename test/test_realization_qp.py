@@ -407,23 +407,21 @@ def test_qp_first_move_respects_bounds_to_round_off_on_hard_qps():
     """On the paper-plant QPs at large T_s, where cond(H) ~ 1e12-1e15: the solver's whole plan
     (before the first move's projection) satisfies (49)-(50) to round-off, and its cost is an
     interior-point solver's (Clarabel, SOC form) to 1e-9 relative."""
+    from test_pcac import solver_plans
     from test_qp_lsq import clarabel_reference, cost, rows_and_bounds
     rng = np.random.default_rng(308)
     worst = excess = 0.0
     for ts in (1.0, 2.0, 5.0):
         Gamma, T = paper_T(ts)
         qp = MPCQP(50, 1, 1, 1000.0, 1e-4, -10.0, 10.0, -5.0, 5.0)
-        raw, accept = [], qp._accept                      # noqa: SLF001
-        # the solver's plan before _accept projects its first move (the projection alone
-        # would make any first move feasible)
-        qp._accept = lambda U, *a, **kw: (raw.append(np.array(U, float)), accept(U, *a, **kw))[1]
+        raw = solver_plans(qp)
         u_k = np.zeros(1)
         for _ in range(12):
             x1 = 2 * rng.standard_normal(4)
             res = qp.solve(Gamma @ x1, T, u_k)
             assert res.status in STATUSES and np.isfinite(res.U).all()
             A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
-            plan = raw[-1]
+            plan = raw[-1][0]
             worst = max(worst, float(np.max(lo - A @ plan)), float(np.max(A @ plan - hi)))
             # against an interior-point solver of the same least-squares QP (another family)
             M, b = qp.least_squares_data(Gamma @ x1, T, u_k)

@@ -49,7 +49,9 @@ class Series:
 
     def __array__(self, dtype=None, copy=None):
         values = self._data[:self._size]
-        return values if dtype is None else values.astype(dtype, copy=False)
+        if dtype is not None:
+            values = values.astype(dtype, copy=False)
+        return values.copy() if copy else values
 
     @property
     def values(self) -> np.ndarray:

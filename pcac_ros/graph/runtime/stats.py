@@ -28,30 +28,27 @@ def percentiles_ms(seconds) -> dict:
             "max": float(np.max(a))}
 
 
-_cpu_when_built: list[float] = []        # user + system CPU seconds once the node was built
-
-
-def _cpu_seconds() -> tuple[float, float]:
-    import resource
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime, usage.ru_stime
+_cpu_when_built: float | None = None    # user + system CPU seconds once the node was built
 
 
 def mark_node_built() -> None:
     """Note the CPU time the process has used by now (imports, rclpy init, the node's design
     and warm-up), so its statistics can tell the run's share (:func:`process_usage`)."""
-    _cpu_when_built[:] = [sum(_cpu_seconds())]
+    import resource
+    global _cpu_when_built
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    _cpu_when_built = usage.ru_utime + usage.ru_stime
 
 
 def process_usage() -> dict:
     """The process's CPU time so far (user, system), the part since the node was built (its
     run: ``bench/graph_bench.py`` divides it by the samples) and its peak resident memory."""
     import resource
-    user, system = _cpu_seconds()
-    out = {"cpu_user_s": round(user, 3), "cpu_system_s": round(system, 3)}
-    if _cpu_when_built:
-        out["cpu_since_built_s"] = round(user + system - _cpu_when_built[0], 3)
-    out["max_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    out = {"cpu_user_s": round(usage.ru_utime, 3), "cpu_system_s": round(usage.ru_stime, 3)}
+    if _cpu_when_built is not None:
+        out["cpu_since_built_s"] = round(usage.ru_utime + usage.ru_stime - _cpu_when_built, 3)
+    out["max_rss_mib"] = round(usage.ru_maxrss / 1024, 1)                  # Linux: KiB
     return out
 
 

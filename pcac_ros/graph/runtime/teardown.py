@@ -6,6 +6,7 @@ import ctypes
 import ctypes.util
 import os
 import sys
+import time
 
 from pcac_ros.graph import timing
 
@@ -43,11 +44,11 @@ class NativeExitTimer:
         self._timer = ctypes.c_void_p()
         try:
             libc = ctypes.CDLL(None, use_errno=True)
+            exit_function = getattr(libc, "_exit")          # the C one, not os._exit
+            self._exit_address = ctypes.cast(exit_function, ctypes.c_void_p).value
             if not hasattr(libc, "timer_create"):          # glibc < 2.34: librt
                 libc = ctypes.CDLL(ctypes.util.find_library("rt"), use_errno=True)
             self._libc = libc
-            exit_function = getattr(ctypes.CDLL(None), "_exit")    # the C one, not os._exit
-            self._exit_address = ctypes.cast(exit_function, ctypes.c_void_p).value
         except (OSError, AttributeError, TypeError):
             self._libc = None
 
@@ -76,14 +77,20 @@ class NativeExitTimer:
 
 
 class _Guard:
-    """What :func:`teardown_guard` yields: :meth:`code_changed` after a step changed the code."""
+    """What :func:`teardown_guard` yields: :meth:`code_changed` after a step that may have
+    changed the code re-arms the native timer with the new code, for the time that is left."""
 
     def __init__(self, code_of, native: NativeExitTimer, delay_s: float):
-        self._code_of, self._native, self._delay_s = code_of, native, delay_s
+        self._code_of, self._native = code_of, native
+        self._deadline = time.monotonic() + delay_s
+        self._code = code_of()
+        native.arm(delay_s, self._code)
 
     def code_changed(self) -> None:
-        if self._native.armed:
-            self._native.arm(self._delay_s, self._code_of())
+        code = self._code_of()
+        if self._native.armed and code != self._code:
+            self._code = code
+            self._native.arm(max(0.0, self._deadline - time.monotonic()), code)
 
 
 @contextlib.contextmanager
@@ -111,10 +118,10 @@ def teardown_guard(name: str, code_of, timeout_s: float | None = None):
     timer.daemon = True
     timer.start()
     native = NativeExitTimer()
-    native.arm(2 * timeout_s + 1.0, code_of())
+    guard = _Guard(code_of, native, 2 * timeout_s + 1.0)
     faulthandler.dump_traceback_later(2 * timeout_s, exit=not native.armed)
     try:
-        yield _Guard(code_of, native, 2 * timeout_s + 1.0)
+        yield guard
     finally:
         faulthandler.cancel_dump_traceback_later()
         native.disarm()
