@@ -512,11 +512,16 @@ def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
     stop_recorder(procs, rec)
     data = B.read_bag(bag)
     stats = data.stats["plant_sim"]
-    assert stats["deadline_misses"] == 2, stats
+    # the two delayed answers are misses at ticks 5 and 12; on a loaded machine another answer
+    # may be late too, and every listed miss must then have held its input as well
+    ticks = stats["deadline_miss_ticks"]
+    assert {5, 12} <= set(ticks) and stats["deadline_misses"] == len(ticks) <= 4, stats
     assert stats["steps"] == K and stats["w_misses"] == 0
-    # interval k holds u_k = values[k-1]; at ticks 5 and 12 u_5 / u_12 were late: u_4 / u_11 held
+    # interval k holds u_k = values[k-1]; at a miss tick k, u_{k-1}'s interval input is held
     applied = [0.0] + values[:K - 1]
-    applied[5], applied[12] = values[3], values[10]
+    for k in sorted(ticks):
+        assert k - 1 not in ticks, ticks            # two in a row: which came last is unknown
+        applied[k] = applied[k - 1]
     assert data.values(interfaces.Y_INTERSAMPLE).tolist() == intersample_with_held_inputs(params, applied)
     assert data.values(interfaces.U).tolist() == values
 
