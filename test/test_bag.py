@@ -167,6 +167,11 @@ PUBLISHER = textwrap.dedent("""
     publish(stats, String(data=json.dumps(st)))
     for p in allpubs:
         p.wait_for_all_acked(Duration(seconds=20))
+    if not name_in_stats:
+        # an anonymous message is keyed by its publisher's node name, which rclpy of Jazzy
+        # learns from discovery only while the publisher is in the graph; under load that
+        # takes longer than this script's life would otherwise be (CI on Jazzy, 2 workers)
+        time.sleep(1.0)
     print('done', time.time(), flush=True)
     with teardown_guard('testpub', lambda: 0):   # bounded, like the nodes' (one CI hang)
         node.destroy_node()

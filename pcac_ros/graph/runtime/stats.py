@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from collections.abc import Callable
 
 import numpy as np
 from rclpy.node import Node
@@ -126,12 +127,17 @@ class StatisticsLog:
     """
 
     def __init__(self):
-        self.texts: list[tuple[str, str]] = []   # (json text, publishing node name)
+        #: (json text, publishing node name or "", a later lookup of that name or None)
+        self.texts: list[tuple[str, str, Callable[[], str] | None]] = []
         self.nodes: set[str] = set()             # nodes whose statistics were taken
         self.end_event: str | None = None        # the plant's end of the run
 
-    def add(self, text: str, publisher_node: str) -> None:
-        self.texts.append((text, publisher_node))
+    def add(self, text: str, publisher_node: str,
+            resolve: Callable[[], str] | None = None) -> None:
+        """One statistics message. ``publisher_node``: its publisher's node name, "" when
+        discovery has not told it yet; then ``resolve`` is asked again when the record is
+        written (the name can arrive after the message)."""
+        self.texts.append((text, publisher_node, resolve))
         node = self._node_of(text) or publisher_node
         if node:
             self.nodes.add(node)
@@ -153,6 +159,9 @@ class StatisticsLog:
     def record(self) -> dict[str, str]:
         """Node -> its last statistics JSON (unnamed ones by their order)."""
         out: dict[str, str] = {}
-        for i, (text, publisher_node) in enumerate(self.texts):
-            out[self._node_of(text) or publisher_node or f"stats_{i}"] = text
+        for i, (text, publisher_node, resolve) in enumerate(self.texts):
+            node = self._node_of(text) or publisher_node
+            if not node and resolve is not None:
+                node = resolve()
+            out[node or f"stats_{i}"] = text
         return out
