@@ -60,6 +60,7 @@ setup(
         "scipy>=1.10",
         "osqp==1.1.3",
         "daqp==0.11.0",
+        "numba==0.68.1",
         "mcap==1.6.0",
         "mcap-ros2-support==0.6.0",
         "rosbags==0.11.9",

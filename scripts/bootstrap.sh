@@ -231,6 +231,8 @@ select_distro
     die "ros2 run layout check failed"
 }
 products_ok || die "products missing after install"
+# the core's Numba kernels into their on-disk cache, so that no node or worker compiles them
+"$ROOT/.venv/bin/python" -m pcac_ros.core.compiled || die "compiling the core's kernels failed"
 
 stamp_key >"$STAMP"
 log "ready in $((SECONDS - START)) s: ROS 2 $DISTRO, .venv -> $VENV_NAME (CLI .venv/bin/pcac-ros; an ament prefix of pcac_ros), install -> $INSTALL_NAME (ament prefix install/pcac_ros)"

@@ -8,6 +8,13 @@ from pathlib import Path
 
 import pytest
 
+from pcac_ros.base import limit_blas_threads
+
+# one BLAS thread, as in every pcac_ros process (CLI, nodes, workers), before numpy loads: the
+# tests compare this process's numbers with theirs bit for bit (a 1-ulp difference in
+# test_fig3_csv_matches_recomputed, CI on 5a23cbc)
+limit_blas_threads()
+
 
 @pytest.fixture
 def procs():

@@ -13,7 +13,7 @@ import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "pcac_ros"
 #: third-party packages the numerical core may use
-CORE_THIRD_PARTY = {"numpy", "scipy", "yaml", "osqp", "daqp"}
+CORE_THIRD_PARTY = {"numpy", "scipy", "yaml", "osqp", "daqp", "numba"}
 #: which pcac_ros parts each part may import (besides itself); cli is the top
 ALLOWED = {
     "core": set(),

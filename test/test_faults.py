@@ -41,7 +41,9 @@ pytestmark = [pytest.mark.skipif(not LIB.is_dir(), reason="no ament prefix: run 
 #: lock-step: 16000 samples (~50 s at ~300 samples/s), so the fault lands mid-run; real time:
 #: 60 s at T_s = 0.05; a short input_timeout keeps the plant's abort quick
 SCENARIOS = {
-    "lockstep": ("lqg_im_ts0.25", ["--param", "duration=4000", "--param", "score_window=10"]),
+    # 160 000 steps: long enough that no fault comes after the natural end (16 000 steps ended
+    # before the kill in CI on 5a23cbc: the bag's first flush came late on a loaded machine)
+    "lockstep": ("lqg_im_ts0.25", ["--param", "duration=40000", "--param", "score_window=10"]),
     "realtime": ("lqg_im_ts0.05", ["--mode", "realtime", "--param", "duration=60",
                                    "--param", "score_window=10"]),
 }

@@ -264,10 +264,17 @@ def test_stationary_point_next_to_large_anchored_gradients_is_verified():
     sums over the horizon, the block's sum carried their round-off (9e-13, 55 units of the
     stationarity bound) and the check refused the optimum. Summed within the block, the plan is
     verified, its cost is the independent reference's (Clarabel), and LeastSquaresQP.kkt accepts
-    it with the working set it was verified with."""
+    it with the working set it was verified with. Both stage 1 finishes: the QR solution
+    (reduced gradient below one unit) and the snapped DAQP point (within the tolerance)."""
     d = np.load(Path(__file__).parent / "data" / "stationary_qp_ts0.0138.npz")
     M, b, u_k = d["M"], d["b"], d["u_k"]
-    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    for snap in (False, True):
+        _check_stationary_case(M, b, u_k, d, snap)
+
+
+def _check_stationary_case(M, b, u_k, d, snap):
+    from pcac_ros.core.lsq import STATIONARITY_TOL
+    qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0, snap=snap)
     qp.last_U, qp.last_y = d["last_U"], d["last_y"]      # the run's warm start of DAQP
     res = qp.solve_lsq(M, b, u_k)
     assert res.status == "exact"
@@ -275,5 +282,93 @@ def test_stationary_point_next_to_large_anchored_gradients_is_verified():
     U_ref = clarabel_reference(M, b, A, lo, hi)
     J, J_ref = cost(M, b, res.U), cost(M, b, U_ref)
     assert abs(J - J_ref) <= 1e-12 * J_ref, (J - J_ref) / J_ref
-    assert qp.lsq.last_stationarity < 1.0
+    assert res.stats["finish"] == ("snap" if snap else "qr")
+    assert qp.lsq.last_stationarity < (STATIONARITY_TOL if snap else 1.0)
     assert qp.lsq.kkt(M, b, *qp._bounds(u_k), res.U, qp.last_side)
+
+
+def _working_set_rows(A, lo, hi, side):
+    """The rows of ``[I; D]`` in the working set ``side`` and their signs."""
+    idx = np.flatnonzero(side)
+    return A[idx], idx
+
+
+@pytest.mark.parametrize("ell,m,cond", [(4, 1, 1e3), (3, 1, 1e8), (2, 2, 1e5)])
+def test_compiled_multipliers_solve_the_stationarity_equations(ell, m, cond):
+    """The multipliers of the compiled check (pcac_ros.core.kkt) at the verified optimum are the
+    solution of ``M^T (M U - b) + A_W^T lam_W = 0`` computed independently by least squares on
+    the working set's rows, and are zero off it; the point is the brute-force optimum."""
+    rng = np.random.default_rng(int(np.log10(cond)) + 7 * ell + m)
+    n = ell * m
+    u_max, du_max = np.array([1.0, 2.0])[:m], np.array([0.6, 0.9])[:m]
+    qp = MPCQP(ell, 1, m, 1.0, 1.0, -u_max, u_max, -du_max, du_max)
+    checked = 0
+    for trial in range(4):
+        M = random_ill_conditioned(rng, n + 2, n, cond) * 10 ** rng.uniform(0, 2)
+        b = M @ (3.0 * rng.standard_normal(n)) + 0.1 * rng.standard_normal(n + 2)
+        u_k = rng.uniform(-1, 1, m) * u_max
+        A, lo, hi = rows_and_bounds(ell, m, u_k, u_max, du_max)
+        U_bf = brute_force_ls(M, b, A, lo, hi)
+        AU = A @ U_bf
+        guess = np.where(np.isclose(AU, hi), 1, np.where(np.isclose(AU, lo), -1, 0))
+        sol = qp.lsq.solve(M, b, lo, hi, guess, [qp.project_plan(np.zeros(n), u_k)])
+        assert sol.verified
+        assert cost(M, b, sol.U) <= cost(M, b, U_bf) * (1 + 1e-9) + 1e-12
+        AW, idx = _working_set_rows(A, lo, hi, sol.side)
+        grad = M.T @ (M @ sol.U - b)
+        lam_ref = np.linalg.lstsq(AW.T, -grad, rcond=None)[0] if idx.size else np.zeros(0)
+        scale = max(float(np.abs(grad).max()), 1e-12)
+        np.testing.assert_allclose(sol.lam[idx], lam_ref, atol=1e-8 * scale * cond ** 0.5)
+        assert not sol.lam[np.setdiff1d(np.arange(2 * n), idx)].any()
+        # the signs the working set claims: a multiplier pushes against its bound
+        assert (sol.side[idx] * sol.lam[idx] >= -1e-9 * scale).all()
+        checked += idx.size
+    assert checked > 0
+
+
+@pytest.mark.parametrize("case", list(recorded_cases()), ids=lambda c: f"Ts{c[0]}-k{c[1]}")
+def test_snapped_daqp_point_is_verified_or_refined(case):
+    """Stage 1 with the snap (DAQP's point made to meet DAQP's working set, then checked with
+    the least-squares KKT conditions) on the recorded ill-conditioned QPs: every plan is
+    ``exact`` and its cost is the independent reference's (Clarabel) to 1e-9, whether the
+    snapped point passed or the QR finish was needed."""
+    ts, k, free, T, u_k = case
+    M, b = ls_form(free, T, u_k)
+    A, lo, hi = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+    J_ref = cost(M, b, clarabel_reference(M, b, A, lo, hi))
+    for snap in (True, False):
+        qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0, snap=snap)
+        res = qp.solve(free, T, u_k)
+        assert res.status == "exact"
+        if not snap:
+            assert res.stats.get("finish", "qr") == "qr"
+        J = cost(M, b, res.U)
+        assert J <= J_ref * (1 + 1e-9) and J_ref <= J * (1 + 1e-9), (snap, (J - J_ref) / J_ref)
+
+
+def test_snap_refuses_a_point_that_is_not_the_minimizer():
+    """A feasible point moved off the minimizer along a free block fails the snap's check, and
+    solve finishes by QR with the optimum; the optimum itself passes the snap unchanged. The
+    second move bound is active and links inputs 2-3, the rest of the horizon is free."""
+    rng = np.random.default_rng(3)
+    ell = 5
+    qp = MPCQP(ell, 1, 1, 1.0, 1.0, -1.0, 1.0, -0.6, 0.6)
+    M = random_ill_conditioned(rng, ell + 2, ell, 1e3) * 10
+    target = np.array([0.1, 0.2, 0.9, 0.5, 0.3])       # the jump 0.2 -> 0.9 exceeds 0.6
+    b = M @ target
+    u_k = np.array([0.0])
+    A, lo, hi = rows_and_bounds(ell, 1, u_k, 1.0, 0.6)
+    U_bf = brute_force_ls(M, b, A, lo, hi)
+    AU = A @ U_bf
+    side = np.where(np.isclose(AU, hi), 1, np.where(np.isclose(AU, lo), -1, 0))
+    assert 0 < np.count_nonzero(side) < ell, side
+    best = qp.lsq.solve(M, b, lo, hi, side, ())
+    assert best.verified and best.finish == "qr"
+    np.testing.assert_allclose(best.U, U_bf, atol=1e-9)
+    moved = best.U + 1e-4 * rng.standard_normal(ell)
+    sol = qp.lsq.solve(M, b, lo, hi, best.side, (), snap_from=moved)
+    assert sol.verified and sol.finish == "qr"
+    np.testing.assert_allclose(sol.U, best.U, atol=1e-9)
+    again = qp.lsq.solve(M, b, lo, hi, best.side, (), snap_from=best.U)
+    assert again.verified and again.finish == "snap"
+    np.testing.assert_allclose(again.U, best.U, rtol=0, atol=1e-15)

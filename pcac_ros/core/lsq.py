@@ -26,6 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgels
 
+from .kkt import box as _box_kernel
+from .kkt import feasible as _feasible_kernel
+from .kkt import independent as _independent_kernel
+from .kkt import kkt as _kkt_kernel
+from .kkt import snap as _snap_kernel
+
 EPS = float(np.finfo(float).eps)
 
 #: reduced gradient ``Z^T M^T (M U - b)`` allowed, in units of
@@ -50,6 +56,9 @@ class LSQSolution:
     side: np.ndarray         # (2 nU,) working set per row of [I; D]: -1 lower, +1 upper, 0 free
     lam: np.ndarray          # (2 nU,) multipliers: M^T (M U - b) + [I; D]^T lam = 0
     reason: str = ""
+    #: how the plan was computed: "snap" (the given point made to meet its working set, then
+    #: verified) or "qr" (subproblems solved by QR of M Z)
+    finish: str = "qr"
 
 
 class LeastSquaresQP:
@@ -72,26 +81,28 @@ class LeastSquaresQP:
 
     # --- data of one step -----------------------------------------------------------------------
     def _set(self, M, b, lo, hi):
-        nU, perm = self.nU, self.perm
+        perm = self.perm
         if self.m == 1:                                   # internal order = original order
-            self.M = M
-            self.loL, self.hiL, self.loD, self.hiD = lo[:nU], hi[:nU], lo[nU:], hi[nU:]
+            self.M = np.ascontiguousarray(M, dtype=float)
         else:
             self.M = np.ascontiguousarray(M[:, perm])
-            self.loL, self.hiL = lo[:nU][perm], hi[:nU][perm]
-            self.loD, self.hiD = lo[nU:][perm], hi[nU:][perm]
-        self.b = b
-        self.ftL = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loL), abs(self.hiL)))
-        self.ftD = FEASIBILITY_TOL * (1.0 + np.maximum(abs(self.loD), abs(self.hiD)))
-        # the feasible box with its tolerance, for the checks
-        self.lowL, self.upL = self.loL - self.ftL, self.hiL + self.ftL
-        self.lowD, self.upD = self.loD - self.ftD, self.hiD + self.ftD
-        self.Mt = np.ascontiguousarray(self.M.T)          # columns of M as rows: fast sums
-        self.absM = abs(self.M)
-        self.colnorm = np.sqrt(np.einsum("ij,ij->i", self.Mt, self.Mt))
-        self.bnorm = math.sqrt(float(b @ b))
-        self.absb = abs(b)
+        self.b = np.ascontiguousarray(b, dtype=float)
+        # rows: level and move bounds, their feasibility tolerances, the widened boxes
+        (self.loL, self.hiL, self.loD, self.hiD, self.ftL, self.ftD,
+         self.lowL, self.upL, self.lowD, self.upD) = _box_kernel(
+            np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float),
+            perm, FEASIBILITY_TOL)
+        self._Mt = None
+        self.colnorm = np.sqrt(np.einsum("ij,ij->j", self.M, self.M))
+        self.bnorm = math.sqrt(float(self.b @ self.b))
         self._blocks_key = None
+
+    @property
+    def Mt(self) -> np.ndarray:
+        """The columns of ``M`` as rows (for the column sums of ``M Z``), made when needed."""
+        if self._Mt is None:
+            self._Mt = np.ascontiguousarray(self.M.T)
+        return self._Mt
 
     def _moves(self, U):
         """Rows (50) of ``D U`` in internal order (the first move of a channel is ``u_1``)."""
@@ -127,14 +138,7 @@ class LeastSquaresQP:
 
     def _independent(self, sL, sD):
         """Drop constraints until every block has at most one anchor (the leftmost is kept)."""
-        both = self.first & (sL != 0) & (sD != 0)
-        sD[both] = 0                                   # level and first move at one input
-        link, bid, _, _, anc, _ = self._blocks(sL, sD)
-        if anc.size > 1:
-            ab = bid[anc]
-            extra = anc[1:][ab[1:] == ab[:-1]]
-            sL[extra] = 0
-            sD[extra[self.first[extra]]] = 0
+        _independent_kernel(sL, sD, self.first)
         return sL, sD
 
     def _active_at(self, U):
@@ -199,61 +203,25 @@ class LeastSquaresQP:
         Returns ``(ok, stationary, lamL, lamD, worst)``: ``stationary`` when the reduced gradient
         ``Z^T M^T (M U - b)`` is round-off; ``ok`` when also every multiplier has the sign of its
         bound and ``U`` is feasible; ``worst`` = (kind, index) of the most wrong-signed multiplier.
+
+        The arithmetic is :func:`pcac_ros.core.kkt.kkt`. Every sum over a block adds only the
+        block's own terms: a difference of prefix sums over the whole horizon carries the
+        round-off of every earlier term, and the gradient at anchored inputs (absorbed by their
+        multipliers) can be 1e15 times a free block's reduced gradient: that round-off alone
+        failed the check of a stationary point (docs/performance.md, T_s = 0.0138, n_hat = 24).
+        The stationarity unit is normwise per block (the column norms of M span 1e12 at
+        T_s = 5); the sign unit is componentwise, ``eps |M|^T (|M| |U| + |b|)`` over the block
+        (the normwise bound can exceed a real wrong-signed multiplier of an inner block by 100x).
         """
-        link, bid, starts, ends, anc, apos = self._blocks(sL, sD)
-        ends1 = ends + 1
-        r = self.M @ U - self.b
-        g = self.Mt @ r                                   # half the gradient of |M U - b|^2
-        # every sum over a block adds only the block's own terms: a difference of prefix sums
-        # over the whole horizon carries the round-off of every earlier term, and the gradient
-        # at anchored inputs (absorbed by their multipliers) can be 1e15 times a free block's
-        # reduced gradient: that round-off alone failed the check of a stationary point
-        # (docs/performance.md, T_s = 0.0138, n_hat = 24)
-        bsum = np.add.reduceat(g, starts)
-        absU = abs(U)
-        # per block, normwise: eps * (sum of its column norms) * (the size of what r is made of),
-        # the columnwise backward error of a QR solution; this bounds the reduced gradient
-        scale = EPS * (math.sqrt(float(r @ r)) + float(self.colnorm @ absU) + self.bnorm)
-        # (so are the units: the column norms span 1e12 and more at T_s = 5, and a difference of
-        # prefix sums loses a block of small columns behind large earlier ones)
-        unit = np.add.reduceat(self.colnorm, starts) * scale + 1e-300
-        free = apos < 0
-        # per block, componentwise: eps |M|^T (|M| |U| + |b|), the round-off of forming
-        # M^T (M U - b) itself; multipliers must have their sign beyond it (the normwise bound
-        # can exceed a real wrong-signed multiplier of an inner block by 100x)
-        er = EPS * (self.absM @ absU + self.absb + abs(r))  # round-off of r, per row
-        unit_c = np.add.reduceat(er @ self.absM, starts) + 1e-300
-        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
-            red = abs(bsum[free]) / unit[free]
-            ucb = unit_c[bid]
-        self.last_stationarity = float(red.max()) if red.size else 0.0
-        stationary = self.last_stationarity <= STATIONARITY_TOL
-        lamL = np.zeros(self.nU)
-        lamD = np.zeros(self.nU)
-        if anc.size:
-            na = -bsum[bid[anc]]
-            lvl = sL[anc] != 0
-            lamL[anc[lvl]] = na[lvl]
-            lamD[anc[~lvl]] = na[~lvl]
-        # a link's multiplier: the block's gradient before it (left of the anchor) or minus the
-        # gradient from it on (right of the anchor, and in a free block), summed in the block
-        for blk in np.flatnonzero(ends > starts).tolist():
-            s0, e1, a = int(starts[blk]), int(ends1[blk]), int(apos[blk])
-            if a < 0:
-                a = s0
-            gb = g[s0:e1]
-            lamD[s0 + 1:a + 1] = np.cumsum(gb[:a - s0])
-            lamD[a + 1:e1] = -np.cumsum(gb[:a - s0:-1])[::-1]
-        # wrong-signed multipliers, in units of their block's round-off
-        with np.errstate(over="ignore", invalid="ignore"):     # unit ~1e-300 when M U = b = 0
-            wL, wD = sL * lamL / ucb, sD * lamD / ucb
-        iL, iD = int(np.argmin(wL)), int(np.argmin(wD))
-        vL, vD = float(wL[iL]), float(wD[iD])
-        worst = ("L", iL) if vL <= vD else ("D", iD)
-        self.last_sign = min(vL, vD)
-        signs = self.last_sign >= -SIGN_TOL
-        feasible = self._feasible_finite(U)
-        self.last_feasible = feasible
+        lamL = np.empty(self.nU)
+        lamD = np.empty(self.nU)
+        stat, sign, feasible, kind, index = _kkt_kernel(
+            self.M, self.b, np.ascontiguousarray(U, dtype=float), sL, sD, self.first,
+            self.colnorm, self.bnorm, self.lowL, self.upL, self.lowD, self.upD, lamL, lamD)
+        self.last_stationarity, self.last_sign, self.last_feasible = stat, sign, feasible
+        stationary = stat <= STATIONARITY_TOL
+        signs = sign >= -SIGN_TOL
+        worst = ("L" if kind == 0 else "D", int(index))
         return stationary and signs and feasible, stationary, lamL, lamD, worst
 
     def _ratio_test(self, x, p, sL, sD):
@@ -282,13 +250,17 @@ class LeastSquaresQP:
         return alpha, block
 
     # --- the method -----------------------------------------------------------------------------
-    def solve(self, M, b, lo, hi, guess_side=None, starts=()) -> LSQSolution | None:
+    def solve(self, M, b, lo, hi, guess_side=None, starts=(),
+              snap_from: np.ndarray | None = None) -> LSQSolution | None:
         """Solve, starting from the working set ``guess_side`` (per row of ``[I; D]``).
 
         ``starts``: feasible plans (original order), or a callable returning them, to start the
         primal iteration from when the guessed working set's subproblem minimizer is
-        infeasible; the cheapest is used. Returns
-        None if no subproblem could be solved or no start is feasible.
+        infeasible; the cheapest is used. ``snap_from``: a plan (original order) that claims to
+        be the minimizer on ``guess_side``, as a solver of the Hessian form returns it; it is
+        made to meet that working set exactly (:func:`pcac_ros.core.kkt.snap`) and, if the
+        least-squares KKT conditions hold there, returned without any QR (``finish="snap"``).
+        Returns None if no subproblem could be solved or no start is feasible.
         """
         self._set(M, b, lo, hi)
         nU, perm = self.nU, self.perm
@@ -299,6 +271,15 @@ class LeastSquaresQP:
             gs = np.asarray(guess_side)
             sL, sD = gs[:nU][perm].astype(np.int8), gs[nU:][perm].astype(np.int8)
         sL, sD = self._independent(sL, sD)
+        if snap_from is not None:
+            x = np.asarray(snap_from, dtype=float)[perm]
+            if np.isfinite(x).all():
+                x = _snap_kernel(x, sL, sD, self.first, self.loL, self.hiL, self.loD, self.hiD)
+                ok, _, lamL, lamD, _ = self._kkt(x, sL, sD)
+                if ok:
+                    out = self._result(x, True, 0, sL, sD, lamL, lamD)
+                    out.finish = "snap"
+                    return out
         U = self._eqp(sL, sD)
         if U is None:
             return None
@@ -434,9 +415,8 @@ class LeastSquaresQP:
 
     def _feasible_finite(self, U) -> bool:
         """(49)-(50) hold at ``U`` to the feasibility tolerance (NaN fails every comparison)."""
-        dU = self._moves(U)
-        return bool((U >= self.lowL).all() and (U <= self.upL).all()
-                    and (dU >= self.lowD).all() and (dU <= self.upD).all())
+        return bool(_feasible_kernel(np.ascontiguousarray(U, dtype=float), self.first,
+                                     self.lowL, self.upL, self.lowD, self.upD))
 
     def _result(self, U, verified, it, sL, sD, lamL, lamD, reason="") -> LSQSolution:
         nU, perm = self.nU, self.perm

@@ -15,7 +15,9 @@ solved by QR of ``M Z`` and whose optimality check is that of the least-squares 
 solvers on ``H`` only supply its starting working set:
 
 1. DAQP (dense dual active set, C) warm-started with the previous step's multipliers shifted
-   by one step; the least-squares finish starts from DAQP's final working set.
+   by one step. DAQP's point, made to meet its final working set exactly, is the plan when the
+   KKT conditions of the least-squares problem hold there (most steps); else the
+   least-squares finish starts from that working set.
 2. Only if DAQP fails or the finish does not verify: OSQP (set up once, its matrix values
    updated, warm-started with the shifted previous plan and multipliers, at most 50 ADMM
    iterations), DAQP from OSQP's multipliers, and the finish again from that working set.
@@ -100,11 +102,16 @@ class MPCQP:
         Stage 0: try the previous step's verified working set first (least-squares finish
         only) and skip DAQP when it verifies; off by default (slower on the PCAC QPs,
         docs/performance.md).
+    snap : bool
+        Stage 1 first makes DAQP's point meet DAQP's working set exactly and checks the KKT
+        conditions of the least-squares problem there; only if they fail is the working set's
+        subproblem solved by QR (the plan is verified either way).
     """
 
     def __init__(self, horizon: int, p: int, m: int, output_weight: float, move_weight: float,
                  u_min, u_max, du_min, du_max, osqp_settings: dict | None = None,
-                 max_refine_iterations: int | None = None, start_from_previous: bool = False):
+                 max_refine_iterations: int | None = None, start_from_previous: bool = False,
+                 snap: bool = True):
         self.ell, self.p, self.m = int(horizon), int(p), int(m)
         nU = self.ell * self.m
         self.nU = nU
@@ -144,6 +151,7 @@ class MPCQP:
         #: working set of the last verified plan (rows of ``[I; D]``), stage 0's start
         self.last_side: np.ndarray | None = None
         self.start_from_previous = bool(start_from_previous)
+        self.snap = bool(snap)
         self._usable_status = {int(v) for v in (osqp.SolverStatus.OSQP_SOLVED,
                                                 osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
                                                 osqp.SolverStatus.OSQP_MAX_ITER_REACHED)}
@@ -299,12 +307,15 @@ class MPCQP:
         U_d, lam_d = self.dense_active_set_solve(H, g, lo, hi, dual_start=dual)
         best = None                                  # (cost, LSQSolution) of unverified plans
         if M is not None and U_d is not None:
-            sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d))
+            sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d),
+                                 snap_from=U_d if self.snap else None)
             if sol is not None:
                 if sol.verified:
-                    return self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
-                                        OSQP_NOT_RUN, 0, sol.iterations, sol.reason,
-                                        side=sol.side)
+                    res = self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
+                                       OSQP_NOT_RUN, 0, sol.iterations, sol.reason,
+                                       side=sol.side)
+                    res.stats["finish"] = sol.finish
+                    return res
                 best = (self.lsq.cost(sol.U[self.lsq.perm]), sol)
         # stage 2 (DAQP failed, or its working set could not be completed): OSQP, set up once and
         # updated here, warm-started; DAQP from OSQP's multipliers; LSQ finish from that

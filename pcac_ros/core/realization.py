@@ -13,6 +13,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 
 def block_observable_realization(F: np.ndarray, G: np.ndarray):
@@ -58,33 +59,36 @@ def state_estimate(F: np.ndarray, G: np.ndarray, y: np.ndarray, y_past: np.ndarr
     return x.reshape(-1)
 
 
-@lru_cache(maxsize=16)
-def _siso_hankel_index(n: int):
-    """Index into ``[c_1 .. c_n, 0]`` for the (n-1) x (n-1) Hankel matrix of (40), p = m = 1."""
-    i = np.arange(2, n + 1)[:, None]
-    j = np.arange(1, n)[None, :]
-    return np.where(i + j - 1 <= n, i + j - 2, n)
+@njit(cache=True)
+def _siso_one_step_state(f, g, y, y_past, u_past, u_now):
+    n = f.size
+    x1 = np.empty(n)
+    for i in range(n):
+        x1[i] = g[i] * u_now - f[i] * y               # (A_hat x_hat)_i with x_hat_1 = y_k
+    # x_hat_2 .. x_hat_n of (40), added to rows 1 .. n-1 of A_hat x_hat
+    for i in range(n - 1):
+        su = 0.0
+        sy = 0.0
+        for j in range(n - 1 - i):
+            su += g[i + j + 1] * u_past[j]
+            sy += f[i + j + 1] * y_past[j]
+        x1[i] += su - sy
+    return x1
 
 
 def siso_one_step_state(f: np.ndarray, g: np.ndarray, y: float, y_past: np.ndarray,
                         u_past: np.ndarray, u_now: float) -> np.ndarray:
     """P = m = 1 fast path of (37)-(40): ``x_{1|k} = A_hat x_hat_k + B_hat u_k``.
 
-    Same numbers as :func:`state_estimate` with :func:`block_observable_realization` (tested),
-    without forming ``A_hat``: with the companion structure (41),
+    Same numbers as :func:`state_estimate` with :func:`block_observable_realization` to
+    round-off (tested), without forming ``A_hat``: with the companion structure (41),
     ``(A_hat x)_i = -f_i x_1 + x_{i+1}`` (``x_{n+1} = 0``) and ``B_hat = g``.
     ``f = (f_1 .. f_n)``, ``g = (g_1 .. g_n)``; ``y_past``/``u_past`` newest first, length >= n-1.
     """
-    n = f.size
-    x1 = g * u_now - f * y                           # (A_hat x_hat)_i with x_hat_1 = y_k
-    if n > 1:
-        idx = _siso_hankel_index(n)
-        coef = np.zeros((2, n + 1))                  # [f_1 .. f_n, 0], [g_1 .. g_n, 0]
-        coef[0, :n] = f
-        coef[1, :n] = g
-        # x_hat_2 .. x_hat_n of (40), added to rows 1 .. n-1 of A_hat x_hat
-        x1[:-1] += coef[1][idx] @ u_past[:n - 1] - coef[0][idx] @ y_past[:n - 1]
-    return x1
+    return _siso_one_step_state(np.ascontiguousarray(f, dtype=float),
+                                np.ascontiguousarray(g, dtype=float), float(y),
+                                np.ascontiguousarray(y_past, dtype=float),
+                                np.ascontiguousarray(u_past, dtype=float), float(u_now))
 
 
 @lru_cache(maxsize=16)
@@ -125,26 +129,41 @@ def markov_parameters(A, B, C, count: int) -> np.ndarray:
     return np.stack(out)
 
 
+@njit(cache=True)
+def _siso_free_response_and_markov(f, g, x1, horizon):
+    n = f.size
+    free = np.empty(horizon)
+    h = np.empty(horizon)
+    z = x1.copy()                          # the state of the free response
+    w = np.zeros(n)                        # the state of the impulse response
+    for t in range(horizon):
+        yf = z[0]
+        yh = w[0]                          # b_0 = 0: no direct feedthrough
+        x = 1.0 if t == 0 else 0.0         # the unit impulse
+        for i in range(n - 1):
+            z[i] = z[i + 1] - f[i] * yf
+            w[i] = g[i] * x + w[i + 1] - f[i] * yh
+        z[n - 1] = -f[n - 1] * yf
+        w[n - 1] = g[n - 1] * x - f[n - 1] * yh
+        free[t] = yf
+        h[t] = yh
+    return free, h
+
+
 def siso_free_response_and_markov(f: np.ndarray, g: np.ndarray, x1: np.ndarray, horizon: int):
     """P = m = 1 fast path of (43)-(46): ``Gamma x_{1|k}`` and ``H_1 .. H_{ell-1}``.
 
     The block observable canonical form (41) with p = m = 1 is the state of the transposed
     direct-form-II filter ``G(z)/F(z)``, ``F(z) = 1 + f_1 z^-1 + .. + f_n z^-n``,
-    ``G(z) = g_1 z^-1 + .. + g_n z^-n``, which :func:`scipy.signal.lfilter` runs in C: the free
-    response from ``x_{1|k}`` and the impulse response are two filter calls instead of ``ell``
-    products with ``A_hat``. Equal to :func:`prediction_matrices` to round-off (tested).
+    ``G(z) = g_1 z^-1 + .. + g_n z^-n`` (the recursion of :func:`scipy.signal.lfilter`): the
+    free response from ``x_{1|k}`` (zero input) and the impulse response (unit impulse from the
+    zero state) are two runs of that filter instead of ``ell`` products with ``A_hat``. Equal to
+    :func:`prediction_matrices` to round-off (tested). Returns ``Gamma x_{1|k}`` and
+    ``[0, H_1, .., H_{ell-1}]``.
     """
-    from scipy.signal import lfilter
-    a = np.concatenate([[1.0], f])
-    b = np.concatenate([[0.0], g])
-    # one filter call for both rows: the free response (zero input from state x_{1|k}) and the
-    # impulse response (unit impulse from the zero state)
-    inputs = np.zeros((2, horizon))
-    inputs[1, 0] = 1.0
-    states = np.zeros((2, f.size))
-    states[0] = x1
-    out = lfilter(b, a, inputs, axis=1, zi=states)[0]
-    return out[0], out[1]                                   # Gamma x_{1|k}, [0, H_1, .., H_{ell-1}]
+    return _siso_free_response_and_markov(np.ascontiguousarray(f, dtype=float),
+                                          np.ascontiguousarray(g, dtype=float),
+                                          np.ascontiguousarray(x1, dtype=float), int(horizon))
 
 
 def toeplitz_from_markov(h: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy.stats import f as f_distribution
 
 
@@ -29,10 +30,51 @@ def vrf_constants(p: int, tau_n: int, tau_d: int, significance: float):
     return a, b, c, f
 
 
-def _sample_variance(x: np.ndarray) -> float:
-    """Unbiased sample variance (two-pass, as ``np.var(x, ddof=1)``, without its overhead)."""
-    d = x - x.sum() / x.size
-    return float(d @ d) / (x.size - 1)
+@njit(cache=True)
+def _window_variances(buf, end, short):
+    """Unbiased sample variances (two-pass) of the whole ring buffer ``buf`` and of its newest
+    ``short`` entries, which end at index ``end - 1`` (wrapping)."""
+    size = buf.size
+    mean = 0.0
+    for i in range(size):
+        mean += buf[i]
+    mean /= size
+    var_long = 0.0
+    for i in range(size):
+        d = buf[i] - mean
+        var_long += d * d
+    mean_s = 0.0
+    for k in range(short):
+        mean_s += buf[(end - 1 - k) % size]
+    mean_s /= short
+    var_short = 0.0
+    for k in range(short):
+        d = buf[(end - 1 - k) % size] - mean_s
+        var_short += d * d
+    return var_long / (size - 1), var_short / (short - 1)
+
+
+@njit(cache=True)
+def _rls_siso_update(P, theta, r, z, lam):
+    """(30)-(32) for p = 1 in place: ``L_k = P_k / lambda``, ``P_{k+1} = L_k - L_k r r^T L_k /
+    (1 + r^T L_k r)``, ``theta_{k+1} = theta_k + P_{k+1} r z_k = theta_k + L_k r z_k / (1 + r^T
+    L_k r)``. ``P_{k+1}`` stays bitwise symmetric: each entry is ``P_ij / lambda - a_i a_j / d``."""
+    n = r.size
+    Lr = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += (P[i, j] / lam) * r[j]
+        Lr[i] = s
+    denom = 1.0
+    for i in range(n):
+        denom += r[i] * Lr[i]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = P[i, j] / lam - (Lr[i] * Lr[j]) / denom
+    step = z / denom
+    for i in range(n):
+        theta[i] += Lr[i] * step
 
 
 class VariableRateForgetting:
@@ -67,17 +109,16 @@ class VariableRateForgetting:
             return 1.0
         # ring buffer: the newest tau_n + 1 rows end at index (count-1) mod (tau_d+1)
         end = self._count % (self.tau_d + 1)
-        long_window = self._buf
-        idx = (end - 1 - np.arange(self.tau_n + 1)) % (self.tau_d + 1)
-        short_window = self._buf[idx]
         if self.p == 1:
-            var_d = _sample_variance(long_window[:, 0])
-            var_n = _sample_variance(short_window[:, 0])
+            var_d, var_n = _window_variances(self._buf[:, 0], end, self.tau_n + 1)
             if not var_d > 0.0:
                 self.last_g = 0.0
                 return 1.0
             ratio = var_n / var_d
         else:
+            long_window = self._buf
+            idx = (end - 1 - np.arange(self.tau_n + 1)) % (self.tau_d + 1)
+            short_window = self._buf[idx]
             S_d = np.cov(long_window, rowvar=False, ddof=1)
             S_n = np.cov(short_window, rowvar=False, ddof=1)
             try:
@@ -172,15 +213,9 @@ class RecursiveLeastSquares:
         if self.p == 1:
             z = y - r @ self.theta                       # (29), phi_k = r^T for p = 1
             lam = self.forgetting.update(z) if self.forgetting is not None else 1.0
-            Lk = self.P / lam                            # (30)
-            Lr = Lk @ r
-            denom = 1.0 + r @ Lr
-            # bitwise symmetric: L_k is an elementwise multiple of the symmetric P_k and
-            # outer(a, a) / d is symmetric entry by entry, so no symmetrization is needed
-            P_next = Lk - np.outer(Lr, Lr) / denom       # (31)
-            # (32) with P_{k+1} r = L_k r - L_k r (r^T L_k r) / denom = L_k r / denom
-            self.theta = self.theta + Lr * (z[0] / denom)
-            self.P = P_next
+            # (30)-(32) in place; callers that keep theta or P across steps copy them
+            self.theta = self.theta.copy()
+            _rls_siso_update(self.P, self.theta, r, float(z[0]), float(lam))
         else:
             phi = np.kron(r[None, :], np.eye(self.p))    # (28)
             z = y - phi @ self.theta

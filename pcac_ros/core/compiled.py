@@ -1,0 +1,39 @@
+"""Compile every Numba kernel of the core once, into its on-disk cache.
+
+``python -m pcac_ros.core.compiled`` (the bootstrap runs it): a kernel compiles on its first
+call with each argument type, about a second each, and ``cache=True`` keeps the machine code in
+``__pycache__`` next to its module; afterwards every process (the nodes, the reproduce workers,
+the tests) loads it in milliseconds. Running a small PCAC loop here calls every kernel with the
+argument types the controller uses.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+
+def warm_up() -> float:
+    """Run the kernels once (SISO and MIMO PCAC, a few steps each); returns the seconds taken."""
+    import numpy as np
+
+    from .pcac import PCAC
+    t0 = time.perf_counter()
+    # SISO past tau_d + 1 = 201 residuals (forgetting starts), with and without the snapped
+    # DAQP point; MIMO for the general path
+    for p, m, steps, snap in ((1, 1, 220, True), (1, 1, 20, False), (2, 2, 20, False)):
+        ctrl = PCAC(p=p, m=m, model_order=4, horizon=8)
+        ctrl.qp.snap = snap
+        rng = np.random.default_rng(0)
+        for _ in range(steps):
+            ctrl.make_step(rng.standard_normal(p))
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    seconds = warm_up()
+    print(f"pcac_ros compiled kernels ready ({seconds:.1f} s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,211 @@
+"""Compiled kernels of the least-squares QP's working sets and optimality check.
+
+The arithmetic of :class:`pcac_ros.core.lsq.LeastSquaresQP` on one working set, written as loops
+and compiled by Numba: a few dozen NumPy calls of 1-3 µs each on vectors of 50 entries were
+most of the check's cost (docs/performance.md). Same conventions as :mod:`pcac_ros.core.lsq`:
+inputs in internal (channel-major) order, ``first[i]`` marks the first input of a channel (the
+row ``u_1 - u_k`` of (50)), ``sL``/``sD`` the working set of the level (49) and move (50) rows,
+-1 lower, +1 upper, 0 free, already independent (one anchor per block at most).
+
+``cache=True``: each process loads the machine code from ``__pycache__`` instead of compiling
+(``python -m pcac_ros.core.compiled`` fills it, the bootstrap runs it).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+EPS = float(np.finfo(float).eps)
+
+
+@njit(cache=True)
+def blocks(sL, sD, first):
+    """Blocks of linked inputs: ``(bid, starts, ends, apos)``.
+
+    ``bid[i]`` the block of input i; ``starts``/``ends`` its first/last input; ``apos`` its
+    anchor (an active level bound, or the channel's first move), -1 if the block is free.
+    """
+    n = sL.size
+    bid = np.empty(n, np.int64)
+    count = 0
+    for i in range(n):
+        if sD[i] == 0 or first[i]:
+            count += 1
+        bid[i] = count - 1
+    starts = np.empty(count, np.int64)
+    ends = np.empty(count, np.int64)
+    apos = np.full(count, -1, np.int64)
+    for i in range(n):
+        k = bid[i]
+        if sD[i] == 0 or first[i]:
+            starts[k] = i
+        ends[k] = i
+        if sL[i] != 0 or (sD[i] != 0 and first[i]):
+            apos[k] = i
+    return bid, starts, ends, apos
+
+
+@njit(cache=True)
+def snap(U, sL, sD, first, loL, hiL, loD, hiD):
+    """The plan of the working set nearest ``U``: every active bound made to hold exactly.
+
+    An anchored block is fixed by its bounds; a free block keeps ``U`` at its first input and
+    takes the active moves after it. A solver's point (DAQP's, on the squared Hessian form) meets
+    its working set only to its primal tolerance; the least-squares check is made on this one.
+    """
+    bid, starts, ends, apos = blocks(sL, sD, first)
+    n = U.size
+    cmv = np.empty(n)
+    c = 0.0
+    for i in range(n):
+        if sD[i] != 0 and not first[i]:
+            c += loD[i] if sD[i] < 0 else hiD[i]
+        cmv[i] = c
+    out = np.empty(n)
+    for k in range(starts.size):
+        a = apos[k]
+        if a < 0:
+            base = U[starts[k]] - cmv[starts[k]]
+        elif sL[a] != 0:
+            base = (loL[a] if sL[a] < 0 else hiL[a]) - cmv[a]
+        else:
+            base = (loD[a] if sD[a] < 0 else hiD[a]) - cmv[a]
+        for i in range(starts[k], ends[k] + 1):
+            out[i] = base + cmv[i]
+    return out
+
+
+@njit(cache=True)
+def feasible(U, first, lowL, upL, lowD, upD):
+    """(49)-(50) hold at ``U`` within the widened bounds ``low*``/``up*`` (NaN fails)."""
+    for i in range(U.size):
+        d = U[i] if first[i] else U[i] - U[i - 1]
+        if not (U[i] >= lowL[i] and U[i] <= upL[i] and d >= lowD[i] and d <= upD[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def kkt(M, b, U, sL, sD, first, colnorm, bnorm, lowL, upL, lowD, upD, lamL, lamD):
+    """KKT conditions of ``min |M U - b|^2`` on the working set ``sL, sD`` at ``U``.
+
+    Fills the multipliers ``lamL``/``lamD`` (stationarity ``M^T (M U - b) + A_W^T lam = 0``, by
+    sums within each block) and returns ``(stationarity, sign, feasible, worst_kind,
+    worst_index)``: the largest reduced gradient of a free block in units of the columnwise
+    backward error of a QR solution, ``eps (sum of the block's |M_j|) (|r| + sum_j |M_j| |U_j|
+    + |b|)``; the most wrong-signed multiplier in units of the componentwise round-off of
+    ``M^T (M U - b)`` over its block (0 if none; its kind 0 level, 1 move, and index); and
+    primal feasibility. The thresholds are applied by the caller
+    (:meth:`pcac_ros.core.lsq.LeastSquaresQP._kkt`).
+    """
+    rows, n = M.shape
+    bid, starts, ends, apos = blocks(sL, sD, first)
+    nb = starts.size
+    g = np.zeros(n)            # M^T r, half the gradient of |M U - b|^2
+    gc = np.zeros(n)           # |M|^T (eps (|M| |U| + |b| + |r|)), its round-off
+    rr = 0.0
+    for i in range(rows):
+        s = -b[i]
+        e = abs(b[i])
+        for j in range(n):
+            s += M[i, j] * U[j]
+            e += abs(M[i, j]) * abs(U[j])
+        rr += s * s
+        er = EPS * (e + abs(s))
+        for j in range(n):
+            g[j] += M[i, j] * s
+            gc[j] += er * abs(M[i, j])
+    cu = 0.0
+    for j in range(n):
+        cu += colnorm[j] * abs(U[j])
+    scale = EPS * (math.sqrt(rr) + cu + bnorm)
+    bsum = np.zeros(nb)
+    unit = np.zeros(nb)
+    unit_c = np.zeros(nb)
+    for j in range(n):
+        k = bid[j]
+        bsum[k] += g[j]
+        unit[k] += colnorm[j]
+        unit_c[k] += gc[j]
+    stationarity = 0.0
+    for k in range(nb):
+        if apos[k] < 0:
+            red = abs(bsum[k]) / (unit[k] * scale + 1e-300)
+            if not red <= stationarity:            # NaN counts as not stationary
+                stationarity = red if red == red else np.inf
+    lamL[:] = 0.0
+    lamD[:] = 0.0
+    for k in range(nb):
+        a = apos[k]
+        if a >= 0:
+            if sL[a] != 0:
+                lamL[a] = -bsum[k]
+            else:
+                lamD[a] = -bsum[k]
+        if ends[k] > starts[k]:
+            # a link's multiplier: the block's gradient before it (left of the anchor), or minus
+            # the gradient from it on (right of the anchor, and in a free block)
+            s0, e1 = starts[k], ends[k] + 1
+            if a < 0:
+                a = s0
+            c = 0.0
+            for j in range(s0, a):
+                c += g[j]
+                lamD[j + 1] = c
+            c = 0.0
+            for j in range(e1 - 1, a, -1):
+                c += g[j]
+                lamD[j] = -c
+    sign, kind, index = 0.0, 0, 0
+    vL, iL, vD, iD = np.inf, 0, np.inf, 0
+    for j in range(n):
+        u = unit_c[bid[j]] + 1e-300
+        w = sL[j] * lamL[j] / u
+        if w < vL or w != w:
+            vL, iL = (w if w == w else -np.inf), j
+        w = sD[j] * lamD[j] / u
+        if w < vD or w != w:
+            vD, iD = (w if w == w else -np.inf), j
+    if vL <= vD:
+        sign, kind, index = vL, 0, iL
+    else:
+        sign, kind, index = vD, 1, iD
+    return stationarity, sign, feasible(U, first, lowL, upL, lowD, upD), kind, index
+
+
+@njit(cache=True)
+def independent(sL, sD, first):
+    """Make the working set independent in place: at most one anchor per block.
+
+    A level and the first move bound at one input keep the level; of several anchors of one
+    block the leftmost stays (the others would fix the block twice)."""
+    anchored = False
+    for i in range(sL.size):
+        if first[i] and sL[i] != 0 and sD[i] != 0:
+            sD[i] = 0
+        if sD[i] == 0 or first[i]:
+            anchored = False                     # a new block starts here
+        if sL[i] != 0 or (sD[i] != 0 and first[i]):
+            if anchored:
+                sL[i] = 0
+            anchored = True
+
+
+@njit(cache=True)
+def box(lo, hi, perm, tol):
+    """Bounds of the rows ``[I; D]`` in internal order: level and move bounds, their
+    feasibility tolerances ``tol (1 + max(|lo|, |hi|))`` and the widened boxes of the checks."""
+    n = perm.size
+    out = np.empty((10, n))
+    for k in range(n):
+        j = perm[k]
+        loL, hiL, loD, hiD = lo[j], hi[j], lo[n + j], hi[n + j]
+        ftL = tol * (1.0 + max(abs(loL), abs(hiL)))
+        ftD = tol * (1.0 + max(abs(loD), abs(hiD)))
+        out[0, k], out[1, k], out[2, k], out[3, k] = loL, hiL, loD, hiD
+        out[4, k], out[5, k] = ftL, ftD
+        out[6, k], out[7, k] = loL - ftL, hiL + ftL
+        out[8, k], out[9, k] = loD - ftD, hiD + ftD
+    return out
