@@ -608,3 +608,25 @@ def test_singular_hessian_where_plain_daqp_fails_still_gives_a_feasible_plan():
     assert (AU >= lo - tol).all() and (AU <= hi + tol).all()
     res = qp.solve_qp(data["H"], data["g"], u_k)
     assert res.status in ("exact", "active_set")
+
+
+@pytest.mark.parametrize("n,p,m,ell", [(3, 2, 2, 6), (4, 1, 1, 7), (2, 3, 2, 5), (20, 2, 2, 50)])
+def test_block_free_response_and_toeplitz_equal_dense_powers(n, p, m, ell):
+    """The structured propagation of ``C A^i`` (any p, m) gives ``Gamma x_{1|k}`` and ``T`` of
+    (45)-(46) computed from dense powers of ``A_hat`` (prediction_matrices) to round-off."""
+    from pcac_ros.core.realization import (
+        block_free_response_and_toeplitz,
+        block_observable_realization,
+        prediction_matrices,
+    )
+    rng = np.random.default_rng(n + 10 * p + 100 * m)
+    F = 0.3 / np.sqrt(n) * rng.standard_normal((n, p, p))
+    G = rng.standard_normal((n, p, m))
+    x1 = rng.standard_normal(n * p)
+    A, B, C = block_observable_realization(F, G)
+    Gamma, T = prediction_matrices(A, B, C, ell)
+    free, T2 = block_free_response_and_toeplitz(F, G, x1, ell)
+    scale = max(1.0, float(np.abs(Gamma).max()) * float(np.abs(x1).max()))
+    np.testing.assert_allclose(free, Gamma @ x1, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(T2, T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(T).max())))
+    assert T2.shape == (ell * p, ell * m) and not T2[:p].any()

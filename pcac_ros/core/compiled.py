@@ -20,7 +20,7 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     # SISO past tau_d + 1 = 201 residuals (forgetting starts), with and without the snapped
     # DAQP point; MIMO for the general path
-    for p, m, steps, snap in ((1, 1, 220, True), (1, 1, 20, False), (2, 2, 20, False)):
+    for p, m, steps, snap in ((1, 1, 220, True), (1, 1, 20, False), (2, 2, 220, True)):
         ctrl = PCAC(p=p, m=m, model_order=4, horizon=8)
         ctrl.qp.snap = snap
         rng = np.random.default_rng(0)

@@ -209,3 +209,18 @@ def box(lo, hi, perm, tol):
         out[6, k], out[7, k] = loL - ftL, hiL + ftL
         out[8, k], out[9, k] = loD - ftD, hiD + ftD
     return out
+
+
+@njit(cache=True)
+def within_rows(U, lo, hi, m, tol):
+    """``lo - tol (1 + |lo| + |hi|) <= [I; D] U <= hi + ...`` in the original order (inputs
+    interleaved, ``m`` per step; the first move of a channel is ``u_1``, its bound holds
+    ``u_k``): a solver's point checked against (49)-(50) with a relative slack."""
+    n = U.size
+    for i in range(2 * n):
+        j = i if i < n else i - n
+        v = U[j] if (i < n or j < m) else U[j] - U[j - m]
+        slack = tol * (1.0 + abs(lo[i]) + abs(hi[i]))
+        if not (v >= lo[i] - slack and v <= hi[i] + slack):
+            return False
+    return True

@@ -268,8 +268,11 @@ class LeastSquaresQP:
             sL = np.zeros(nU, dtype=np.int8)
             sD = np.zeros(nU, dtype=np.int8)
         else:
-            gs = np.asarray(guess_side)
-            sL, sD = gs[:nU][perm].astype(np.int8), gs[nU:][perm].astype(np.int8)
+            gs = np.asarray(guess_side).astype(np.int8)
+            if self.m == 1:
+                sL, sD = gs[:nU], gs[nU:]
+            else:
+                sL, sD = gs[:nU][perm], gs[nU:][perm]
         sL, sD = self._independent(sL, sD)
         if snap_from is not None:
             x = np.asarray(snap_from, dtype=float)[perm]

@@ -46,6 +46,7 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
+from .kkt import within_rows as _within_rows
 from .lsq import LeastSquaresQP
 
 STATUSES = ("exact", "active_set", "osqp", "fallback")
@@ -194,6 +195,11 @@ class MPCQP:
 
     def project_first_move(self, u1, u_k):
         """Nearest first move that satisfies (49)-(50) given ``u_k``."""
+        if self.m == 1:                # scalars: a quarter of the time of four array calls
+            prev = float(u_k[0])
+            lo = max(float(self.u_min[0]), prev + float(self.du_min[0]))
+            hi = min(float(self.u_max[0]), prev + float(self.du_max[0]))
+            return np.array([min(max(float(u1[0]), lo), hi)])
         lo = np.maximum(self.u_min, u_k + self.du_min)
         hi = np.minimum(self.u_max, u_k + self.du_max)
         return np.clip(u1, lo, hi)
@@ -414,14 +420,6 @@ class MPCQP:
                 break
         else:
             return None, None
-        AU = self._apply_A(U)
-        feas_tol = 1e-8 * (1.0 + np.abs(lo) + np.abs(hi))
-        if (AU < lo - feas_tol).any() or (AU > hi + feas_tol).any():
+        if not _within_rows(U, lo, hi, self.m, 1e-8):
             return None, None
         return U, np.asarray(info["lam"], float)
-
-    def _apply_A(self, U):
-        """``[I; D] U`` without the dense product: ``D U`` is the move sequence."""
-        dU = U.copy()
-        dU[self.m:] -= U[:-self.m]
-        return np.concatenate([U, dU])

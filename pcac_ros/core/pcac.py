@@ -23,8 +23,8 @@ import numpy as np
 
 from .mpc import MPCQP
 from .realization import (
+    block_free_response_and_toeplitz,
     block_observable_realization,
-    prediction_matrices,
     siso_free_response_and_markov,
     siso_one_step_state,
     state_estimate,
@@ -107,11 +107,10 @@ class PCAC:
             free, h = siso_free_response_and_markov(f, g, x1, self.horizon)
             T = toeplitz_from_markov(h)                                     # (46)
         else:
-            A, B, C = block_observable_realization(F, G)
+            A, B, _ = block_observable_realization(F, G)
             x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
             x1 = A @ x_hat + B @ self.u_now                                 # (37)
-            Gamma, T = prediction_matrices(A, B, C, self.horizon)           # (45)-(46)
-            free = Gamma @ x1
+            free, T = block_free_response_and_toeplitz(F, G, x1, self.horizon)  # (43)-(46)
         t2 = time.perf_counter() if self.timing else 0.0
         result = self.qp.solve(free, T, self.u_now)                         # (43), (47)-(50)
         self.last_result = result

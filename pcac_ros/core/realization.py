@@ -119,6 +119,63 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, horizon: in
     return Gamma, T
 
 
+@njit(cache=True)
+def _block_free_response_and_toeplitz(F, G, x1, horizon):
+    n, p, _ = F.shape
+    m = G.shape[2]
+    free = np.empty(horizon * p)
+    H = np.zeros((horizon, p, m))                 # H[0] = 0, H[i] = C A^{i-1} B
+    row = np.zeros((p, n * p))                    # C A^i, block by block
+    for a in range(p):
+        row[a, a] = 1.0
+    nxt = np.empty((p, n * p))
+    for i in range(horizon):
+        for a in range(p):
+            s = 0.0
+            for k in range(n * p):
+                s += row[a, k] * x1[k]
+            free[i * p + a] = s
+        if i + 1 < horizon:
+            for a in range(p):                    # H_{i+1} = (C A^i) B, B = [G_1; ..; G_n]
+                for c in range(m):
+                    s = 0.0
+                    for j in range(n):
+                        for b in range(p):
+                            s += row[a, j * p + b] * G[j, b, c]
+                    H[i + 1, a, c] = s
+            # (C A^i) A with the companion structure (41): the first block column is
+            # -sum_j R_j F_{j+1}, block column j >= 1 is R_{j-1}
+            for a in range(p):
+                for c in range(p):
+                    s = 0.0
+                    for j in range(n):
+                        for b in range(p):
+                            s -= row[a, j * p + b] * F[j, b, c]
+                    nxt[a, c] = s
+                for k in range(p, n * p):
+                    nxt[a, k] = row[a, k - p]
+            row, nxt = nxt, row
+    T = np.zeros((horizon * p, horizon * m))
+    for i in range(1, horizon):
+        for j in range(i):
+            for a in range(p):
+                for c in range(m):
+                    T[i * p + a, j * m + c] = H[i - j, a, c]
+    return free, T
+
+
+def block_free_response_and_toeplitz(F: np.ndarray, G: np.ndarray, x1: np.ndarray,
+                                     horizon: int):
+    """``Gamma x_{1|k}`` (43), (45) and ``T`` (46) for any p, m without forming ``A_hat`` or
+    ``Gamma``: ``C A^i`` is propagated with the block companion structure (41), ``O(n p^2)`` per
+    step instead of a dense product. Equal to :func:`prediction_matrices` to round-off
+    (tested)."""
+    return _block_free_response_and_toeplitz(np.ascontiguousarray(F, dtype=float),
+                                             np.ascontiguousarray(G, dtype=float),
+                                             np.ascontiguousarray(x1, dtype=float),
+                                             int(horizon))
+
+
 def markov_parameters(A, B, C, count: int) -> np.ndarray:
     """``H_i = C A^{i-1} B`` for ``i = 1..count`` (count, p, m)."""
     out = []

@@ -55,6 +55,81 @@ def _window_variances(buf, end, short):
 
 
 @njit(cache=True)
+def _window_covariances(buf, end, short):
+    """Unbiased sample covariances (two-pass) of the rows of the whole ring buffer ``buf``
+    (size x p) and of its newest ``short`` rows, which end at row ``end - 1`` (wrapping)."""
+    size, p = buf.shape
+    out = np.zeros((2, p, p))
+    for w in range(2):
+        count = size if w == 0 else short
+        mean = np.zeros(p)
+        for k in range(count):
+            i = k if w == 0 else (end - 1 - k) % size
+            for a in range(p):
+                mean[a] += buf[i, a]
+        for a in range(p):
+            mean[a] /= count
+        for k in range(count):
+            i = k if w == 0 else (end - 1 - k) % size
+            for a in range(p):
+                da = buf[i, a] - mean[a]
+                for c in range(p):
+                    out[w, a, c] += da * (buf[i, c] - mean[c])
+        for a in range(p):
+            for c in range(p):
+                out[w, a, c] /= count - 1
+    return out[0], out[1]
+
+
+@njit(cache=True)
+def _block_residual(theta, r, y):
+    """``z_k = y_k - phi_k theta_k`` (29) with ``phi_k = r^T kron I_p`` (28), without phi."""
+    p = y.size
+    z = y.copy()
+    for j in range(r.size):
+        for a in range(p):
+            z[a] -= r[j] * theta[j * p + a]
+    return z
+
+
+@njit(cache=True)
+def _rls_block_update(P, theta, r, z, lam):
+    """(30)-(32) for p >= 1 in place, with ``phi = r^T kron I_p`` used through its structure:
+    ``L_k phi^T`` is a sum of strided columns of ``L_k = P_k / lambda``. ``P_{k+1} = L_k - W
+    (L_k phi^T)^T`` with ``W = L_k phi^T S^{-1}``, ``S = I + phi L_k phi^T``; ``theta_{k+1} =
+    theta_k + P_{k+1} phi^T z_k = theta_k + W z_k``; P symmetrized (the round-off of S^{-1}
+    is not)."""
+    N = P.shape[0]
+    p = z.size
+    LphiT = np.zeros((N, p))
+    for i in range(N):
+        for j in range(r.size):
+            rj = r[j]
+            for a in range(p):
+                LphiT[i, a] += (P[i, j * p + a] / lam) * rj
+    S = np.eye(p)
+    for j in range(r.size):
+        for a in range(p):
+            for b in range(p):
+                S[a, b] += r[j] * LphiT[j * p + a, b]
+    Sinv = np.linalg.inv(S)
+    W = LphiT @ Sinv
+    for i in range(N):
+        for j in range(i, N):
+            v_ij = P[i, j] / lam
+            v_ji = P[j, i] / lam
+            for a in range(p):
+                v_ij -= W[i, a] * LphiT[j, a]
+                v_ji -= W[j, a] * LphiT[i, a]
+            v = 0.5 * (v_ij + v_ji)
+            P[i, j] = v
+            P[j, i] = v
+    for i in range(N):
+        for a in range(p):
+            theta[i] += W[i, a] * z[a]
+
+
+@njit(cache=True)
 def _rls_siso_update(P, theta, r, z, lam):
     """(30)-(32) for p = 1 in place: ``L_k = P_k / lambda``, ``P_{k+1} = L_k - L_k r r^T L_k /
     (1 + r^T L_k r)``, ``theta_{k+1} = theta_k + P_{k+1} r z_k = theta_k + L_k r z_k / (1 + r^T
@@ -116,11 +191,7 @@ class VariableRateForgetting:
                 return 1.0
             ratio = var_n / var_d
         else:
-            long_window = self._buf
-            idx = (end - 1 - np.arange(self.tau_n + 1)) % (self.tau_d + 1)
-            short_window = self._buf[idx]
-            S_d = np.cov(long_window, rowvar=False, ddof=1)
-            S_n = np.cov(short_window, rowvar=False, ddof=1)
+            S_d, S_n = _window_covariances(self._buf, end, self.tau_n + 1)
             try:
                 ratio = float(np.trace(np.linalg.solve(S_d.T, S_n.T).T)) / self.p
             except np.linalg.LinAlgError:
@@ -217,15 +288,9 @@ class RecursiveLeastSquares:
             self.theta = self.theta.copy()
             _rls_siso_update(self.P, self.theta, r, float(z[0]), float(lam))
         else:
-            phi = np.kron(r[None, :], np.eye(self.p))    # (28)
-            z = y - phi @ self.theta
+            z = _block_residual(self.theta, r, y)        # (28)-(29)
             lam = self.forgetting.update(z) if self.forgetting is not None else 1.0
-            Lk = self.P / lam
-            LphiT = Lk @ phi.T
-            S = np.eye(self.p) + phi @ LphiT
-            P_next = Lk - LphiT @ np.linalg.solve(S, LphiT.T)
-            self.theta = self.theta + P_next @ phi.T @ z
-            # symmetrize: (31) is symmetric in exact arithmetic, the solve's round-off is not
-            self.P = 0.5 * (P_next + P_next.T)
+            self.theta = self.theta.copy()
+            _rls_block_update(self.P, self.theta, r, z, float(lam))
         self.lam, self.z = lam, z
         return self.theta

@@ -101,7 +101,7 @@ N_HAT_RULES = ("paper", "window")
 #: Relative step of the theta_0 perturbation of ensemble member j: theta_0 (1 + ENSEMBLE_STEP j).
 ENSEMBLE_STEP = 1e-6
 #: Default ``--ensemble`` (docs/reproduction.md, "Timing": what keeps ``all`` under 5 minutes).
-DEFAULT_ENSEMBLE = 1
+DEFAULT_ENSEMBLE = 3
 
 
 def base_params(grids: Grids, **overrides) -> dict:
