@@ -41,9 +41,7 @@ pytestmark = [pytest.mark.skipif(not LIB.is_dir(), reason="no ament prefix: run 
 #: lock-step: 16000 samples (~50 s at ~300 samples/s), so the fault lands mid-run; real time:
 #: 60 s at T_s = 0.05; a short input_timeout keeps the plant's abort quick
 SCENARIOS = {
-    # 160 000 steps: long enough that no fault comes after the natural end (16 000 steps ended
-    # before the kill in CI on 5a23cbc: the bag's first flush came late on a loaded machine)
-    "lockstep": ("lqg_im_ts0.25", ["--param", "duration=40000", "--param", "score_window=10"]),
+    "lockstep": ("lqg_im_ts0.25", ["--param", "duration=4000", "--param", "score_window=10"]),
     "realtime": ("lqg_im_ts0.05", ["--mode", "realtime", "--param", "duration=60",
                                    "--param", "score_window=10"]),
 }
@@ -68,6 +66,32 @@ def _as_in_a_terminal() -> None:
     non-interactive shell inherits it ignored, and a launcher that inherits that would never
     see the Ctrl-C the tests send (CPython keeps an ignored SIGINT ignored)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+#: samples of y in the bag before a fault counts as mid-run: a fault 58 steps (1.8 s) into a
+#: run on a loaded machine came before the launcher had the plant's progress, and it reported
+#: "failed to start" (docs/performance.md, 2026-12-24)
+MID_RUN_SAMPLES = 200
+
+
+def _has_y(path: Path, count: int = MID_RUN_SAMPLES) -> bool:
+    """The bag being written holds ``count`` messages of y: its records streamed in file order
+    up to that one (the file has no footer yet; the last chunk may be incomplete)."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    channels, seen = set(), 0
+    try:
+        with open(path, "rb") as fh:
+            for record in StreamReader(fh).records:
+                if isinstance(record, Channel) and record.topic == interfaces.Y:
+                    channels.add(record.id)
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    seen += 1
+                    if seen >= count:
+                        return True
+    except Exception:  # noqa: BLE001 - the record being written: not there yet
+        pass
+    return False
 
 
 def run_processes(tag: str) -> list[str]:
@@ -128,15 +152,16 @@ class Launcher:
         raise AssertionError(f"run not started within {timeout} s: {self.stderr()}")
 
     def wait_for_data(self, timeout: float = 30.0) -> None:
-        """Until the recorder has flushed samples of y to the bag (read while it is written)."""
+        """Until the recorder has flushed :data:`MID_RUN_SAMPLES` samples of y to the bag (read
+        while it is written).
+
+        Reads only up to them: a whole read of the growing bag takes about 1.5 s per MB,
+        and polling with whole reads let the run reach its end before the fault (CI on
+        5a23cbc: no lqg_controller process left to kill)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self.bag.exists():
-                try:
-                    if B.read_bag(self.bag, warn=False).count(interfaces.Y) > 0:
-                        return
-                except B.BagError:
-                    pass                            # header not complete yet
+            if self.bag.exists() and _has_y(self.bag):
+                return
             assert self.proc.poll() is None, self.stderr()
             time.sleep(0.1)
         raise AssertionError(f"no y in the bag within {timeout} s: {self.stderr()}")
