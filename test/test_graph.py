@@ -13,6 +13,7 @@ tested in test/test_bag.py::test_recorder_sigkill_leaves_readable_prefix.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -492,6 +493,22 @@ def test_realtime_run_reports_statistics(tmp_path, env, name):
           f"compute {res['compute_ms']}")
 
 
+def held_input_sequences(values: list[float], ticks: list[int], K: int):
+    """Every input sequence of K intervals consistent with deadline misses at ``ticks``: interval
+    k holds ``u_k = values[k-1]`` (``u_0 = 0``), and at a miss tick k the newest ``u_j`` received
+    by then, ``j`` from the last tick on time up to ``k - 1``, never older than at the miss
+    before (an answer once received stays received)."""
+    miss = sorted(ticks)
+    options = [range(max(j for j in range(k) if j not in miss), k) for k in miss]
+    for choice in itertools.product(*options):
+        if any(b < a for a, b in zip(choice, choice[1:])):
+            continue
+        applied = [0.0] + values[:K - 1]
+        for k, j in zip(miss, choice):
+            applied[k] = 0.0 if j == 0 else values[j - 1]
+        yield applied
+
+
 def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
     """plant_sim in real time with a stand-in controller that answers y_4 and y_11 late: each
     late answer is one deadline miss, the previous input is held for that interval, and the
@@ -517,12 +534,14 @@ def test_realtime_late_input_is_a_deadline_miss_and_held(tmp_path, env, procs):
     ticks = stats["deadline_miss_ticks"]
     assert {5, 12} <= set(ticks) and stats["deadline_misses"] == len(ticks) <= 4, stats
     assert stats["steps"] == K and stats["w_misses"] == 0
-    # interval k holds u_k = values[k-1]; at a miss tick k, u_{k-1}'s interval input is held
-    applied = [0.0] + values[:K - 1]
-    for k in sorted(ticks):
-        assert k - 1 not in ticks, ticks            # two in a row: which came last is unknown
-        applied[k] = applied[k - 1]
-    assert data.values(interfaces.Y_INTERSAMPLE).tolist() == intersample_with_held_inputs(params, applied)
+    # interval k holds u_k = values[k-1]; at a miss tick k the input in force is held: the
+    # newest answer received by then, u_j with j from the last tick on time to k - 1 (after two
+    # misses in a row, CI on 2dd184f: ticks 4, 5, 6, 12, either late answer may have come
+    # first). The intersample output must be the exact simulation of one such sequence.
+    y_fine = data.values(interfaces.Y_INTERSAMPLE).tolist()
+    matches = [a for a in held_input_sequences(values, ticks, K)
+               if y_fine == intersample_with_held_inputs(params, a)]
+    assert matches, ticks
     assert data.values(interfaces.U).tolist() == values
 
 

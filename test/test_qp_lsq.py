@@ -372,3 +372,31 @@ def test_snap_refuses_a_point_that_is_not_the_minimizer():
     again = qp.lsq.solve(M, b, lo, hi, best.side, (), snap_from=best.U)
     assert again.verified and again.finish == "snap"
     np.testing.assert_allclose(again.U, best.U, rtol=0, atol=1e-15)
+
+
+def test_toeplitz_hessian_equals_the_dense_products():
+    """p = m = 1: ``H = M^T M`` and ``g = -M^T b`` from the Toeplitz recursion equal the dense
+    products to round-off, for Markov parameters spanning 1e6; a top block that is not
+    lower-triangular Toeplitz is refused (the dense products are used)."""
+    from pcac_ros.core.kkt import toeplitz_hessian
+    from pcac_ros.core.realization import toeplitz_from_markov
+    rng = np.random.default_rng(11)
+    ell = 50
+    qp = MPCQP(ell, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    h = np.r_[0.0, rng.standard_normal(ell - 1) * np.logspace(3, -3, ell - 1)]
+    T = toeplitz_from_markov(h)
+    M, b = qp.least_squares_data(rng.standard_normal(ell), T, np.array([0.3]))
+    H, g, ok = toeplitz_hessian(M, b, qp.rDtD)
+    assert ok
+    Hd, gd = M.T @ M, -(M.T @ b)
+    np.testing.assert_allclose(H, Hd, rtol=0, atol=1e-13 * np.abs(Hd).max())
+    np.testing.assert_allclose(g, gd, rtol=0, atol=1e-13 * np.abs(gd).max())
+    assert np.array_equal(H, H.T)
+    T_bad = T.copy()
+    T_bad[3, 7] = 1e-3                                 # above the diagonal
+    M_bad, b_bad = qp.least_squares_data(np.zeros(ell), T_bad, np.array([0.3]))
+    assert not toeplitz_hessian(M_bad, b_bad, qp.rDtD)[2]
+    T_bad = T.copy()
+    T_bad[20, 3] *= 1.5                                # not constant along a diagonal
+    M_bad, b_bad = qp.least_squares_data(np.zeros(ell), T_bad, np.array([0.3]))
+    assert not toeplitz_hessian(M_bad, b_bad, qp.rDtD)[2]

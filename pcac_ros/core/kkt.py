@@ -224,3 +224,34 @@ def within_rows(U, lo, hi, m, tol):
         if not (v >= lo[i] - slack and v <= hi[i] + slack):
             return False
     return True
+
+
+@njit(cache=True)
+def toeplitz_hessian(M, b, rDtD):
+    """``H = M^T M`` and ``g = -M^T b`` for ``M = [sqrt(q) T; sqrt(r) D]`` whose top block is
+    lower-triangular Toeplitz (p = m = 1: ``T_ki = h_{k-i}``) in O(ell^2) instead of a dense
+    product: ``(T^T T)_ij = (T^T T)_{i+1,j+1} + h_{ell-1-i} h_{ell-1-j}``. Returns
+    ``(H, g, ok)``; ``ok`` is False (and H, g unset) when the top block is not such a Toeplitz
+    matrix, then the caller forms them densely."""
+    ell = M.shape[1]
+    for i in range(ell):
+        for j in range(ell):
+            v = M[i, j]
+            if (i < j and v != 0.0) or (i >= j and v != M[i - j, 0]):
+                return np.empty((0, 0)), np.empty(0), False
+    c = M[:ell, 0]
+    H = np.empty((ell, ell))
+    for d in range(ell):                     # the diagonals j = i + d, from the end
+        s = 0.0
+        for i in range(ell - 1 - d, -1, -1):
+            j = i + d
+            s += c[ell - 1 - i] * c[ell - 1 - j]
+            H[i, j] = s + rDtD[i, j]
+            H[j, i] = H[i, j]
+    g = np.zeros(ell)
+    for k in range(M.shape[0]):
+        bk = b[k]
+        if bk != 0.0:
+            for j in range(ell):
+                g[j] -= M[k, j] * bk
+    return H, g, True

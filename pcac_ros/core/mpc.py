@@ -46,6 +46,7 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
+from .kkt import toeplitz_hessian as _toeplitz_hessian
 from .kkt import within_rows as _within_rows
 from .lsq import LeastSquaresQP
 
@@ -237,6 +238,13 @@ class MPCQP:
         u_k = np.asarray(u_k, float).reshape(self.m)
         if not (np.isfinite(M).all() and np.isfinite(b).all()):
             return self._fallback(u_k, "non-finite problem data")
+        hessian = None
+        if self.m == 1 and M.shape[0] == 2 * self.nU:
+            # p = m = 1: T is Toeplitz, and H, g follow in O(ell^2) (checked, else dense)
+            H, g, ok = _toeplitz_hessian(np.ascontiguousarray(M), np.ascontiguousarray(b),
+                                         self.rDtD)
+            if ok:
+                hessian = (H, g)
         if self.start_from_previous and self.last_side is not None:
             # stage 0: the previous step's working set, completed in least-squares form; when it
             # verifies, neither the squared form nor DAQP is needed
@@ -254,8 +262,10 @@ class MPCQP:
                 res.stats["start"] = "previous"
                 return res
         # the squared form only feeds the fast guess (OSQP, DAQP); the answer is M's
-        Mt = M.T
-        return self._solve(Mt @ M, -(Mt @ b), u_k, M, b)
+        if hessian is None:
+            Mt = M.T
+            hessian = (Mt @ M, -(Mt @ b))
+        return self._solve(*hessian, u_k, M, b)
 
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50): the Hessian form, for callers that have
