@@ -49,8 +49,8 @@ from scipy.linalg import solve_triangular
 from .kkt import toeplitz_hessian as _toeplitz_hessian
 from .kkt import within_rows as _within_rows
 from .lsq import LeastSquaresQP
+from .qp_status import STATUSES  # noqa: F401 - the statuses documented above
 
-STATUSES = ("exact", "active_set", "osqp", "fallback")
 #: ``QPResult.osqp_status`` of a step that stage 1 (DAQP + least-squares finish) completed
 OSQP_NOT_RUN = "not run"
 

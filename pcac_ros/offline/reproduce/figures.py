@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcac_ros.core.mpc import STATUSES
+from pcac_ros.core.qp_status import STATUSES
 
 from .sweeps import N_HAT_RULES, NYQUIST_TS, Grids, SweepResults
 
@@ -154,7 +154,7 @@ def figure3(out: Path, lqg: list, open_loop: dict, wn0: float, sample_intervals,
 
 
 def _qp_split(st: dict) -> dict:
-    """Steps per QP outcome of :data:`pcac_ros.core.mpc.STATUSES`; an unknown one counts as
+    """Steps per QP outcome of :data:`pcac_ros.core.qp_status.STATUSES`; an unknown one counts as
     ``fallback``."""
     out = {f"qp_{k}": int(st.get(k, 0)) for k in STATUSES}
     out["qp_fallback"] += int(sum(st.values())) - sum(out.values())
