@@ -294,11 +294,13 @@ def test_ros2_launch_sigint_mid_run_loses_nothing(how, ros2tools, env, procs, tm
     node's final statistics (plant: event stopped), and what it recorded equals the
     in-process run's first samples (nothing recorded is lost)."""
     needs_launch(ros2tools)
-    pfile, params = short_params_file(tmp_path, "lqg_im_ts0.25", duration=400.0)
+    # 16 000 steps, the signal after the first tenth: with 1600 steps and the signal at 20 %,
+    # the run reached its end before launch had passed the SIGINT on (local run on c6f7b9e)
+    pfile, params = short_params_file(tmp_path, "lqg_im_ts0.25", duration=4000.0)
     bag = tmp_path / "stopped.mcap"
     p = launch(procs, ros2tools, env, tmp_path, f"params_file:={pfile}", f"bag_path:={bag}")
     log = tmp_path / "launch.log"
-    wait_until(lambda: "progress 320/1600" in log.read_text(errors="replace"), 120,
+    wait_until(lambda: "progress 1600/16000" in log.read_text(errors="replace"), 120,
                "the run under way", p)
     if how == "ctrl_c":
         ctrl_c(p)
@@ -322,7 +324,7 @@ def test_ros2_launch_sigint_mid_run_loses_nothing(how, ros2tools, env, procs, tm
     y = data.values(interfaces.Y)
     u = data.values(interfaces.U)
     yf = data.values(interfaces.Y_INTERSAMPLE)
-    assert 320 <= len(y) < 1600
+    assert 1600 <= len(y) < 16000
     assert np.array_equal(y, ref.y[:len(y), 0])
     assert np.array_equal(u, ref.u_command[:len(u), 0])
     assert np.array_equal(yf, ref.y_fine[:len(yf), 0])
