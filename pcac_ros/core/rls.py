@@ -31,30 +31,6 @@ def vrf_constants(p: int, tau_n: int, tau_d: int, significance: float):
 
 
 @njit(cache=True)
-def _window_variances(buf, end, short):
-    """Unbiased sample variances (two-pass) of the whole ring buffer ``buf`` and of its newest
-    ``short`` entries, which end at index ``end - 1`` (wrapping)."""
-    size = buf.size
-    mean = 0.0
-    for i in range(size):
-        mean += buf[i]
-    mean /= size
-    var_long = 0.0
-    for i in range(size):
-        d = buf[i] - mean
-        var_long += d * d
-    mean_s = 0.0
-    for k in range(short):
-        mean_s += buf[(end - 1 - k) % size]
-    mean_s /= short
-    var_short = 0.0
-    for k in range(short):
-        d = buf[(end - 1 - k) % size] - mean_s
-        var_short += d * d
-    return var_long / (size - 1), var_short / (short - 1)
-
-
-@njit(cache=True)
 def _window_covariances(buf, end, short):
     """Unbiased sample covariances (two-pass) of the rows of the whole ring buffer ``buf``
     (size x p) and of its newest ``short`` rows, which end at row ``end - 1`` (wrapping)."""
@@ -184,14 +160,14 @@ class VariableRateForgetting:
             return 1.0
         # ring buffer: the newest tau_n + 1 rows end at index (count-1) mod (tau_d+1)
         end = self._count % (self.tau_d + 1)
+        S_d, S_n = _window_covariances(self._buf, end, self.tau_n + 1)
         if self.p == 1:
-            var_d, var_n = _window_variances(self._buf[:, 0], end, self.tau_n + 1)
+            var_d, var_n = float(S_d[0, 0]), float(S_n[0, 0])
             if not var_d > 0.0:
                 self.last_g = 0.0
                 return 1.0
             ratio = var_n / var_d
         else:
-            S_d, S_n = _window_covariances(self._buf, end, self.tau_n + 1)
             try:
                 ratio = float(np.trace(np.linalg.solve(S_d.T, S_n.T).T)) / self.p
             except np.linalg.LinAlgError:

@@ -389,8 +389,7 @@ class Recorder(LoopNode):
                 text = deserialize_message(data, String).data
             except Exception:  # noqa: BLE001
                 return
-            self.statistics.add(text, self.ledger.node_of(topic, info),
-                                lambda: self.ledger.node_of(topic, info))
+            self.statistics.add(text, lambda: self.ledger.node_of(topic, info))
 
     def take_all(self) -> int:
         """Take every message waiting in the subscriptions (no executor), write them in

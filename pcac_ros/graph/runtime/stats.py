@@ -127,18 +127,18 @@ class StatisticsLog:
     """
 
     def __init__(self):
-        #: (json text, publishing node name or "", a later lookup of that name or None)
-        self.texts: list[tuple[str, str, Callable[[], str] | None]] = []
+        #: (json text, publishing node name or "", the lookup of that name)
+        self.texts: list[tuple[str, str, Callable[[], str]]] = []
         self.nodes: set[str] = set()             # nodes whose statistics were taken
         self.end_event: str | None = None        # the plant's end of the run
 
-    def add(self, text: str, publisher_node: str,
-            resolve: Callable[[], str] | None = None) -> None:
-        """One statistics message. ``publisher_node``: its publisher's node name, "" when
-        discovery has not told it yet; then ``resolve`` is asked again when the record is
+    def add(self, text: str, publisher_node: Callable[[], str]) -> None:
+        """One statistics message. ``publisher_node``: looks up its publisher's node name ("" while
+        discovery has not told it), now and, if it was not known yet, again when the record is
         written (the name can arrive after the message)."""
-        self.texts.append((text, publisher_node, resolve))
-        node = self._node_of(text) or publisher_node
+        name = publisher_node()
+        self.texts.append((text, name, publisher_node))
+        node = self._node_of(text) or name
         if node:
             self.nodes.add(node)
         if self.end_event is None:
@@ -159,9 +159,7 @@ class StatisticsLog:
     def record(self) -> dict[str, str]:
         """Node -> its last statistics JSON (unnamed ones by their order)."""
         out: dict[str, str] = {}
-        for i, (text, publisher_node, resolve) in enumerate(self.texts):
-            node = self._node_of(text) or publisher_node
-            if not node and resolve is not None:
-                node = resolve()
+        for i, (text, name, publisher_node) in enumerate(self.texts):
+            node = self._node_of(text) or name or publisher_node()
             out[node or f"stats_{i}"] = text
         return out
