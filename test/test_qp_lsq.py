@@ -400,3 +400,88 @@ def test_toeplitz_hessian_equals_the_dense_products():
     T_bad[20, 3] *= 1.5                                # not constant along a diagonal
     M_bad, b_bad = qp.least_squares_data(np.zeros(ell), T_bad, np.array([0.3]))
     assert not toeplitz_hessian(M_bad, b_bad, qp.rDtD)[2]
+
+
+def test_siso_step_data_equal_the_written_out_form():
+    """p = m = 1, the compiled pass of each step: ``M, b`` from the Markov parameters equal
+    (48) written out from ``T`` (46) bit for bit; the scaled ``H, g`` of stage 1 equal the
+    dense ``M^T M, -M^T b`` over the largest diagonal entry of ``M^T M`` to round-off, the
+    bounds those of (49)-(50) with ``u_k`` in the first move's; non-finite data and a top
+    block that is not Toeplitz are refused."""
+    from pcac_ros.core.kkt import siso_hessian_form
+    from pcac_ros.core.realization import toeplitz_from_markov
+    rng = np.random.default_rng(5)
+    ell = 50
+    qp = MPCQP(ell, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+    h = np.r_[0.0, rng.standard_normal(ell - 1) * np.logspace(4, -3, ell - 1)]
+    free, u_k = rng.standard_normal(ell), np.array([0.7])
+    M, b = qp.siso_least_squares_data(free, h, u_k[0])
+    M_ref, b_ref = ls_form(free, toeplitz_from_markov(h), u_k)
+    assert np.array_equal(M, M_ref) and np.array_equal(b, b_ref)
+    flag, H, g, lo, hi, scale = siso_hessian_form(M, b, qp.rDtD, qp._lo_rows, qp._hi_rows,
+                                                  u_k[0])
+    assert flag == 1
+    Hd = M.T @ M
+    assert abs(scale / Hd.diagonal().max() - 1) < 1e-14
+    np.testing.assert_allclose(H, Hd / scale, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(g, -(M.T @ b) / scale, rtol=0,
+                               atol=1e-13 * np.abs(M.T @ b).max() / scale)
+    _, lo_ref, hi_ref = rows_and_bounds(ell, 1, u_k, 10.0, 5.0)
+    assert np.array_equal(lo, lo_ref) and np.array_equal(hi, hi_ref)
+    for bad in (np.nan, np.inf):
+        M_bad, b_bad = M.copy(), b.copy()
+        M_bad[7, 2] = bad
+        assert siso_hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 0
+        b_bad[3] = bad
+        assert siso_hessian_form(M, b_bad, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 0
+    M_bad = M.copy()
+    M_bad[20, 3] *= 1.5
+    assert siso_hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 2
+    # a top block that is not Toeplitz still gets the verified optimum (dense products)
+    A, lo_c, hi_c = rows_and_bounds(ell, 1, u_k, 10.0, 5.0)
+    res = qp.solve_lsq(M_bad, b, u_k)
+    assert res.status == "exact"
+    J, J_ref = cost(M_bad, b, res.U), cost(M_bad, b, clarabel_reference(M_bad, b, A, lo_c, hi_c))
+    assert abs(J - J_ref) <= 1e-9 * J_ref
+
+
+def test_fused_snap_check_decides_as_the_stepwise_one():
+    """The one-pass snap and check of m = 1 (LeastSquaresQP.snap_solve) on DAQP's answer to the
+    recorded QPs: it accepts exactly when the step-by-step snap of LeastSquaresQP.solve does,
+    with the same plan, working set and multipliers, and an accepted plan has Clarabel's
+    cost; the same point moved off the minimizer along its free inputs is refused."""
+    from pcac_ros.core.engine import build_disturbance, build_plant, simulate
+    from pcac_ros.core.pcac import PCAC
+    from pcac_ros.core.scenario import validate
+    from pcac_ros.offline.bench import _keep_qps
+    params = validate({"controller": "pcac", "sample_interval": 0.25, "duration": 60.0,
+                       "score_window": 30.0})
+    ctrl = PCAC()
+    kept = _keep_qps(ctrl.qp, 240, 12)            # QPs of a run: the snap mostly passes
+    simulate(build_plant(params), build_disturbance(params), ctrl, 60.0)
+    cases = [(0.25, i, *ls_form(free, T, u_k), u_k) for i, (free, T, u_k) in
+             enumerate((f, T, u) for _, _, f, T, u in recorded_cases())]
+    cases += [(0.25, i, M, b, u_k) for i, (M, b, u_k) in enumerate(kept)]
+    accepted = refused = 0
+    for ts, k, M, b, u_k in cases:
+        qp = MPCQP(50, 1, 1, Q, R, -10.0, 10.0, -5.0, 5.0)
+        H, g, lo, hi = qp.hessian_form(M, b, u_k)
+        U_d, lam_d = qp.dense_active_set_solve(H, g, lo, hi)
+        assert U_d is not None
+        fused = qp.lsq.snap_solve(M, b, lo, hi, lam_d, U_d)
+        stepwise = qp.lsq.solve(M, b, lo, hi, np.sign(lam_d), (), snap_from=U_d)
+        assert (fused is not None) == (stepwise is not None and stepwise.finish == "snap"), (ts, k)
+        if fused is None:
+            refused += 1
+            continue
+        accepted += 1
+        assert np.array_equal(fused.U, stepwise.U) and np.array_equal(fused.side, stepwise.side)
+        assert np.array_equal(fused.lam, stepwise.lam)
+        A, _, _ = rows_and_bounds(50, 1, u_k, 10.0, 5.0)
+        J, J_ref = cost(M, b, fused.U), cost(M, b, clarabel_reference(M, b, A, lo, hi))
+        assert J <= J_ref * (1 + 1e-9) and J_ref <= J * (1 + 1e-9), (ts, k)
+        free_inputs = fused.side[:50] == 0
+        if free_inputs.any():
+            moved = fused.U + 1e-6 * (1.0 + np.abs(fused.U).max()) * free_inputs
+            assert qp.lsq.snap_solve(M, b, lo, hi, lam_d, moved) is None, (ts, k)
+    assert accepted > 0 and refused > 0, (accepted, refused)

@@ -255,3 +255,104 @@ def toeplitz_hessian(M, b, rDtD):
             for j in range(ell):
                 g[j] -= M[k, j] * bk
     return H, g, True
+
+
+@njit(cache=True)
+def siso_least_squares_data(free, h, u_k, sqrt_q, sqrt_r_D, sqrt_r):
+    """``M = [sqrt(q) T; sqrt(r) D]`` and ``b = [-sqrt(q) Gamma x_{1|k}; sqrt(r) E u_k]`` of
+    (48) for p = m = 1 straight from ``h = [0, H_1, .., H_{ell-1}]`` (``T_ki = h_{k-i}``),
+    with the arithmetic of :func:`pcac_ros.core.realization.toeplitz_from_markov` and
+    :meth:`pcac_ros.core.mpc.MPCQP.least_squares_data` (the same bits)."""
+    ell = h.size
+    M = np.empty((2 * ell, ell))
+    for k in range(ell):
+        for i in range(ell):
+            M[k, i] = sqrt_q * h[k - i] if i < k else sqrt_q * h[0]
+    M[ell:, :] = sqrt_r_D
+    b = np.zeros(2 * ell)
+    for k in range(ell):
+        b[k] = sqrt_q * -free[k]
+    b[ell] = sqrt_r * u_k
+    return M, b
+
+
+@njit(cache=True)
+def siso_hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k):
+    """Stage 1's data for p = m = 1 in one pass: ``(flag, H, g, lo, hi, cost_scale)``.
+
+    ``flag`` 0: ``M`` or ``b`` not finite; 2: the top block of ``M`` is not Toeplitz (the
+    caller forms ``H`` densely); 1: ``H = M^T M / c``, ``g = -M^T b / c`` with ``c`` the
+    largest diagonal entry of ``M^T M`` (:func:`toeplitz_hessian`; the minimizer does not change
+    when the cost is scaled), and the bounds of the rows ``[I; D]`` with ``u_k`` folded into
+    the first move's, as :meth:`pcac_ros.core.mpc.MPCQP._bounds` makes them."""
+    empty = np.empty((0, 0))
+    for v in M.ravel():
+        if not np.isfinite(v):
+            return 0, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
+    for v in b:
+        if not np.isfinite(v):
+            return 0, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
+    H, g, ok = toeplitz_hessian(M, b, rDtD)
+    if not ok:
+        return 2, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
+    n = H.shape[0]
+    scale = H[0, 0]
+    for i in range(1, n):
+        if H[i, i] > scale:
+            scale = H[i, i]
+    if not (scale > 0.0 and np.isfinite(scale)):
+        scale = 1.0
+    for i in range(n):
+        for j in range(n):
+            H[i, j] = H[i, j] / scale
+        g[i] = g[i] / scale
+    lo = lo_rows.copy()
+    hi = hi_rows.copy()
+    lo[n] += u_k
+    hi[n] += u_k
+    return 1, H, g, lo, hi, scale
+
+
+@njit(cache=True)
+def snap_check(M, b, x, guess, lo, hi, first, tol):
+    """DAQP's point ``x`` checked as the minimizer on its working set, for m = 1 (internal
+    order = original order) in one pass: the working set from the signs of ``guess`` (DAQP's
+    multipliers of the rows ``[I; D]``) made independent, the bounds of :func:`box`, the point
+    made to meet the working set (:func:`snap`) and the KKT conditions there (:func:`kkt`).
+
+    Returns ``(U, side, lam, stationarity, sign, feasible)``; the thresholds are applied by
+    the caller (:meth:`pcac_ros.core.lsq.LeastSquaresQP.snap_solve`)."""
+    n = x.size
+    sL = np.zeros(n, np.int8)
+    sD = np.zeros(n, np.int8)
+    for i in range(n):
+        if guess[i] > 0.0:
+            sL[i] = 1
+        elif guess[i] < 0.0:
+            sL[i] = -1
+        if guess[n + i] > 0.0:
+            sD[i] = 1
+        elif guess[n + i] < 0.0:
+            sD[i] = -1
+    independent(sL, sD, first)
+    bx = box(lo, hi, np.arange(n), tol)
+    rows = M.shape[0]
+    colnorm = np.empty(n)
+    for j in range(n):
+        s = 0.0
+        for i in range(rows):
+            s += M[i, j] * M[i, j]
+        colnorm[j] = math.sqrt(s)
+    bb = 0.0
+    for i in range(rows):
+        bb += b[i] * b[i]
+    U = snap(x, sL, sD, first, bx[0], bx[1], bx[2], bx[3])
+    lamL = np.empty(n)
+    lamD = np.empty(n)
+    stat, sign, feas, _, _ = kkt(M, b, U, sL, sD, first, colnorm, math.sqrt(bb),
+                                 bx[6], bx[7], bx[8], bx[9], lamL, lamD)
+    side = np.empty(2 * n, np.int8)
+    lam = np.empty(2 * n)
+    side[:n], side[n:] = sL, sD
+    lam[:n], lam[n:] = lamL, lamD
+    return U, side, lam, stat, sign, feas

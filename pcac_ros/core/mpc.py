@@ -46,7 +46,8 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
-from .kkt import toeplitz_hessian as _toeplitz_hessian
+from .kkt import siso_hessian_form as _siso_hessian_form
+from .kkt import siso_least_squares_data as _siso_least_squares_data
 from .kkt import within_rows as _within_rows
 from .lsq import LeastSquaresQP
 from .qp_status import STATUSES  # noqa: F401 - the statuses documented above
@@ -128,6 +129,9 @@ class MPCQP:
         self.rDtD = self.r * (D.T @ D)
         self.rDtE = self.r * D.T[:, :m]                       # r D^T E
         self.A_con = np.vstack([np.eye(nU), D])
+        # the bounds of the rows [I; D] before u_k is folded into the first move's (_bounds)
+        self._lo_rows = np.concatenate([self.U_min, self.dU_min])
+        self._hi_rows = np.concatenate([self.U_max, self.dU_max])
         self._D_rows = np.ascontiguousarray(D)
         self.sqrt_q, self.sqrt_r = np.sqrt(self.q), np.sqrt(self.r)
         self.sqrt_r_D = self.sqrt_r * D
@@ -165,8 +169,8 @@ class MPCQP:
         solver takes them."""
         return self._D_rows
     def _bounds(self, u_k):
-        lo = np.concatenate([self.U_min, self.dU_min])
-        hi = np.concatenate([self.U_max, self.dU_max])
+        lo = self._lo_rows.copy()
+        hi = self._hi_rows.copy()
         # (50): the first move is relative to u_k
         lo[self.nU:self.nU + self.m] += u_k
         hi[self.nU:self.nU + self.m] += u_k
@@ -193,6 +197,14 @@ class MPCQP:
         b = np.concatenate([self.sqrt_q * e, np.zeros(self.nU)])
         b[T.shape[0]:T.shape[0] + self.m] = self.sqrt_r * u_k
         return M, b
+
+    def siso_least_squares_data(self, free_response: np.ndarray, h: np.ndarray, u_k: float):
+        """:meth:`least_squares_data` for p = m = 1 from the Markov parameters
+        ``h = [0, H_1, .., H_{ell-1}]`` instead of ``T`` (46): the same ``M, b``, bit for bit,
+        in one compiled pass."""
+        return _siso_least_squares_data(np.ascontiguousarray(free_response, dtype=float),
+                                        np.ascontiguousarray(h, dtype=float), float(u_k),
+                                        self.sqrt_q, self.sqrt_r_D, self.sqrt_r)
 
     def project_first_move(self, u1, u_k):
         """Nearest first move that satisfies (49)-(50) given ``u_k``."""
@@ -236,15 +248,20 @@ class MPCQP:
     def solve_lsq(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min |M U - b|^2`` s.t. (49)-(50) for the current ``u_k``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
-        if not (np.isfinite(M).all() and np.isfinite(b).all()):
-            return self._fallback(u_k, "non-finite problem data")
-        hessian = None
+        hessian = prepared = None
         if self.m == 1 and M.shape[0] == 2 * self.nU:
-            # p = m = 1: T is Toeplitz, and H, g follow in O(ell^2) (checked, else dense)
-            H, g, ok = _toeplitz_hessian(np.ascontiguousarray(M), np.ascontiguousarray(b),
-                                         self.rDtD)
-            if ok:
-                hessian = (H, g)
+            # p = m = 1: T is Toeplitz, and the scaled H, g of stage 1 follow in O(ell^2), with
+            # the bounds, in one compiled pass (checked, else dense)
+            M = np.ascontiguousarray(M, dtype=float)
+            b = np.ascontiguousarray(b, dtype=float)
+            flag, H, g, lo, hi, cost_scale = _siso_hessian_form(
+                M, b, self.rDtD, self._lo_rows, self._hi_rows, float(u_k[0]))
+            if flag == 0:
+                return self._fallback(u_k, "non-finite problem data")
+            if flag == 1:
+                hessian, prepared = (H, g), (lo, hi, cost_scale)
+        elif not (np.isfinite(M).all() and np.isfinite(b).all()):
+            return self._fallback(u_k, "non-finite problem data")
         if self.start_from_previous and self.last_side is not None:
             # stage 0: the previous step's working set, completed in least-squares form; when it
             # verifies, neither the squared form nor DAQP is needed
@@ -265,7 +282,7 @@ class MPCQP:
         if hessian is None:
             Mt = M.T
             hessian = (Mt @ M, -(Mt @ b))
-        return self._solve(*hessian, u_k, M, b)
+        return self._solve(*hessian, u_k, M, b, prepared)
 
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50): the Hessian form, for callers that have
@@ -304,14 +321,20 @@ class MPCQP:
         out[:n - m], out[n:2 * n - m] = lam[m:n], lam[n + m:]
         return out
 
-    def _solve(self, H, g, u_k, M, b) -> QPResult:
-        # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps OSQP's
-        # and DAQP's factorizations from reporting a numerically indefinite P when q T^T T ~ 1e8
-        cost_scale = float(H.diagonal().max())
-        if not (cost_scale > 0 and np.isfinite(cost_scale)):
-            cost_scale = 1.0
-        H, g = H / cost_scale, g / cost_scale
-        lo, hi = self._bounds(u_k)
+    def _solve(self, H, g, u_k, M, b, prepared=None) -> QPResult:
+        """Stages 1 and 2. ``prepared``: ``(lo, hi, cost_scale)`` when ``H, g`` are already
+        scaled and the bounds made (:func:`~pcac_ros.core.kkt.siso_hessian_form`)."""
+        if prepared is None:
+            # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps
+            # OSQP's and DAQP's factorizations from reporting a numerically indefinite P when
+            # q T^T T ~ 1e8
+            cost_scale = float(H.diagonal().max())
+            if not (cost_scale > 0 and np.isfinite(cost_scale)):
+                cost_scale = 1.0
+            H, g = H / cost_scale, g / cost_scale
+            lo, hi = self._bounds(u_k)
+        else:
+            lo, hi, cost_scale = prepared
         shifted = dual = None
         if self.last_U is not None:
             shifted = np.concatenate([self.last_U[self.m:], self.last_U[-self.m:]])
@@ -323,8 +346,15 @@ class MPCQP:
         U_d, lam_d = self.dense_active_set_solve(H, g, lo, hi, dual_start=dual)
         best = None                                  # (cost, LSQSolution) of unverified plans
         if M is not None and U_d is not None:
-            sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d),
-                                 snap_from=U_d if self.snap else None)
+            sol = None
+            snapped = False
+            if self.snap and self.m == 1:
+                # the snap and its check in one compiled pass; on a refusal the QR finish
+                # below starts from the same working set
+                sol, snapped = self.lsq.snap_solve(M, b, lo, hi, lam_d, U_d), True
+            if sol is None:
+                sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d),
+                                     snap_from=U_d if self.snap and not snapped else None)
             if sol is not None:
                 if sol.verified:
                     res = self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",

@@ -28,7 +28,6 @@ from .realization import (
     siso_free_response_and_markov,
     siso_one_step_state,
     state_estimate,
-    toeplitz_from_markov,
 )
 from .rls import ConstantForgetting, RecursiveLeastSquares, VariableRateForgetting
 
@@ -104,15 +103,19 @@ class PCAC:
             f, g = F[:, 0, 0], G[:, 0, 0]
             x1 = siso_one_step_state(f, g, y[0], self.y_past[:, 0], self.u_past[:, 0],
                                      self.u_now[0])                         # (37)-(40)
-            free, h = siso_free_response_and_markov(f, g, x1, self.horizon)
-            T = toeplitz_from_markov(h)                                     # (46)
+            free, h = siso_free_response_and_markov(f, g, x1, self.horizon)  # (43)-(45)
+            T = None                                      # (46) from h, inside the QP's data
         else:
             A, B, _ = block_observable_realization(F, G)
             x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
             x1 = A @ x_hat + B @ self.u_now                                 # (37)
             free, T = block_free_response_and_toeplitz(F, G, x1, self.horizon)  # (43)-(46)
         t2 = time.perf_counter() if self.timing else 0.0
-        result = self.qp.solve(free, T, self.u_now)                         # (43), (47)-(50)
+        if T is None:
+            M, b = self.qp.siso_least_squares_data(free, h, self.u_now[0])  # (46)-(48)
+            result = self.qp.solve_lsq(M, b, self.u_now)                    # (47)-(50)
+        else:
+            result = self.qp.solve(free, T, self.u_now)                     # (43), (47)-(50)
         self.last_result = result
         self.status_counts[result.status] += 1
         self.osqp_status_counts[result.osqp_status] += 1
