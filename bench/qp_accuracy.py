@@ -1,9 +1,9 @@
 """How good is the applied PCAC plan? Its cost against an independent, verified optimum.
 
 For PCAC runs of the paper's scenario (``config/pcac_ts0.25.yaml`` defaults, ``sample_interval``
-overridden) every QP (47)-(50) the controller solves is captured (the prediction ``Gamma x``,
-``T``, ``u_k``: :meth:`pcac_ros.core.mpc.MPCQP.solve` is wrapped) together with the plan it
-applied and its status. Each QP is written out here in least-squares form
+overridden) every QP (47)-(50) the controller solves is captured (its ``M``, ``b``, ``u_k``:
+:meth:`pcac_ros.core.mpc.MPCQP.solve_lsq` is wrapped) together with the plan it applied and its
+status. Each QP is checked against the least-squares form written out here
 
     min |M U - b|^2,  M = [sqrt(q) T; sqrt(r) D],  b = [-sqrt(q) Gamma x; sqrt(r) E u_k]
 
@@ -49,21 +49,22 @@ Q, R, U_MAX, DU_MAX, ELL = 1000.0, 1e-4, 10.0, 5.0, 50
 
 
 def capture(Ts: float, duration: float):
-    """Every QP of a PCAC run: (free, T, u_k, applied plan U, status)."""
+    """Every QP of a PCAC run, at the one entry all of them pass
+    (:meth:`pcac_ros.core.mpc.MPCQP.solve_lsq`): (M, b, u_k, applied plan U, status)."""
     records = []
-    original = mpc.MPCQP.solve
+    original = mpc.MPCQP.solve_lsq
 
-    def solve(self, free, T, u_k, reference=None):
-        res = original(self, free, T, u_k, reference)
-        records.append((free.copy(), T.copy(), np.array(u_k, float).reshape(-1), res.U.copy(),
-                        res.status))
+    def solve_lsq(self, M, b, u_k):
+        res = original(self, M, b, u_k)
+        records.append((np.array(M, float), np.array(b, float),
+                        np.array(u_k, float).reshape(-1), res.U.copy(), res.status))
         return res
-    mpc.MPCQP.solve = solve
+    mpc.MPCQP.solve_lsq = solve_lsq
     try:
         params = validate({"controller": "pcac", "sample_interval": Ts, "duration": duration})
         simulate(build_plant(params), build_disturbance(params), PCAC(), duration)
     finally:
-        mpc.MPCQP.solve = original
+        mpc.MPCQP.solve_lsq = original
     return records
 
 
@@ -78,6 +79,21 @@ def least_squares_form(free, T, u_k):
     hi = np.r_[np.full(n, U_MAX), np.full(n, DU_MAX)]
     lo[n] += u_k[0]
     hi[n] += u_k[0]
+    return M, b, A, lo, hi
+
+
+def checked_form(M, b, u_k):
+    """The controller's ``M, b`` with the rows and bounds of (47)-(50), after checking that
+    they are (48) written out here: the prediction's ``T`` (lower-triangular Toeplitz, zero
+    diagonal, (46)) and ``Gamma x`` are read off the top rows and the whole form is rebuilt
+    from them (equal to round-off of the division by sqrt(q))."""
+    n = M.shape[1]
+    T, free = M[:n] / np.sqrt(Q), -b[:n] / np.sqrt(Q)
+    assert np.array_equal(np.tril(T, -1), T), "T is not strictly lower triangular"
+    assert all(np.ptp(np.diagonal(T, -d)) == 0 for d in range(1, n)), "T is not Toeplitz"
+    M_w, b_w, A, lo, hi = least_squares_form(free, T, u_k)
+    np.testing.assert_allclose(M, M_w, rtol=4e-16, atol=0)
+    np.testing.assert_allclose(b, b_w, rtol=4e-16, atol=0)
     return M, b, A, lo, hi
 
 
@@ -207,9 +223,9 @@ def main():
         recs = capture(Ts, args.duration)
         conds, excess, above, du_ok, du_all, viol = [], [], [], [], [], []
         unverified, statuses = 0, Counter()
-        for free, T, u_k, U, status in recs:
+        for M, b, u_k, U, status in recs:
             statuses[status] += 1
-            M, b, A, lo, hi = least_squares_form(free, T, u_k)
+            M, b, A, lo, hi = checked_form(M, b, u_k)
             cond = np.linalg.cond(M)
             Ur, verified = reference(M, b, A, lo, hi)
             unverified += not verified
