@@ -408,7 +408,7 @@ def test_siso_step_data_equal_the_written_out_form():
     dense ``M^T M, -M^T b`` over the largest diagonal entry of ``M^T M`` to round-off, the
     bounds those of (49)-(50) with ``u_k`` in the first move's; non-finite data and a top
     block that is not Toeplitz are refused."""
-    from pcac_ros.core.kkt import siso_hessian_form
+    from pcac_ros.core.kkt import hessian_form
     from pcac_ros.core.realization import toeplitz_from_markov
     rng = np.random.default_rng(5)
     ell = 50
@@ -418,8 +418,7 @@ def test_siso_step_data_equal_the_written_out_form():
     M, b = qp.siso_least_squares_data(free, h, u_k[0])
     M_ref, b_ref = ls_form(free, toeplitz_from_markov(h), u_k)
     assert np.array_equal(M, M_ref) and np.array_equal(b, b_ref)
-    flag, H, g, lo, hi, scale = siso_hessian_form(M, b, qp.rDtD, qp._lo_rows, qp._hi_rows,
-                                                  u_k[0])
+    flag, H, g, lo, hi, scale = hessian_form(M, b, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k, 1, 1)
     assert flag == 1
     Hd = M.T @ M
     assert abs(scale / Hd.diagonal().max() - 1) < 1e-14
@@ -431,12 +430,12 @@ def test_siso_step_data_equal_the_written_out_form():
     for bad in (np.nan, np.inf):
         M_bad, b_bad = M.copy(), b.copy()
         M_bad[7, 2] = bad
-        assert siso_hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 0
+        assert hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k, 1, 1)[0] == 0
         b_bad[3] = bad
-        assert siso_hessian_form(M, b_bad, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 0
+        assert hessian_form(M, b_bad, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k, 1, 1)[0] == 0
     M_bad = M.copy()
     M_bad[20, 3] *= 1.5
-    assert siso_hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, 0.0)[0] == 2
+    assert hessian_form(M_bad, b, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k, 1, 1)[0] == 2
     # a top block that is not Toeplitz still gets the verified optimum (dense products)
     A, lo_c, hi_c = rows_and_bounds(ell, 1, u_k, 10.0, 5.0)
     res = qp.solve_lsq(M_bad, b, u_k)
@@ -485,3 +484,74 @@ def test_fused_snap_check_decides_as_the_stepwise_one():
             moved = fused.U + 1e-6 * (1.0 + np.abs(fused.U).max()) * free_inputs
             assert qp.lsq.snap_solve(M, b, lo, hi, lam_d, moved) is None, (ts, k)
     assert accepted > 0 and refused > 0, (accepted, refused)
+
+
+@pytest.mark.parametrize("p,m", [(2, 2), (2, 1), (1, 2), (3, 2)])
+def test_block_toeplitz_hessian_equals_the_dense_products(p, m):
+    """Any p, m: ``H = M^T M`` and ``g = -M^T b`` from the block Toeplitz recursion equal the
+    dense products to round-off, for the T (46) of a random system with Markov parameters
+    spanning 1e4 (prediction_matrices, inputs and outputs interleaved per step); a top block
+    that is not block Toeplitz is refused; the scaled form and bounds of stage 1 follow."""
+    from pcac_ros.core.kkt import block_toeplitz_hessian, hessian_form
+    from pcac_ros.core.realization import prediction_matrices
+    rng = np.random.default_rng(10 * p + m)
+    ell, nx = 12, 4
+    A = np.diag(rng.uniform(0.3, 0.95, nx)) * 1.05
+    B, C = rng.standard_normal((nx, m)) * 50, rng.standard_normal((p, nx))
+    _, T = prediction_matrices(A, B, C, ell)
+    qp = MPCQP(ell, p, m, Q, R, -10.0, 10.0, -5.0, 5.0)
+    u_k = rng.uniform(-1, 1, m)
+    M, b = qp.least_squares_data(rng.standard_normal(ell * p), T, u_k)
+    H, g, ok = block_toeplitz_hessian(M, b, qp.rDtD, p, m)
+    assert ok
+    Hd, gd = M.T @ M, -(M.T @ b)
+    np.testing.assert_allclose(H, Hd, rtol=0, atol=1e-13 * np.abs(Hd).max())
+    np.testing.assert_allclose(g, gd, rtol=0, atol=1e-13 * np.abs(gd).max())
+    assert np.array_equal(H, H.T)
+    flag, Hs, gs, lo, hi, scale = hessian_form(M, b, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k,
+                                               p, m)
+    assert flag == 1 and scale == H.diagonal().max()
+    assert np.array_equal(Hs, H / scale) and np.array_equal(gs, g / scale)
+    _, lo_ref, hi_ref = rows_and_bounds(ell, m, u_k, 10.0, 5.0)
+    assert np.array_equal(lo, lo_ref) and np.array_equal(hi, hi_ref)
+    for i, j in ((p * 3, m * 7), (p * 9 + p - 1, m * 2 + m - 1)):
+        T_bad = T.copy()
+        T_bad[i, j] += 1e-3                        # above the diagonal / off its block diagonal
+        M_bad, _ = qp.least_squares_data(np.zeros(ell * p), T_bad, u_k)
+        assert not block_toeplitz_hessian(M_bad, b, qp.rDtD, p, m)[2]
+
+
+def test_fused_snap_check_mimo_decides_as_the_stepwise_one():
+    """m = 2 (inputs reordered channel by channel inside the check): the one-pass snap and
+    check accepts exactly when the step-by-step one does, with the same plan, working set and
+    multipliers in the original order, on the QPs of a MIMO 2x2 run; a point moved off the
+    minimizer is refused."""
+    from pcac_ros.core import engine
+    from pcac_ros.core.scenario import load_scenario_file
+    from pcac_ros.offline.bench import _keep_qps
+    params = load_scenario_file(Path(__file__).parents[1] / "config" / "mimo_2x2_ts0.25.yaml",
+                                {"duration": 60.0, "score_window": 30.0})
+    ctrl = engine.build_controller(params)
+    kept = _keep_qps(ctrl.qp, 240, 12)
+    engine.simulate(engine.build_plant(params), engine.build_disturbance(params), ctrl, 60.0)
+    ell, m = ctrl.qp.ell, ctrl.qp.m
+    accepted = 0
+    for M, b, u_k in kept:
+        qp = MPCQP(ell, ctrl.qp.p, m, ctrl.qp.q, ctrl.qp.r, ctrl.qp.u_min, ctrl.qp.u_max,
+                   ctrl.qp.du_min, ctrl.qp.du_max)
+        H, g, lo, hi = qp.hessian_form(M, b, u_k)
+        U_d, lam_d = qp.dense_active_set_solve(H, g, lo, hi)
+        fused = qp.lsq.snap_solve(M, b, lo, hi, lam_d, U_d)
+        stepwise = qp.lsq.solve(M, b, lo, hi, np.sign(lam_d), (), snap_from=U_d)
+        assert (fused is not None) == (stepwise is not None and stepwise.finish == "snap")
+        if fused is None:
+            continue
+        accepted += 1
+        assert np.array_equal(fused.U, stepwise.U) and np.array_equal(fused.side, stepwise.side)
+        assert np.array_equal(fused.lam, stepwise.lam)
+        assert qp.lsq.kkt(M, b, lo, hi, fused.U, fused.side)
+        free_inputs = fused.side[:ell * m] == 0
+        if free_inputs.any():
+            moved = fused.U + 1e-6 * (1.0 + np.abs(fused.U).max()) * free_inputs
+            assert qp.lsq.snap_solve(M, b, lo, hi, lam_d, moved) is None
+    assert accepted > 0

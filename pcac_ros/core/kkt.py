@@ -227,34 +227,53 @@ def within_rows(U, lo, hi, m, tol):
 
 
 @njit(cache=True)
-def toeplitz_hessian(M, b, rDtD):
+def block_toeplitz_hessian(M, b, rDtD, p, m):
     """``H = M^T M`` and ``g = -M^T b`` for ``M = [sqrt(q) T; sqrt(r) D]`` whose top block is
-    lower-triangular Toeplitz (p = m = 1: ``T_ki = h_{k-i}``) in O(ell^2) instead of a dense
-    product: ``(T^T T)_ij = (T^T T)_{i+1,j+1} + h_{ell-1-i} h_{ell-1-j}``. Returns
-    ``(H, g, ok)``; ``ok`` is False (and H, g unset) when the top block is not such a Toeplitz
-    matrix, then the caller forms them densely."""
-    ell = M.shape[1]
-    for i in range(ell):
-        for j in range(ell):
-            v = M[i, j]
-            if (i < j and v != 0.0) or (i >= j and v != M[i - j, 0]):
-                return np.empty((0, 0)), np.empty(0), False
-    c = M[:ell, 0]
-    H = np.empty((ell, ell))
-    for d in range(ell):                     # the diagonals j = i + d, from the end
-        s = 0.0
+    block lower-triangular Toeplitz (46) (blocks of p x m, inputs and outputs interleaved per
+    step: ``T_{ki} = c_{k-i}``) in O(ell^2 p m^2) instead of a dense product:
+    ``(T^T T)_{ij} = (T^T T)_{i+1,j+1} + c_{ell-1-i}^T c_{ell-1-j}``. Returns ``(H, g, ok)``;
+    ``ok`` is False (and H, g unset) when the top block is not such a matrix, then the caller
+    forms them densely. For p = m = 1 the arithmetic of :func:`toeplitz_hessian`."""
+    n = M.shape[1]
+    ell = n // m
+    if ell * m != n or M.shape[0] < ell * p:
+        return np.empty((0, 0)), np.empty(0), False
+    for k in range(ell):
+        for i in range(ell):
+            for o in range(p):
+                for c in range(m):
+                    v = M[k * p + o, i * m + c]
+                    if (k < i and v != 0.0) or (k >= i and v != M[(k - i) * p + o, c]):
+                        return np.empty((0, 0)), np.empty(0), False
+    H = np.empty((n, n))
+    S = np.empty((m, m))
+    for d in range(ell):                     # the block diagonals j = i + d, from the end
+        S[:, :] = 0.0
         for i in range(ell - 1 - d, -1, -1):
             j = i + d
-            s += c[ell - 1 - i] * c[ell - 1 - j]
-            H[i, j] = s + rDtD[i, j]
-            H[j, i] = H[i, j]
-    g = np.zeros(ell)
+            ki, kj = ell - 1 - i, ell - 1 - j    # blocks c_ki, c_kj of the first block column
+            for c1 in range(m):
+                for c2 in range(m):
+                    acc = 0.0
+                    for o in range(p):
+                        acc += M[ki * p + o, c1] * M[kj * p + o, c2]
+                    S[c1, c2] += acc
+                    v = S[c1, c2] + rDtD[i * m + c1, j * m + c2]
+                    H[i * m + c1, j * m + c2] = v
+                    H[j * m + c2, i * m + c1] = v
+    g = np.zeros(n)
     for k in range(M.shape[0]):
         bk = b[k]
         if bk != 0.0:
-            for j in range(ell):
+            for j in range(n):
                 g[j] -= M[k, j] * bk
     return H, g, True
+
+
+@njit(cache=True)
+def toeplitz_hessian(M, b, rDtD):
+    """:func:`block_toeplitz_hessian` for p = m = 1 (``T_ki = h_{k-i}``)."""
+    return block_toeplitz_hessian(M, b, rDtD, 1, 1)
 
 
 @njit(cache=True)
@@ -277,14 +296,14 @@ def siso_least_squares_data(free, h, u_k, sqrt_q, sqrt_r_D, sqrt_r):
 
 
 @njit(cache=True)
-def siso_hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k):
-    """Stage 1's data for p = m = 1 in one pass: ``(flag, H, g, lo, hi, cost_scale)``.
+def hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k, p, m):
+    """Stage 1's data in one pass: ``(flag, H, g, lo, hi, cost_scale)``.
 
-    ``flag`` 0: ``M`` or ``b`` not finite; 2: the top block of ``M`` is not Toeplitz (the
+    ``flag`` 0: ``M`` or ``b`` not finite; 2: the top block of ``M`` is not block Toeplitz (the
     caller forms ``H`` densely); 1: ``H = M^T M / c``, ``g = -M^T b / c`` with ``c`` the
-    largest diagonal entry of ``M^T M`` (:func:`toeplitz_hessian`; the minimizer does not change
-    when the cost is scaled), and the bounds of the rows ``[I; D]`` with ``u_k`` folded into
-    the first move's, as :meth:`pcac_ros.core.mpc.MPCQP._bounds` makes them."""
+    largest diagonal entry of ``M^T M`` (:func:`block_toeplitz_hessian`; the minimizer does not
+    change when the cost is scaled), and the bounds of the rows ``[I; D]`` with ``u_k`` (m,)
+    folded into the first moves', as :meth:`pcac_ros.core.mpc.MPCQP._bounds` makes them."""
     empty = np.empty((0, 0))
     for v in M.ravel():
         if not np.isfinite(v):
@@ -292,7 +311,7 @@ def siso_hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k):
     for v in b:
         if not np.isfinite(v):
             return 0, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
-    H, g, ok = toeplitz_hessian(M, b, rDtD)
+    H, g, ok = block_toeplitz_hessian(M, b, rDtD, p, m)
     if not ok:
         return 2, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
     n = H.shape[0]
@@ -308,51 +327,65 @@ def siso_hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k):
         g[i] = g[i] / scale
     lo = lo_rows.copy()
     hi = hi_rows.copy()
-    lo[n] += u_k
-    hi[n] += u_k
+    for c in range(m):
+        lo[n + c] += u_k[c]
+        hi[n + c] += u_k[c]
     return 1, H, g, lo, hi, scale
 
 
 @njit(cache=True)
-def snap_check(M, b, x, guess, lo, hi, first, tol):
-    """DAQP's point ``x`` checked as the minimizer on its working set, for m = 1 (internal
-    order = original order) in one pass: the working set from the signs of ``guess`` (DAQP's
-    multipliers of the rows ``[I; D]``) made independent, the bounds of :func:`box`, the point
-    made to meet the working set (:func:`snap`) and the KKT conditions there (:func:`kkt`).
+def snap_check(M, b, x, guess, lo, hi, perm, first, tol):
+    """DAQP's point ``x`` checked as the minimizer on its working set in one pass: the working
+    set from the signs of ``guess`` (DAQP's multipliers of the rows ``[I; D]``) made
+    independent, the bounds of :func:`box`, the point made to meet the working set
+    (:func:`snap`) and the KKT conditions there (:func:`kkt`). ``M``, ``x``, ``guess``, ``lo``,
+    ``hi`` in the original order; ``perm[k]`` the original index of internal position k.
 
-    Returns ``(U, side, lam, stationarity, sign, feasible)``; the thresholds are applied by
-    the caller (:meth:`pcac_ros.core.lsq.LeastSquaresQP.snap_solve`)."""
+    Returns ``(U, side, lam, stationarity, sign, feasible)`` in the original order; the
+    thresholds are applied by the caller (:meth:`pcac_ros.core.lsq.LeastSquaresQP.snap_solve`).
+    """
     n = x.size
     sL = np.zeros(n, np.int8)
     sD = np.zeros(n, np.int8)
-    for i in range(n):
-        if guess[i] > 0.0:
-            sL[i] = 1
-        elif guess[i] < 0.0:
-            sL[i] = -1
-        if guess[n + i] > 0.0:
-            sD[i] = 1
-        elif guess[n + i] < 0.0:
-            sD[i] = -1
+    xi = np.empty(n)
+    for k in range(n):
+        j = perm[k]
+        xi[k] = x[j]
+        if guess[j] > 0.0:
+            sL[k] = 1
+        elif guess[j] < 0.0:
+            sL[k] = -1
+        if guess[n + j] > 0.0:
+            sD[k] = 1
+        elif guess[n + j] < 0.0:
+            sD[k] = -1
     independent(sL, sD, first)
-    bx = box(lo, hi, np.arange(n), tol)
+    bx = box(lo, hi, perm, tol)
     rows = M.shape[0]
+    Mi = np.empty((rows, n))
+    for i in range(rows):
+        for k in range(n):
+            Mi[i, k] = M[i, perm[k]]
     colnorm = np.empty(n)
-    for j in range(n):
+    for k in range(n):
         s = 0.0
         for i in range(rows):
-            s += M[i, j] * M[i, j]
-        colnorm[j] = math.sqrt(s)
+            s += Mi[i, k] * Mi[i, k]
+        colnorm[k] = math.sqrt(s)
     bb = 0.0
     for i in range(rows):
         bb += b[i] * b[i]
-    U = snap(x, sL, sD, first, bx[0], bx[1], bx[2], bx[3])
+    Ui = snap(xi, sL, sD, first, bx[0], bx[1], bx[2], bx[3])
     lamL = np.empty(n)
     lamD = np.empty(n)
-    stat, sign, feas, _, _ = kkt(M, b, U, sL, sD, first, colnorm, math.sqrt(bb),
+    stat, sign, feas, _, _ = kkt(Mi, b, Ui, sL, sD, first, colnorm, math.sqrt(bb),
                                  bx[6], bx[7], bx[8], bx[9], lamL, lamD)
+    U = np.empty(n)
     side = np.empty(2 * n, np.int8)
     lam = np.empty(2 * n)
-    side[:n], side[n:] = sL, sD
-    lam[:n], lam[n:] = lamL, lamD
+    for k in range(n):
+        j = perm[k]
+        U[j] = Ui[k]
+        side[j], side[n + j] = sL[k], sD[k]
+        lam[j], lam[n + j] = lamL[k], lamD[k]
     return U, side, lam, stat, sign, feas

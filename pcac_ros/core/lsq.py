@@ -308,18 +308,16 @@ class LeastSquaresQP:
         return self._iterate(x, sL, sD, self.max_iterations)
 
     def snap_solve(self, M, b, lo, hi, lam_guess, snap_from) -> LSQSolution | None:
-        """For m = 1: :meth:`solve`'s first try alone, in one compiled pass
+        """:meth:`solve`'s first try alone, in one compiled pass
         (:func:`pcac_ros.core.kkt.snap_check`): the working set of the signs of ``lam_guess``,
         ``snap_from`` made to meet it, and the same KKT conditions with the same tolerances.
         The verified plan (``finish="snap"``), or None (then :meth:`solve` from the same
         working set, without ``snap_from``)."""
-        if self.m != 1:
-            raise ValueError("snap_solve is the m = 1 path; use solve(snap_from=...)")
-        x = np.ascontiguousarray(snap_from, dtype=float)
         U, side, lam, stat, sign, feasible = _snap_check_kernel(
-            np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(b, dtype=float), x,
+            np.ascontiguousarray(M, dtype=float), np.ascontiguousarray(b, dtype=float),
+            np.ascontiguousarray(snap_from, dtype=float),
             np.ascontiguousarray(lam_guess, dtype=float), np.ascontiguousarray(lo, dtype=float),
-            np.ascontiguousarray(hi, dtype=float), self.first, FEASIBILITY_TOL)
+            np.ascontiguousarray(hi, dtype=float), self.perm, self.first, FEASIBILITY_TOL)
         self.last_stationarity, self.last_sign, self.last_feasible = stat, sign, feasible
         if not (stat <= STATIONARITY_TOL and sign >= -SIGN_TOL and feasible):
             return None

@@ -46,7 +46,7 @@ import osqp
 import scipy.sparse as sp
 from scipy.linalg import solve_triangular
 
-from .kkt import siso_hessian_form as _siso_hessian_form
+from .kkt import hessian_form as _hessian_form
 from .kkt import siso_least_squares_data as _siso_least_squares_data
 from .kkt import within_rows as _within_rows
 from .lsq import LeastSquaresQP
@@ -249,13 +249,13 @@ class MPCQP:
         """Solve ``min |M U - b|^2`` s.t. (49)-(50) for the current ``u_k``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
         hessian = prepared = None
-        if self.m == 1 and M.shape[0] == 2 * self.nU:
-            # p = m = 1: T is Toeplitz, and the scaled H, g of stage 1 follow in O(ell^2), with
+        if M.shape[0] == self.ell * (self.p + self.m):
+            # T is block Toeplitz (46), and the scaled H, g of stage 1 follow in O(ell^2), with
             # the bounds, in one compiled pass (checked, else dense)
             M = np.ascontiguousarray(M, dtype=float)
             b = np.ascontiguousarray(b, dtype=float)
-            flag, H, g, lo, hi, cost_scale = _siso_hessian_form(
-                M, b, self.rDtD, self._lo_rows, self._hi_rows, float(u_k[0]))
+            flag, H, g, lo, hi, cost_scale = _hessian_form(
+                M, b, self.rDtD, self._lo_rows, self._hi_rows, u_k, self.p, self.m)
             if flag == 0:
                 return self._fallback(u_k, "non-finite problem data")
             if flag == 1:
@@ -323,7 +323,7 @@ class MPCQP:
 
     def _solve(self, H, g, u_k, M, b, prepared=None) -> QPResult:
         """Stages 1 and 2. ``prepared``: ``(lo, hi, cost_scale)`` when ``H, g`` are already
-        scaled and the bounds made (:func:`~pcac_ros.core.kkt.siso_hessian_form`)."""
+        scaled and the bounds made (:func:`~pcac_ros.core.kkt.hessian_form`)."""
         if prepared is None:
             # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps
             # OSQP's and DAQP's factorizations from reporting a numerically indefinite P when
@@ -348,7 +348,7 @@ class MPCQP:
         if M is not None and U_d is not None:
             sol = None
             snapped = False
-            if self.snap and self.m == 1:
+            if self.snap:
                 # the snap and its check in one compiled pass; on a refusal the QR finish
                 # below starts from the same working set
                 sol, snapped = self.lsq.snap_solve(M, b, lo, hi, lam_d, U_d), True
