@@ -38,7 +38,12 @@ from pcac_ros.graph.runtime.publishers import NODE_NAME_UNKNOWN, PublisherLedger
 from pcac_ros.graph.runtime.run import run_node
 from pcac_ros.graph.runtime.sections import ScenarioSections
 from pcac_ros.graph.runtime.signals import stop_count, stop_requested
-from pcac_ros.graph.runtime.stats import PLANT_NODE, StatisticsLog, ignore_late_stops
+from pcac_ros.graph.runtime.stats import (
+    PLANT_NODE,
+    StatisticsLog,
+    ignore_late_stops,
+    process_usage,
+)
 from pcac_ros.offline import schemas as T
 from pcac_ros.offline.bag import (
     RECORDING_METADATA,
@@ -516,7 +521,8 @@ class Recorder(LoopNode):
         return {**self.statistics.record(), NODE_NAME: json.dumps({
             "node": NODE_NAME, "message_counts": self.writer.message_counts,
             "messages_lost": self._lost, "flushes": self.writer.flush_count,
-            "wall_duration_s": round(time.monotonic() - self._started, 6)})}
+            "wall_duration_s": round(time.monotonic() - self._started, 6),
+            **process_usage()})}
 
     def close_bag(self) -> None:
         """Finalize the bag, once: empty channels, stats record, summary, footer."""
