@@ -26,6 +26,36 @@ def limit_blas_threads() -> None:
         os.environ.setdefault(name, "1")
 
 
+#: SIGINTs received since :func:`record_interrupts` was called (pcac-ros's main)
+_interrupts = [0]
+
+
+def _on_sigint(signum, frame):
+    _interrupts[0] += 1
+    raise KeyboardInterrupt
+
+
+def record_interrupts():
+    """SIGINT raises KeyboardInterrupt as Python's default handler does, and is counted: a
+    Ctrl-C whose KeyboardInterrupt some library swallows while the command starts is still
+    seen by the launcher, which then starts no node (:func:`interrupts_seen`). Returns the
+    previous handler; None where nothing is installed: outside the main thread, and where
+    SIGINT is ignored (a background job of a non-interactive shell stays so)."""
+    import signal
+    _interrupts[0] = 0
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            return None
+        return signal.signal(signal.SIGINT, _on_sigint)
+    except ValueError:                    # not the main thread: signals are not ours to take
+        return None
+
+
+def interrupts_seen() -> int:
+    """How many SIGINTs :func:`record_interrupts` has counted."""
+    return _interrupts[0]
+
+
 #: Exit codes of ``pcac-ros`` and of every node (docs/DESIGN.md).
 EXIT_OK = 0
 #: a run-time failure: a failed design, a node that died, a bad bag

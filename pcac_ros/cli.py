@@ -64,26 +64,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run one subcommand, turn its errors into one line and an exit code."""
+    previous = None                      # SIGINT's handler before main
     try:
-        from .base import limit_blas_threads
-        limit_blas_threads()           # before numpy is imported (the subcommands import it)
-        from .diagnostics import dump_stacks_on_sigusr1
-        dump_stacks_on_sigusr1()       # as the nodes do: one "where are you" across the graph
-        ap = build_parser()
-        args = ap.parse_args(argv)
-    except KeyboardInterrupt:
-        print("pcac-ros: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    try:
-        return int(args.func(args) or 0)
-    except CommandError as exc:
-        print(f"pcac-ros {args.command}: error: {exc}", file=sys.stderr)
-        return exc.code
-    except KeyboardInterrupt:
-        print(f"pcac-ros {args.command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return EXIT_OK
+        try:
+            from .base import limit_blas_threads, record_interrupts
+            previous = record_interrupts()     # first: no Ctrl-C from here on goes unnoticed
+            limit_blas_threads()         # before numpy is imported (the subcommands import it)
+            from .diagnostics import dump_stacks_on_sigusr1
+            dump_stacks_on_sigusr1()     # as the nodes do: one "where are you" across the graph
+            ap = build_parser()
+            args = ap.parse_args(argv)
+        except KeyboardInterrupt:
+            print("pcac-ros: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        try:
+            return int(args.func(args) or 0)
+        except CommandError as exc:
+            print(f"pcac-ros {args.command}: error: {exc}", file=sys.stderr)
+            return exc.code
+        except KeyboardInterrupt:
+            print(f"pcac-ros {args.command}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:
+            return EXIT_OK
+    finally:
+        if previous is not None:
+            import signal
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":

@@ -393,3 +393,32 @@ def test_launcher_runs_in_a_private_domain(tmp_path):
     for node in ("plant_sim", "disturbance", "recorder"):
         assert f"[{node}] ROS_DOMAIN_ID={m.group(1)} (private, picked by pcac_ros for the " \
                "graph)" in (log_dir / f"{node}.log").read_text(), node
+
+
+def test_ctrl_c_swallowed_during_the_start_still_stops_the_run(tmp_path, env, monkeypatch):
+    """A Ctrl-C during pcac-ros's start whose KeyboardInterrupt some library swallows (once in
+    CI, a SIGINT 0.2 s after the start was lost and the whole run went on) is still counted:
+    the launcher then starts no node and reports the interrupt, no bag written."""
+    from pcac_ros.base import EXIT_INTERRUPTED, CommandError, load_params, record_interrupts
+    from pcac_ros.graph.launcher import run_graph
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    config = str(CONFIG / "lqg_im_ts0.25.yaml")
+    params = load_params(config, ["duration=20", "score_window=5"])
+    previous = signal.getsignal(signal.SIGINT)
+    assert record_interrupts() is not None
+    try:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)                   # the handler runs here
+        except KeyboardInterrupt:
+            pass                              # what a library that swallows it does
+        bag = tmp_path / "run.mcap"
+        t0 = time.monotonic()
+        with pytest.raises(CommandError) as err:
+            run_graph(params, config, bag, progress=False, wall_limit_s=60)
+        assert err.value.code == EXIT_INTERRUPTED, err.value
+        assert "interrupted (SIGINT)" in str(err.value) and "no bag was written" in str(err.value)
+        assert not bag.exists() and time.monotonic() - t0 < 10
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -50,6 +50,7 @@ from pcac_ros.base import (
     EXIT_USAGE,
     CommandError,
     format_value,
+    interrupts_seen,
     load_params,
 )
 from pcac_ros.core.grid import SampleGrid
@@ -273,6 +274,9 @@ class _StopFlag:
     def __enter__(self):
         for sig in self.SIGNALS:
             self._old[sig] = signal.signal(sig, self._on_signal)
+        if interrupts_seen() and self.signum is None:
+            # a Ctrl-C during the start whose KeyboardInterrupt did not reach pcac-ros's main
+            self.signum = signal.SIGINT
         return self
 
     def __exit__(self, *_exc):
