@@ -114,3 +114,17 @@ def test_pcac_ros_on_path_after_sourcing_the_prefix():
     first = r.stdout.splitlines()[0]
     assert first == str(root / "install" / "pcac_ros" / "bin" / "pcac-ros")
     assert "usage: pcac-ros score" in r.stdout
+
+
+def test_plant_log_line_of_the_start_is_recognised():
+    """The launcher's second evidence that the run started (a node that fails later "died",
+    it did not "fail to start"): the plant's own log line, as rcutils writes it, with and
+    without a namespace; the lines before the start are not taken for it."""
+    from pcac_ros.graph.progress import STARTED_LOG_TEXT, log_says_started
+    before = ("[INFO] [1766620000.100] [plant_sim]: waiting for the graph: controller, "
+              "disturbance, recorder\n")
+    assert not log_says_started(before)
+    for name in ("plant_sim", "robot1.plant_sim"):
+        line = (f"[INFO] [1766620001.200] [{name}]: graph connected after 0.84 s, "
+                f"{STARTED_LOG_TEXT} (recorded)\n")
+        assert log_says_started(before + line)

@@ -205,10 +205,14 @@ class Graph:
         return event if isinstance(event, str) else None
 
     def run_started(self) -> bool:
-        """Whether the plant has said (on /pcac/progress) that the graph is connected and the
-        run started. While the plant lives, an answer waits for the launcher's subscription to
-        match the plant's publisher (its latched messages then arrive; at most
-        PROGRESS_SETTLE_S)."""
+        """Whether the plant has said that the graph is connected and the run started: on
+        /pcac/progress, or in its log (the line it writes as it publishes that; on a loaded
+        machine the launcher's subscription can match seconds later). While the plant lives
+        and neither says so, an answer waits for the subscription to match the plant's
+        publisher (its latched messages then arrive; at most PROGRESS_SETTLE_S)."""
+        from pcac_ros.graph.progress import log_says_started
+        if log_says_started(self.log_text("plant_sim")):
+            return True
         if self.progress is None:
             return False
         plant = self.procs.get("plant_sim")

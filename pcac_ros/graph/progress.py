@@ -18,6 +18,15 @@ from pcac_ros.core import interfaces
 from pcac_ros.graph import ros_env, timing
 
 STARTED, PROGRESS = "started", "progress"
+#: the words of the plant's log line as it starts the run, at the moment it publishes STARTED:
+#: the launcher's evidence when that message has not reached it yet (a loaded machine)
+STARTED_LOG_TEXT = "starting the run"
+
+
+def log_says_started(plant_log: str) -> bool:
+    """Whether the plant's log (its process's output) has the line of the run's start."""
+    return any("plant_sim" in line and STARTED_LOG_TEXT in line
+               for line in plant_log.splitlines())
 
 
 def progress_message(event: str, step: int, steps: int) -> str:

@@ -32,7 +32,7 @@ from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.interfaces import node_relative
 from pcac_ros.core.scenario import plant_disturbance_count, plant_input_count, plant_output_count
 from pcac_ros.graph import timing
-from pcac_ros.graph.progress import progress_message
+from pcac_ros.graph.progress import STARTED_LOG_TEXT, progress_message
 from pcac_ros.graph.qos import LATCHED_QOS
 from pcac_ros.graph.runtime.handshake import SectionPublisher
 from pcac_ros.graph.runtime.loop import FinishRun, LoopNode
@@ -201,7 +201,7 @@ class PlantSim(LoopNode):
         self.section.publish()
         self.started = True
         self.start_wall = time.monotonic()
-        self.get_logger().info(f"graph connected after {waited:.2f} s, starting the run"
+        self.get_logger().info(f"graph connected after {waited:.2f} s, {STARTED_LOG_TEXT}"
                                + (" (recorded)" if self.gate.waits_for_recorder() else
                                   " (wait_for_recorder false: not waiting for a recorder)"))
         self.publish_progress("started")
