@@ -346,15 +346,11 @@ class MPCQP:
         U_d, lam_d = self.dense_active_set_solve(H, g, lo, hi, dual_start=dual)
         best = None                                  # (cost, LSQSolution) of unverified plans
         if M is not None and U_d is not None:
-            sol = None
-            snapped = False
-            if self.snap:
-                # the snap and its check in one compiled pass; on a refusal the QR finish
-                # below starts from the same working set
-                sol, snapped = self.lsq.snap_solve(M, b, lo, hi, lam_d, U_d), True
+            # the snap and its check in one compiled pass; on a refusal the QR finish starts
+            # from the same working set
+            sol = self.lsq.snap_solve(M, b, lo, hi, lam_d, U_d) if self.snap else None
             if sol is None:
-                sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d),
-                                     snap_from=U_d if self.snap and not snapped else None)
+                sol = self.lsq.solve(M, b, lo, hi, np.sign(lam_d), starts(U_d))
             if sol is not None:
                 if sol.verified:
                     res = self._accept(sol.U, sol.lam / cost_scale, u_k, "exact",
