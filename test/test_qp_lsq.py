@@ -486,7 +486,7 @@ def test_fused_snap_check_decides_as_the_stepwise_one():
     assert accepted > 0 and refused > 0, (accepted, refused)
 
 
-@pytest.mark.parametrize("p,m", [(2, 2), (2, 1), (1, 2), (3, 2)])
+@pytest.mark.parametrize("p,m", [(1, 1), (2, 2), (2, 1), (1, 2), (3, 2)])
 def test_block_toeplitz_hessian_equals_the_dense_products(p, m):
     """Any p, m: ``H = M^T M`` and ``g = -M^T b`` from the block Toeplitz recursion equal the
     dense products to round-off, for the T (46) of a random system with Markov parameters
@@ -508,6 +508,10 @@ def test_block_toeplitz_hessian_equals_the_dense_products(p, m):
     np.testing.assert_allclose(H, Hd, rtol=0, atol=1e-13 * np.abs(Hd).max())
     np.testing.assert_allclose(g, gd, rtol=0, atol=1e-13 * np.abs(gd).max())
     assert np.array_equal(H, H.T)
+    if p == m == 1:                # the SISO kernel is the same recursion without block loops
+        from pcac_ros.core.kkt import toeplitz_hessian
+        H1, g1, ok1 = toeplitz_hessian(M, b, qp.rDtD)
+        assert ok1 and np.array_equal(H1, H) and np.array_equal(g1, g)
     flag, Hs, gs, lo, hi, scale = hessian_form(M, b, qp.rDtD, qp._lo_rows, qp._hi_rows, u_k,
                                                p, m)
     assert flag == 1 and scale == H.diagonal().max()

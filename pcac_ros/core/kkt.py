@@ -272,8 +272,30 @@ def block_toeplitz_hessian(M, b, rDtD, p, m):
 
 @njit(cache=True)
 def toeplitz_hessian(M, b, rDtD):
-    """:func:`block_toeplitz_hessian` for p = m = 1 (``T_ki = h_{k-i}``)."""
-    return block_toeplitz_hessian(M, b, rDtD, 1, 1)
+    """:func:`block_toeplitz_hessian` for p = m = 1 (``T_ki = h_{k-i}``): the same arithmetic
+    without the block loops (a third of the time)."""
+    ell = M.shape[1]
+    for i in range(ell):
+        for j in range(ell):
+            v = M[i, j]
+            if (i < j and v != 0.0) or (i >= j and v != M[i - j, 0]):
+                return np.empty((0, 0)), np.empty(0), False
+    c = M[:ell, 0]
+    H = np.empty((ell, ell))
+    for d in range(ell):                     # the diagonals j = i + d, from the end
+        s = 0.0
+        for i in range(ell - 1 - d, -1, -1):
+            j = i + d
+            s += c[ell - 1 - i] * c[ell - 1 - j]
+            H[i, j] = s + rDtD[i, j]
+            H[j, i] = H[i, j]
+    g = np.zeros(ell)
+    for k in range(M.shape[0]):
+        bk = b[k]
+        if bk != 0.0:
+            for j in range(ell):
+                g[j] -= M[k, j] * bk
+    return H, g, True
 
 
 @njit(cache=True)
@@ -311,7 +333,10 @@ def hessian_form(M, b, rDtD, lo_rows, hi_rows, u_k, p, m):
     for v in b:
         if not np.isfinite(v):
             return 0, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
-    H, g, ok = block_toeplitz_hessian(M, b, rDtD, p, m)
+    if p == 1 and m == 1:
+        H, g, ok = toeplitz_hessian(M, b, rDtD)
+    else:
+        H, g, ok = block_toeplitz_hessian(M, b, rDtD, p, m)
     if not ok:
         return 2, empty, np.empty(0), np.empty(0), np.empty(0), 1.0
     n = H.shape[0]
@@ -362,10 +387,16 @@ def snap_check(M, b, x, guess, lo, hi, perm, first, tol):
     independent(sL, sD, first)
     bx = box(lo, hi, perm, tol)
     rows = M.shape[0]
-    Mi = np.empty((rows, n))
-    for i in range(rows):
-        for k in range(n):
-            Mi[i, k] = M[i, perm[k]]
+    identity = True
+    for k in range(n):
+        identity = identity and perm[k] == k
+    if identity:                             # m = 1: the internal order is the original
+        Mi = M
+    else:
+        Mi = np.empty((rows, n))
+        for i in range(rows):
+            for k in range(n):
+                Mi[i, k] = M[i, perm[k]]
     colnorm = np.empty(n)
     for k in range(n):
         s = 0.0
