@@ -111,18 +111,27 @@ def _rls_siso_update(P, theta, r, z, lam):
     (1 + r^T L_k r)``, ``theta_{k+1} = theta_k + P_{k+1} r z_k = theta_k + L_k r z_k / (1 + r^T
     L_k r)``. ``P_{k+1}`` stays bitwise symmetric: each entry is ``P_ij / lambda - a_i a_j / d``."""
     n = r.size
+    unit = lam == 1.0                        # x / 1 is x: no divisions while lambda = 1
     Lr = np.zeros(n)
     for i in range(n):
         s = 0.0
-        for j in range(n):
-            s += (P[i, j] / lam) * r[j]
+        if unit:
+            for j in range(n):
+                s += P[i, j] * r[j]
+        else:
+            for j in range(n):
+                s += (P[i, j] / lam) * r[j]
         Lr[i] = s
     denom = 1.0
     for i in range(n):
         denom += r[i] * Lr[i]
     for i in range(n):
-        for j in range(n):
-            P[i, j] = P[i, j] / lam - (Lr[i] * Lr[j]) / denom
+        if unit:
+            for j in range(n):
+                P[i, j] = P[i, j] - (Lr[i] * Lr[j]) / denom
+        else:
+            for j in range(n):
+                P[i, j] = P[i, j] / lam - (Lr[i] * Lr[j]) / denom
     step = z / denom
     for i in range(n):
         theta[i] += Lr[i] * step
