@@ -630,3 +630,19 @@ def test_block_free_response_and_toeplitz_equal_dense_powers(n, p, m, ell):
     np.testing.assert_allclose(free, Gamma @ x1, rtol=0, atol=1e-12 * scale)
     np.testing.assert_allclose(T2, T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(T).max())))
     assert T2.shape == (ell * p, ell * m) and not T2[:p].any()
+
+
+@pytest.mark.parametrize("n,p,m", [(1, 2, 2), (3, 2, 1), (20, 2, 2), (7, 3, 2), (5, 1, 1)])
+def test_block_one_step_state_equals_realization_and_state_estimate(n, p, m):
+    """Any p, m: (37)-(41) without forming A_hat == A_hat x_hat + B_hat u_k of the general
+    path (block_observable_realization and state_estimate), to round-off."""
+    from pcac_ros.core.realization import block_one_step_state
+    rng = np.random.default_rng(10 * n + p + m)
+    F, G = 0.4 * rng.standard_normal((n, p, p)), rng.standard_normal((n, p, m))  # an identity
+    A, B, _ = block_observable_realization(F, G)
+    y_past, u_past = rng.standard_normal((n, p)), rng.standard_normal((n, m))
+    y, u_now = rng.standard_normal(p), rng.standard_normal(m)
+    ref = A @ state_estimate(F, G, y, y_past, u_past) + B @ u_now
+    got = block_one_step_state(F, G, y, y_past, u_past, u_now)
+    assert got.shape == ref.shape
+    assert np.max(np.abs(got - ref)) <= 1e-13 * (1 + np.max(np.abs(ref)))

@@ -25,9 +25,9 @@ from .mpc import MPCQP
 from .realization import (
     block_free_response_and_toeplitz,
     block_observable_realization,
+    block_one_step_state,
     siso_free_response_and_markov,
     siso_one_step_state,
-    state_estimate,
 )
 from .rls import ConstantForgetting, RecursiveLeastSquares, VariableRateForgetting
 
@@ -106,9 +106,8 @@ class PCAC:
             free, h = siso_free_response_and_markov(f, g, x1, self.horizon)  # (43)-(45)
             T = None                                      # (46) from h, inside the QP's data
         else:
-            A, B, _ = block_observable_realization(F, G)
-            x_hat = state_estimate(F, G, y, self.y_past, self.u_past)
-            x1 = A @ x_hat + B @ self.u_now                                 # (37)
+            x1 = block_one_step_state(F, G, y, self.y_past, self.u_past,
+                                      self.u_now)                           # (37)-(41)
             free, T = block_free_response_and_toeplitz(F, G, x1, self.horizon)  # (43)-(46)
         t2 = time.perf_counter() if self.timing else 0.0
         if T is None:

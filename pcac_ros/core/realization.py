@@ -91,6 +91,43 @@ def siso_one_step_state(f: np.ndarray, g: np.ndarray, y: float, y_past: np.ndarr
                                 np.ascontiguousarray(u_past, dtype=float), float(u_now))
 
 
+@njit(cache=True)
+def _block_one_step_state(F, G, y, y_past, u_past, u_now):
+    n, p, _ = F.shape
+    m = G.shape[2]
+    x1 = np.empty(n * p)
+    for i in range(n):
+        for a in range(p):
+            s = 0.0                                    # (A_hat x_hat)_i with x_hat_1 = y_k
+            for c in range(m):
+                s += G[i, a, c] * u_now[c]
+            for b in range(p):
+                s -= F[i, a, b] * y[b]
+            # x_hat_{i+2} of (40), added to block row i of A_hat x_hat
+            for j in range(n - 1 - i):
+                for c in range(m):
+                    s += G[i + j + 1, a, c] * u_past[j, c]
+                for b in range(p):
+                    s -= F[i + j + 1, a, b] * y_past[j, b]
+            x1[i * p + a] = s
+    return x1
+
+
+def block_one_step_state(F: np.ndarray, G: np.ndarray, y: np.ndarray, y_past: np.ndarray,
+                         u_past: np.ndarray, u_now: np.ndarray) -> np.ndarray:
+    """Any p, m: (37)-(40) ``x_{1|k} = A_hat x_hat_k + B_hat u_k`` without forming ``A_hat``
+    (the block companion structure (41): ``(A_hat x)_i = -F_i x_1 + x_{i+1}``, ``B_hat`` the
+    stacked ``G_i``), in one compiled pass. Equal to :func:`state_estimate` with
+    :func:`block_observable_realization` to round-off (tested). ``F`` (n, p, p), ``G``
+    (n, p, m); ``y_past``/``u_past`` newest first, at least n-1 rows."""
+    return _block_one_step_state(np.ascontiguousarray(F, dtype=float),
+                                 np.ascontiguousarray(G, dtype=float),
+                                 np.ascontiguousarray(y, dtype=float).reshape(-1),
+                                 np.ascontiguousarray(y_past, dtype=float),
+                                 np.ascontiguousarray(u_past, dtype=float),
+                                 np.ascontiguousarray(u_now, dtype=float).reshape(-1))
+
+
 @lru_cache(maxsize=16)
 def _toeplitz_index(ell: int):
     i = np.arange(ell)[:, None]
