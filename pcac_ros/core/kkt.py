@@ -227,6 +227,18 @@ def within_rows(U, lo, hi, m, tol):
 
 
 @njit(cache=True)
+def _minus_MT_b(M, b):
+    """``g = -M^T b``, row by row, skipping the zero entries of ``b`` (most of its move rows)."""
+    g = np.zeros(M.shape[1])
+    for k in range(M.shape[0]):
+        bk = b[k]
+        if bk != 0.0:
+            for j in range(M.shape[1]):
+                g[j] -= M[k, j] * bk
+    return g
+
+
+@njit(cache=True)
 def block_toeplitz_hessian(M, b, rDtD, p, m):
     """``H = M^T M`` and ``g = -M^T b`` for ``M = [sqrt(q) T; sqrt(r) D]`` whose top block is
     block lower-triangular Toeplitz (46) (blocks of p x m, inputs and outputs interleaved per
@@ -261,13 +273,7 @@ def block_toeplitz_hessian(M, b, rDtD, p, m):
                     v = S[c1, c2] + rDtD[i * m + c1, j * m + c2]
                     H[i * m + c1, j * m + c2] = v
                     H[j * m + c2, i * m + c1] = v
-    g = np.zeros(n)
-    for k in range(M.shape[0]):
-        bk = b[k]
-        if bk != 0.0:
-            for j in range(n):
-                g[j] -= M[k, j] * bk
-    return H, g, True
+    return H, _minus_MT_b(M, b), True
 
 
 @njit(cache=True)
@@ -289,13 +295,7 @@ def toeplitz_hessian(M, b, rDtD):
             s += c[ell - 1 - i] * c[ell - 1 - j]
             H[i, j] = s + rDtD[i, j]
             H[j, i] = H[i, j]
-    g = np.zeros(ell)
-    for k in range(M.shape[0]):
-        bk = b[k]
-        if bk != 0.0:
-            for j in range(ell):
-                g[j] -= M[k, j] * bk
-    return H, g, True
+    return H, _minus_MT_b(M, b), True
 
 
 @njit(cache=True)
