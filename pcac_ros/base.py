@@ -56,6 +56,14 @@ def interrupts_seen() -> int:
     return _interrupts[0]
 
 
+def stop_recording_interrupts(previous) -> None:
+    """Undo :func:`record_interrupts`: its ``previous`` handler back (if any), the count 0."""
+    import signal
+    _interrupts[0] = 0
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
+
+
 #: Exit codes of ``pcac-ros`` and of every node (docs/DESIGN.md).
 EXIT_OK = 0
 #: a run-time failure: a failed design, a node that died, a bad bag

@@ -88,9 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         except BrokenPipeError:
             return EXIT_OK
     finally:
-        if previous is not None:
-            import signal
-            signal.signal(signal.SIGINT, previous)
+        from .base import stop_recording_interrupts
+        stop_recording_interrupts(previous)
 
 
 if __name__ == "__main__":

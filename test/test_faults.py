@@ -399,13 +399,20 @@ def test_ctrl_c_swallowed_during_the_start_still_stops_the_run(tmp_path, env, mo
     """A Ctrl-C during pcac-ros's start whose KeyboardInterrupt some library swallows (once in
     CI, a SIGINT 0.2 s after the start was lost and the whole run went on) is still counted:
     the launcher then starts no node and reports the interrupt, no bag written."""
-    from pcac_ros.base import EXIT_INTERRUPTED, CommandError, load_params, record_interrupts
+    from pcac_ros.base import (
+        EXIT_INTERRUPTED,
+        CommandError,
+        interrupts_seen,
+        load_params,
+        record_interrupts,
+        stop_recording_interrupts,
+    )
     from pcac_ros.graph.launcher import run_graph
     for k, v in env.items():
         monkeypatch.setenv(k, v)
     config = str(CONFIG / "lqg_im_ts0.25.yaml")
     params = load_params(config, ["duration=20", "score_window=5"])
-    previous = signal.getsignal(signal.SIGINT)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal
     assert record_interrupts() is not None
     try:
         try:
@@ -421,4 +428,5 @@ def test_ctrl_c_swallowed_during_the_start_still_stops_the_run(tmp_path, env, mo
         assert "interrupted (SIGINT)" in str(err.value) and "no bag was written" in str(err.value)
         assert not bag.exists() and time.monotonic() - t0 < 10
     finally:
-        signal.signal(signal.SIGINT, previous)
+        stop_recording_interrupts(previous)
+    assert interrupts_seen() == 0                 # nothing left for a later run to see

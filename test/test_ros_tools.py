@@ -94,13 +94,20 @@ def ros2(tools: Path, env: dict, *args, timeout: float = 60) -> subprocess.Compl
         time.sleep(0.5)
 
 
+def _as_in_a_terminal() -> None:
+    """SIGINT as in a terminal's foreground job: a test session started in the background of
+    a non-interactive shell inherits it ignored, and every process started from it would
+    ignore the SIGINT a test sends (CPython keeps an ignored SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_group(procs, cmd, env, log: Path, cwd=REPO) -> subprocess.Popen:
     """A command in its own process group, as in its own shell: :func:`ctrl_c` signals the
     group, as a terminal's Ctrl-C does (``ros2 run`` forwards nothing itself)."""
     fh = open(log, "wb")
     p = subprocess.Popen([str(c) for c in cmd], env=env, cwd=cwd, stdout=fh,
                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=_as_in_a_terminal)
     fh.close()
     p.log_path = log
     procs.append(p)
