@@ -559,3 +559,77 @@ def test_fused_snap_check_mimo_decides_as_the_stepwise_one():
             moved = fused.U + 1e-6 * (1.0 + np.abs(fused.U).max()) * free_inputs
             assert qp.lsq.snap_solve(M, b, lo, hi, lam_d, moved) is None
     assert accepted > 0
+
+
+def _move_error_bound_module():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "move_error_bound", Path(__file__).parents[1] / "bench" / "move_error_bound.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _exact_least_squares(M, b):
+    """argmin |M U - b| in rationals (normal equations, Gauss-Jordan): exact in the float data."""
+    from fractions import Fraction
+    rows, n = M.shape
+    Mf = [[Fraction(float(v)) for v in row] for row in M]
+    bf = [Fraction(float(v)) for v in b]
+    A = [[sum(Mf[i][r] * Mf[i][c] for i in range(rows)) for c in range(n)] +
+         [sum(Mf[i][r] * bf[i] for i in range(rows))] for r in range(n)]
+    for c in range(n):
+        p = next(r for r in range(c, n) if A[r][c] != 0)
+        A[c], A[p] = A[p], A[c]
+        A[c] = [v / A[c][c] for v in A[c]]
+        for r in range(n):
+            if r != c and A[r][c] != 0:
+                A[r] = [a - A[r][c] * e for a, e in zip(A[r], A[c])]
+    return [row[-1] for row in A]
+
+
+def test_exact_error_bound_holds_on_small_least_squares_problems():
+    """The bound the next test uses, ``|U - U*| <= |M^T (M U - b)| / sigma_min^2`` with the
+    gradient in exact integers, is never below the true error against the rational minimizer,
+    for ill-conditioned large-residual problems and a plan moved off the minimizer."""
+    from fractions import Fraction
+    meb = _move_error_bound_module()
+    rng = np.random.default_rng(7)
+    for trial in range(6):
+        M = rng.standard_normal((9, 4)) @ np.diag([1.0, 1e-2, 1e-4, 10.0 ** -trial])
+        b = 1e3 * rng.standard_normal(9)
+        exact = _exact_least_squares(M, b)
+        for U in (np.linalg.lstsq(M, b, rcond=None)[0],
+                  np.linalg.lstsq(M, b, rcond=None)[0] * (1 + 1e-9)):
+            err = float(sum((Fraction(float(u)) - e) ** 2 for u, e in zip(U, exact))) ** 0.5
+            assert err <= meb.relative_error_bound(M, b, U) * np.linalg.norm(U), trial
+
+
+def test_first_pcac_moves_are_the_exact_minimizer():
+    """The first PCAC steps at T_s = 0.25 (model still theta_0, inputs 3e-14 ... 8e-4, QPs
+    with a residual far larger than M U and no bound active): every applied plan is the exact
+    minimizer of its QP to within 1e-12 relative, a bound in exact arithmetic. A QR
+    solution is good only to about eps cond(M)^2 |r| / (|M| |U|) there (1.6e-7 at step 2 in
+    docs/performance.md), so a plan that is verified by its KKT check alone need not meet
+    this; and the bound sees a 1e-10 change of the plan."""
+    from pcac_ros.core import engine
+    from pcac_ros.core.scenario import load_scenario_file
+    meb = _move_error_bound_module()
+    params = load_scenario_file(Path(__file__).parents[1] / "config" / "pcac_ts0.25.yaml",
+                                {"duration": 1.5, "score_window": 1.0})
+    ctrl = engine.build_controller(params)
+    kept, solve_lsq = [], ctrl.qp.solve_lsq
+
+    def recording(M, b, u_k):
+        res = solve_lsq(M, b, u_k)
+        kept.append((np.array(M), np.array(b), res.U.copy(), res.status,
+                     ctrl.qp.last_side.copy()))
+        return res
+    ctrl.qp.solve_lsq = recording
+    engine.simulate(engine.build_plant(params), engine.build_disturbance(params), ctrl, 1.5)
+    assert len(kept) == 6
+    for k, (M, b, U, status, side) in enumerate(kept[1:], start=1):
+        assert status == "exact" and not side.any(), k
+        assert 1e-14 < abs(U[0]) < 1e-2, k               # the small first inputs
+        assert meb.relative_error_bound(M, b, U) < 1e-12, k
+        assert meb.relative_error_bound(M, b, U * (1 + 1e-10)) > 1e-11, k
