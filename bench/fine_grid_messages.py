@@ -8,7 +8,10 @@ the CPU time per sample of the publishing and the receiving side and the lock-st
 two encodings of the same N values:
 
 ``float64``  N std_msgs/Float64 messages per sample (the topic contract of today);
-``array``    one std_msgs/Float64MultiArray with N values per sample (a proposal).
+``array``    one std_msgs/Float64MultiArray with N values per sample (a proposal);
+``raw``      the same N std_msgs/Float64 messages as ``float64``, but published as CDR bytes
+             serialized by hand and taken serialized (no Python message objects): the topic
+             contract and the bytes on the wire are those of ``float64``.
 
 Each sample is acknowledged by the receiver (one Float64 back) before the next is sent, as
 the plant waits for the controller, so the rate is that of a strictly sequential exchange.
@@ -24,11 +27,12 @@ import json
 import os
 import subprocess
 import sys
+import struct
 import time
 
 DATA_TOPIC = "/pcac_bench/fine_grid"
 ACK_TOPIC = "/pcac_bench/ack"
-ENCODINGS = ("float64", "array")
+ENCODINGS = ("float64", "array", "raw")
 
 
 def _qos():
@@ -40,15 +44,23 @@ def _qos():
 
 def _msg_type(encoding: str):
     from std_msgs.msg import Float64, Float64MultiArray
-    return Float64 if encoding == "float64" else Float64MultiArray
+    return Float64MultiArray if encoding == "array" else Float64
+
+
+_CDR_HEADER = b"\x00\x01\x00\x00"                   # CDR little-endian, no options
+
+
+def _float64_cdr(value: float) -> bytes:
+    """std_msgs/Float64 as the CDR bytes rmw puts on the wire."""
+    return _CDR_HEADER + struct.pack("<d", value)
 
 
 class _WaitTake:
     """One subscription in its own rcl wait set (the nodes' pattern, pcac_ros.graph.runtime)."""
 
-    def __init__(self, node, sub):
+    def __init__(self, node, sub, raw: bool = False):
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        self.handle, self.msg_type = sub.handle, sub.msg_type
+        self.handle, self.msg_type, self.raw = sub.handle, sub.msg_type, raw
         self.ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
         self.handle.__enter__()
         self.ws.__enter__()
@@ -61,7 +73,7 @@ class _WaitTake:
             self.ws.add_subscription(self.handle)
             self.ws.wait(timeout_ns)
             while True:
-                r = self.handle.take_message(self.msg_type, False)
+                r = self.handle.take_message(self.msg_type, self.raw)
                 if r is None:
                     break
                 out.append(r[0])
@@ -76,8 +88,8 @@ def run_receiver(encoding: str, points: int, samples: int) -> int:
     node = rclpy.create_node("fine_grid_receiver")
     sub = node.create_subscription(_msg_type(encoding), DATA_TOPIC, lambda m: None, _qos())
     ack = node.create_publisher(Float64, ACK_TOPIC, _qos())
-    inbox = _WaitTake(node, sub)
-    per_sample = points if encoding == "float64" else 1
+    inbox = _WaitTake(node, sub, raw=encoding == "raw")
+    per_sample = 1 if encoding == "array" else points
     got, values, msg = 0, 0, Float64()
     t_cpu = None
     while got < samples * per_sample:
@@ -85,7 +97,12 @@ def run_receiver(encoding: str, points: int, samples: int) -> int:
         if t_cpu is None:
             t_cpu = time.process_time()
         for m in batch:
-            values += 1 if encoding == "float64" else len(m.data)
+            if encoding == "array":
+                values += len(m.data)
+            elif encoding == "raw":
+                values += struct.unpack_from("<d", m, 4)[0] is not None
+            else:
+                values += 1
             got += 1
             if got % per_sample == 0:
                 msg.data = float(got)
@@ -122,6 +139,9 @@ def run_sender(encoding: str, points: int, samples: int, warmup_s: float = 2.0) 
             for v in values:
                 msg.data = v + k
                 handle.publish(msg)
+        elif encoding == "raw":
+            for v in values:
+                handle.publish_raw(_float64_cdr(v + k))
         else:
             msg.data = [v + k for v in values]
             handle.publish(msg)
