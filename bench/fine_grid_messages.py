@@ -25,9 +25,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import struct
 import subprocess
 import sys
-import struct
 import time
 
 DATA_TOPIC = "/pcac_bench/fine_grid"

@@ -91,6 +91,17 @@ class QPResult:
     stats: dict = field(default_factory=dict)
 
 
+def _scaled_hessian(H: np.ndarray, g: np.ndarray):
+    """``(H / s, g / s, s)``, ``s`` the largest diagonal entry of ``H`` (1 if not positive and
+    finite). The minimizer does not change when the cost is scaled; an O(1) Hessian keeps
+    OSQP's and DAQP's factorizations from reporting a numerically indefinite P when
+    q T^T T ~ 1e8."""
+    cost_scale = float(H.diagonal().max())
+    if not (cost_scale > 0 and np.isfinite(cost_scale)):
+        cost_scale = 1.0
+    return H / cost_scale, g / cost_scale, cost_scale
+
+
 class MPCQP:
     """The QP (47)-(50) for one controller: set up once, updated and solved every step.
 
@@ -248,24 +259,15 @@ class MPCQP:
     def solve_lsq(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min |M U - b|^2`` s.t. (49)-(50) for the current ``u_k``."""
         u_k = np.asarray(u_k, float).reshape(self.m)
-        hessian = prepared = None
-        if M.shape[0] == self.ell * (self.p + self.m):
-            # T is block Toeplitz (46), and the scaled H, g of stage 1 follow in O(ell^2), with
-            # the bounds, in one compiled pass (checked, else dense)
-            M = np.ascontiguousarray(M, dtype=float)
-            b = np.ascontiguousarray(b, dtype=float)
-            flag, H, g, lo, hi, cost_scale = _hessian_form(
-                M, b, self.rDtD, self._lo_rows, self._hi_rows, u_k, self.p, self.m)
-            if flag == 0:
-                return self._fallback(u_k, "non-finite problem data")
-            if flag == 1:
-                hessian, prepared = (H, g), (lo, hi, cost_scale)
-        elif not (np.isfinite(M).all() and np.isfinite(b).all()):
+        M = np.ascontiguousarray(M, dtype=float)
+        b = np.ascontiguousarray(b, dtype=float)
+        form = self._stage1_form(M, b, u_k)
+        if form is None:
             return self._fallback(u_k, "non-finite problem data")
+        H, g, lo, hi, cost_scale = form
         if self.start_from_previous and self.last_side is not None:
             # stage 0: the previous step's working set, completed in least-squares form; when it
             # verifies, neither the squared form nor DAQP is needed
-            lo, hi = self._bounds(u_k)
             sol = self.lsq.solve_warm(M, b, lo, hi, self.last_side, repairs=WARM_REPAIRS,
                                       max_iterations=WARM_ITERATIONS)
             if sol is not None:
@@ -279,10 +281,7 @@ class MPCQP:
                 res.stats["start"] = "previous"
                 return res
         # the squared form only feeds the fast guess (OSQP, DAQP); the answer is M's
-        if hessian is None:
-            Mt = M.T
-            hessian = (Mt @ M, -(Mt @ b))
-        return self._solve(*hessian, u_k, M, b, prepared)
+        return self._solve(H, g, u_k, M, b, (lo, hi, cost_scale))
 
     def solve_qp(self, H: np.ndarray, g: np.ndarray, u_k: np.ndarray) -> QPResult:
         """Solve ``min U^T H U + 2 g^T U`` s.t. (49)-(50): the Hessian form, for callers that have
@@ -305,14 +304,31 @@ class MPCQP:
     def hessian_form(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray):
         """``(H, g, lo, hi)`` of ``|M U - b|^2`` exactly as DAQP receives them in stage 1
         (cost scaled to an O(1) Hessian): the problem of the solver floor in ``pcac-ros
-        bench``."""
+        bench``. Raises ValueError for non-finite data (stage 1 is then not run)."""
+        form = self._stage1_form(np.ascontiguousarray(M, dtype=float),
+                                 np.ascontiguousarray(b, dtype=float),
+                                 np.asarray(u_k, float).reshape(self.m))
+        if form is None:
+            raise ValueError("non-finite problem data")
+        return form[:4]
+
+    def _stage1_form(self, M: np.ndarray, b: np.ndarray, u_k: np.ndarray):
+        """Stage 1's problem from ``M, b``: ``(H, g, lo, hi, cost_scale)``, ``H, g`` scaled to an
+        O(1) Hessian and the bounds of the rows ``[I; D]``; None for non-finite data. When
+        ``T`` is block Toeplitz (46), ``H, g`` follow in O(ell^2) with the bounds in one
+        compiled pass (checked), else from the dense products."""
+        if M.shape[0] == self.ell * (self.p + self.m):
+            flag, H, g, lo, hi, cost_scale = _hessian_form(
+                M, b, self.rDtD, self._lo_rows, self._hi_rows, u_k, self.p, self.m)
+            if flag == 0:
+                return None
+            if flag == 1:
+                return H, g, lo, hi, cost_scale
+        elif not (np.isfinite(M).all() and np.isfinite(b).all()):
+            return None
         Mt = M.T
-        H, g = Mt @ M, -(Mt @ b)
-        cost_scale = float(H.diagonal().max())
-        if not (cost_scale > 0 and np.isfinite(cost_scale)):
-            cost_scale = 1.0
-        lo, hi = self._bounds(np.asarray(u_k, float).reshape(self.m))
-        return H / cost_scale, g / cost_scale, lo, hi
+        H, g, cost_scale = _scaled_hessian(Mt @ M, -(Mt @ b))
+        return (H, g, *self._bounds(u_k), cost_scale)
 
     def _shift_rows(self, lam):
         """Multipliers of the rows ``[I; D]`` one step on (receding horizon), 0 appended."""
@@ -325,13 +341,7 @@ class MPCQP:
         """Stages 1 and 2. ``prepared``: ``(lo, hi, cost_scale)`` when ``H, g`` are already
         scaled and the bounds made (:func:`~pcac_ros.core.kkt.hessian_form`)."""
         if prepared is None:
-            # the minimizer does not change when the cost is scaled; an O(1) Hessian keeps
-            # OSQP's and DAQP's factorizations from reporting a numerically indefinite P when
-            # q T^T T ~ 1e8
-            cost_scale = float(H.diagonal().max())
-            if not (cost_scale > 0 and np.isfinite(cost_scale)):
-                cost_scale = 1.0
-            H, g = H / cost_scale, g / cost_scale
+            H, g, cost_scale = _scaled_hessian(H, g)
             lo, hi = self._bounds(u_k)
         else:
             lo, hi, cost_scale = prepared
