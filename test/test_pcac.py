@@ -293,3 +293,50 @@ def test_pcac_mimo_2x2():
     assert np.all(moves <= du_max + BOUND_TOL)
     assert len(seen) == K
     assert_solver_moves_feasible(seen, u_max, du_max)
+
+
+_KERNEL_LOADS = """
+import json, pkgutil, importlib, sys
+from numba.core.registry import CPUDispatcher
+import pcac_ros.core
+from pcac_ros.core import engine
+from pcac_ros.core.registry import CONTROLLERS
+from pcac_ros.core.scenario import load_scenario_file
+kernels = {}
+for info in pkgutil.iter_modules(pcac_ros.core.__path__):
+    module = importlib.import_module("pcac_ros.core." + info.name)
+    for name, obj in vars(module).items():
+        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == module.__name__:
+            kernels[module.__name__ + "." + name] = obj
+if sys.argv[1] == "warm":
+    CONTROLLERS["pcac"].warm_up_process()
+before = {k: len(d.signatures) for k, d in kernels.items()}
+for config, duration in (("pcac_ts5", 400.0), ("pcac_ts0.25", 100.0), ("mimo_2x2_ts0.25", 60.0)):
+    engine.run_scenario(load_scenario_file(f"config/{config}.yaml",
+                                           {"duration": duration, "score_window": 10.0}))
+print(json.dumps({"kernels": len(kernels),
+                  "loaded_in_runs": sorted(k for k, d in kernels.items()
+                                           if len(d.signatures) > before[k])}))
+"""
+
+
+def test_pcac_process_warm_up_loads_every_kernel_a_run_calls():
+    """After the PCAC kind's process warm-up (what its node runs before the run), PCAC runs at
+    T_s = 5 and 0.25 and MIMO call no compiled kernel for the first time: a first call loads
+    the kernel from the cache, 3-7 ms, a real-time step's deadline at T_s = 0.01 (it happened
+    at steps 21 and 200 of a run). Without the warm-up the same runs do load kernels, so the
+    check sees them. Fresh interpreters: kernels loaded by other tests would hide a miss."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    repo = Path(__file__).parents[1]
+    out = {}
+    for mode in ("warm", "cold"):
+        r = subprocess.run([sys.executable, "-c", _KERNEL_LOADS, mode], cwd=repo,
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr[-3000:]
+        out[mode] = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["warm"]["kernels"] >= 15
+    assert out["warm"]["loaded_in_runs"] == []
+    assert len(out["cold"]["loaded_in_runs"]) >= 10

@@ -4,7 +4,10 @@
 call with each argument type, about a second each, and ``cache=True`` keeps the machine code in
 ``__pycache__`` next to its module; afterwards every process (the nodes, the reproduce workers,
 the tests) loads it in milliseconds. Running a small PCAC loop here calls every kernel with the
-argument types the controller uses.
+argument types the controller uses; the PCAC controller node runs it too, before its run
+(:attr:`pcac_ros.core.registry.ControllerKind.process_warm_up`), because loading a kernel from
+the cache costs 3-7 ms at its first call, and a kernel first reached mid-run (the QR finish, the
+forgetting, a primal start) would cost a real-time step that much (docs/graph.md).
 """
 from __future__ import annotations
 
@@ -13,9 +16,11 @@ import time
 
 
 def warm_up() -> float:
-    """Run the kernels once (SISO and MIMO PCAC, a few steps each); returns the seconds taken."""
+    """Call every kernel a PCAC run can reach (SISO and MIMO PCAC, a few steps each, and the
+    feasibility test of a primal start); returns the seconds taken."""
     import numpy as np
 
+    from .kkt import feasible
     from .pcac import PCAC
     t0 = time.perf_counter()
     # SISO past tau_d + 1 = 201 residuals (forgetting starts), with and without the snapped
@@ -26,6 +31,10 @@ def warm_up() -> float:
         rng = np.random.default_rng(0)
         for _ in range(steps):
             ctrl.make_step(rng.standard_normal(p))
+    # lsq.solve tests the feasibility of primal starts only when the guessed working set's
+    # minimizer is infeasible, which short runs need not reach; the types are LeastSquaresQP's
+    x, bound = np.zeros(8), np.ones(8)
+    feasible(x, np.zeros(8, dtype=bool), -bound, bound, -bound, bound)
     return time.perf_counter() - t0
 
 

@@ -44,6 +44,10 @@ class ControllerKind:
         Parameter rows of a kind whose rows are not in :mod:`pcac_ros.core.scenario`: the
         keyword arguments of :class:`pcac_ros.core.scenario.Param` but ``section``, with
         ``range`` as the arguments of :class:`pcac_ros.core.scenario.Range` (a tuple).
+    process_warm_up : str
+        ``"module:function"`` (no arguments) that the kind's node calls once before its run,
+        for first-call costs that one throwaway step does not reach (PCAC: every compiled
+        kernel, :func:`pcac_ros.core.compiled.warm_up`); ``""``: none.
     """
 
     kind: str
@@ -53,6 +57,7 @@ class ControllerKind:
     label: Callable[[dict], str] = lambda params: params["controller"]
     section: str = ""
     parameters: tuple[dict[str, Any], ...] = ()
+    process_warm_up: str = ""
 
     @property
     def in_process(self) -> bool:
@@ -74,6 +79,12 @@ class ControllerKind:
         module, function = self.builder.split(":")
         return getattr(importlib.import_module(module), function)(params, **options)
 
+    def warm_up_process(self) -> None:
+        """Run :attr:`process_warm_up`, if the kind has one."""
+        if self.process_warm_up:
+            module, function = self.process_warm_up.split(":")
+            getattr(importlib.import_module(module), function)()
+
 
 def _lqg_label(params: dict) -> str:
     return "lqg_im" if params["internal_model"] else "lqg"
@@ -84,7 +95,8 @@ CONTROLLERS: dict[str, ControllerKind] = {c.kind: c for c in (
     ControllerKind("lqg", "pcac_ros.core.lqg:from_params", "lqg_controller",
                    "pcac_ros.graph.nodes.lqg_controller", _lqg_label, section="lqg_controller"),
     ControllerKind("pcac", "pcac_ros.core.pcac:from_params", "pcac_controller",
-                   "pcac_ros.graph.nodes.pcac_controller", section="pcac_controller"),
+                   "pcac_ros.graph.nodes.pcac_controller", section="pcac_controller",
+                   process_warm_up="pcac_ros.core.compiled:warm_up"),
     # the user's own controller node (docs/your_controller.md): the graph runs without one of ours
     ControllerKind("external", ""),
 )}

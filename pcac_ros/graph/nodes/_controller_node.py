@@ -26,6 +26,7 @@ from std_msgs.msg import Float64, String
 from pcac_ros.core import interfaces
 from pcac_ros.core.grid import SampleGrid
 from pcac_ros.core.interfaces import channel_topics, node_relative
+from pcac_ros.core.registry import CONTROLLERS
 from pcac_ros.core.scenario import plant_input_count, plant_output_count
 from pcac_ros.graph import timing
 from pcac_ros.graph.qos import LATCHED_QOS
@@ -88,13 +89,16 @@ class ControllerNode(LoopNode):
             raise ParameterError(f"{params['controller']} design failed: {exc}") from None
 
     def warm_up(self, params) -> float:
-        """One step of a throwaway controller built from the same parameters: the first
-        ``make_step`` of a process pays for lazy imports and first-call paths, which would be
-        a deadline miss in real time (docs/graph.md). The run's controller is untouched, so
-        lock-step stays bit-identical to the in-process engine."""
+        """One step of a throwaway controller built from the same parameters, then the kind's
+        own warm-up (:meth:`pcac_ros.core.registry.ControllerKind.warm_up_process`): the first
+        ``make_step`` of a process pays for lazy imports and first-call paths, and a path
+        first reached mid-run would be a deadline miss in real time (docs/graph.md). The
+        run's controller is untouched, so lock-step stays bit-identical to the in-process
+        engine."""
         t0 = time.perf_counter()
         try:
             self.build(params).make_step(np.zeros(self.outputs))
+            CONTROLLERS[self.controller_kind].warm_up_process()
         except Exception as exc:  # noqa: BLE001 - a warm-up must never stop the node
             self.get_logger().warning(f"warm-up step failed: {exc}")
         return time.perf_counter() - t0
