@@ -58,15 +58,20 @@ def exact_gradient(M: np.ndarray, b: np.ndarray, U: np.ndarray) -> tuple[list[in
 
 
 def exact_gradient_norm(M: np.ndarray, b: np.ndarray, U: np.ndarray) -> float:
-    """``|M^T (M U - b)|_2`` of the float data, without rounding until the final float."""
+    """``|M^T (M U - b)|_2`` of the float data, without rounding until the final float (the
+    square root of the exact integer sum of squares, scaled by powers of 2 after it, so
+    neither underflows nor overflows before the result does)."""
     g, E = exact_gradient(M, b, U)
-    return math.sqrt(Fraction(sum(x * x for x in g), 1 << (2 * E)))
+    squares = sum(x * x for x in g)             # |g|^2 2^(2E), exact
+    if squares == 0:
+        return 0.0
+    shift = max(0, (squares.bit_length() - 106) // 2)   # keep 106 bits: sqrt exact to an ulp
+    return math.ldexp(math.sqrt(squares >> (2 * shift)), shift - E)
 
 
-def free_chains(side: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+def free_chains(side: np.ndarray) -> np.ndarray:
     """The working set ``side`` (rows ``[I; D]``, m = 1) as free parameters: ``Z`` (n x nf,
-    0/1) with ``U = U_fixed + Z z`` on it, and per index the sign of the active bound it is
-    tied to. Active move rows link ``U_j`` to ``U_{j-1}`` (row 0 ties ``U_0`` to ``u_k``);
+    0/1) with ``U = U_fixed + Z z`` on it. Active move rows link ``U_j`` to ``U_{j-1}`` (row 0 ties ``U_0`` to ``u_k``);
     a chain of links with an active level or row 0 is fixed, any other chain is one free
     parameter (its members shift together)."""
     n = side.size // 2
@@ -110,6 +115,8 @@ def relative_error_bound(M: np.ndarray, b: np.ndarray, U: np.ndarray) -> float:
     not exactly stationary."""
     sigma_min = 0.99 * float(np.linalg.svd(M, compute_uv=False)[-1])
     gnorm = exact_gradient_norm(M, b, U)
+    if sigma_min == 0.0:
+        return 0.0 if gnorm == 0.0 else math.inf
     unorm = float(np.linalg.norm(U))
     if unorm == 0.0:
         return 0.0 if gnorm == 0.0 else math.inf

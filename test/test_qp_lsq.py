@@ -590,19 +590,31 @@ def _exact_least_squares(M, b):
 
 def test_exact_error_bound_holds_on_small_least_squares_problems():
     """The bound the next test uses, ``|U - U*| <= |M^T (M U - b)| / sigma_min^2`` with the
-    gradient in exact integers, is never below the true error against the rational minimizer,
-    for ill-conditioned large-residual problems and a plan moved off the minimizer."""
+    gradient in exact integers: its gradient norm equals the rational one to an ulp at scales
+    1e-80 ... 1e80, and the bound is never below the true error against the rational
+    minimizer, for ill-conditioned large-residual problems and a plan moved off the minimizer
+    (nor above it by more than cond(M)^2)."""
     from fractions import Fraction
     meb = _move_error_bound_module()
     rng = np.random.default_rng(7)
+    F = lambda x: Fraction(float(x))                                     # noqa: E731
+    for scale in (1e-80, 1e-5, 1.0, 1e40, 1e80):
+        M, b, U = scale * rng.standard_normal((7, 3)), scale * rng.standard_normal(7), \
+            rng.standard_normal(3)
+        g = [sum(F(M[i, j]) * (sum(F(M[i, c]) * F(U[c]) for c in range(3)) - F(b[i]))
+                 for i in range(7)) for j in range(3)]
+        exact = Fraction(meb.exact_gradient_norm(M, b, U)) ** 2 / sum(x * x for x in g)
+        assert abs(float(exact) - 1) < 5e-16, scale
     for trial in range(6):
         M = rng.standard_normal((9, 4)) @ np.diag([1.0, 1e-2, 1e-4, 10.0 ** -trial])
         b = 1e3 * rng.standard_normal(9)
         exact = _exact_least_squares(M, b)
+        cond = np.linalg.cond(M)
         for U in (np.linalg.lstsq(M, b, rcond=None)[0],
                   np.linalg.lstsq(M, b, rcond=None)[0] * (1 + 1e-9)):
             err = float(sum((Fraction(float(u)) - e) ** 2 for u, e in zip(U, exact))) ** 0.5
-            assert err <= meb.relative_error_bound(M, b, U) * np.linalg.norm(U), trial
+            bound = meb.relative_error_bound(M, b, U) * np.linalg.norm(U)
+            assert err <= bound <= 1.1 * cond ** 2 * err, trial
 
 
 def test_first_pcac_moves_are_the_exact_minimizer():

@@ -54,13 +54,17 @@ def _keep_qps(qp, steps: int, count: int) -> list:
 
 
 def daqp_floor_ms(qp, problems: list) -> np.ndarray:
-    """Wall time (ms) of one cold DAQP solve of each kept QP, as stage 1 would call it."""
+    """Wall time (ms) of one cold DAQP solve of each kept QP, as stage 1 would call it (a QP
+    with non-finite data is skipped: stage 1 never sees it)."""
     import daqp
 
     from pcac_ros.core.mpc import DAQP_SETTINGS
     out = []
     for M, b, u_k in problems:
-        H, g, lo, hi = qp.hessian_form(M, b, u_k)
+        try:
+            H, g, lo, hi = qp.hessian_form(M, b, u_k)
+        except ValueError:
+            continue
         sense = np.zeros(lo.size, dtype=np.int32)
         t0 = time.perf_counter()
         daqp.solve(H, g, qp.constraint_rows, hi, lo, sense, **DAQP_SETTINGS)

@@ -98,9 +98,12 @@ class ControllerNode(LoopNode):
         t0 = time.perf_counter()
         try:
             self.build(params).make_step(np.zeros(self.outputs))
-            CONTROLLERS[self.controller_kind].warm_up_process()
         except Exception as exc:  # noqa: BLE001 - a warm-up must never stop the node
             self.get_logger().warning(f"warm-up step failed: {exc}")
+        try:
+            CONTROLLERS[self.controller_kind].warm_up_process()
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().warning(f"{self.controller_kind} process warm-up failed: {exc}")
         return time.perf_counter() - t0
 
     def on_y(self, msg: Float64, _info):
