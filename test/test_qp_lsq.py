@@ -645,3 +645,36 @@ def test_first_pcac_moves_are_the_exact_minimizer():
         assert 1e-14 < abs(U[0]) < 1e-2, k               # the small first inputs
         assert meb.relative_error_bound(M, b, U) < 1e-12, k
         assert meb.relative_error_bound(M, b, U * (1 + 1e-10)) > 1e-11, k
+
+
+def test_bench_floor_solves_the_kept_qps_in_passes_as_stage_one_sees_them():
+    """`pcac-ros bench`'s floor: as many cold DAQP solves as asked, cycling through the kept
+    QPs in order, each formed by stage 1's own `hessian_form` just before its solve, and a QP
+    with non-finite data is skipped, not timed."""
+    from pcac_ros.core import engine
+    from pcac_ros.core.scenario import validate
+    from pcac_ros.offline.bench import _keep_qps, daqp_floor_ms
+    params = validate({"controller": "pcac", "sample_interval": 0.05, "duration": 10.0,
+                       "score_window": 5.0})
+    ctrl = engine.build_controller(params)
+    kept = _keep_qps(ctrl.qp, 200, 5)
+    engine.simulate(engine.build_plant(params), engine.build_disturbance(params), ctrl, 10.0)
+    assert len(kept) == 5
+    M, b, u_k = kept[2]
+    bad = (M, np.where(np.arange(b.size) == 3, np.nan, b), u_k)
+    problems = kept[:2] + [bad] + kept[2:]
+    seen = []
+    form = ctrl.qp.hessian_form
+
+    def recording(M, b, u_k):
+        out = form(M, b, u_k)
+        seen.append(next(i for i, p in enumerate(problems) if p[1] is b))
+        return out
+    ctrl.qp.hessian_form = recording
+    wall, cpu = daqp_floor_ms(ctrl.qp, problems, solves=13)
+    assert wall.shape == cpu.shape == (13,)
+    assert np.all(wall > 0) and np.all(np.isfinite(cpu))
+    timed = seen[5:]          # after one untimed pass that drops the non-finite QP
+    assert timed == [[0, 1, 3, 4, 5][i % 5] for i in range(13)]
+    assert daqp_floor_ms(ctrl.qp, problems)[0].shape == (5,)
+    assert daqp_floor_ms(ctrl.qp, [bad], solves=10)[0].shape == (0,)

@@ -5,10 +5,13 @@ Measured with the paper's PCAC at ``T_s = 0.05`` over 400 s (8000 steps): the ti
 the whole engine's steps per second including the plant's intersample integration.
 
 The solver floor is measured in the same run: :data:`FLOOR_QPS` QPs of the run, evenly spaced,
-are kept, and after the run DAQP alone solves each of them cold (no warm start, the settings of
-stage 1 of :mod:`pcac_ros.core.mpc`, the same ``H``, ``g`` and bounds). The step is reported as
-a multiple of that floor, so that a reader compares it with the machine's speed at that moment
-rather than with a number measured elsewhere.
+are kept, and after the run DAQP alone solves them cold (no warm start, the settings of stage 1
+of :mod:`pcac_ros.core.mpc`, the same ``H``, ``g`` and bounds), in passes over the kept QPs until
+it has made as many solves as the run made steps. The step is reported as a multiple of that
+floor, so that a reader compares it with the machine's speed at that moment rather than with a
+number measured elsewhere. Equal sample counts make the two p99s the same statistic (with 200
+solves the floor's p99 is its second-slowest solve, and one preemption moves it by 60 %); both
+are also given in thread CPU time, which a preemption does not reach.
 """
 from __future__ import annotations
 
@@ -53,23 +56,33 @@ def _keep_qps(qp, steps: int, count: int) -> list:
     return kept
 
 
-def daqp_floor_ms(qp, problems: list) -> np.ndarray:
-    """Wall time (ms) of one cold DAQP solve of each kept QP, as stage 1 would call it (a QP
-    with non-finite data is skipped: stage 1 never sees it)."""
+def daqp_floor_ms(qp, problems: list, solves: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and thread CPU time (ms) of cold DAQP solves of the kept QPs, as stage 1 calls it.
+
+    The QPs are solved in passes, in order, until ``solves`` solves are made (default: one pass).
+    Each QP's ``H`` is formed just before its solve, untimed, as stage 1 forms it just before
+    DAQP, so that the solver meets its data in the cache state it meets in a step. A QP with
+    non-finite data is skipped: stage 1 never sees it.
+    """
     import daqp
 
     from pcac_ros.core.mpc import DAQP_SETTINGS
-    out = []
-    for M, b, u_k in problems:
+    valid = []
+    for problem in problems:
         try:
-            H, g, lo, hi = qp.hessian_form(M, b, u_k)
+            qp.hessian_form(*problem)
         except ValueError:
             continue
+        valid.append(problem)
+    total = len(valid) if solves is None else (solves if valid else 0)
+    wall, cpu = np.empty(total), np.empty(total)
+    for i in range(total):
+        H, g, lo, hi = qp.hessian_form(*valid[i % len(valid)])
         sense = np.zeros(lo.size, dtype=np.int32)
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time_ns(), time.perf_counter()
         daqp.solve(H, g, qp.constraint_rows, hi, lo, sense, **DAQP_SETTINGS)
-        out.append((time.perf_counter() - t0) * 1e3)
-    return np.asarray(out)
+        wall[i], cpu[i] = (time.perf_counter() - t0) * 1e3, (time.thread_time_ns() - c0) * 1e-6
+    return wall, cpu
 
 
 def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: int = 1,
@@ -83,6 +96,7 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     steps_ms, stages, walls, steps = [], {"rls": [], "realization": [], "qp": []}, [], 0
     cpu_ms: list[list[float]] = []
     floor_ms: list[np.ndarray] = []
+    floor_cpu_ms: list[np.ndarray] = []
     starts: dict[str, int] = {}
     for _ in range(repeats):
         plant = build_plant(params)
@@ -110,7 +124,9 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
             bar.close()
         steps = res.steps
         steps_ms.append(res.step_seconds * 1e3)
-        floor_ms.append(daqp_floor_ms(ctrl.qp, kept))
+        wall, cpu = daqp_floor_ms(ctrl.qp, kept, solves=res.steps)
+        floor_ms.append(wall)
+        floor_cpu_ms.append(cpu)
         for k, v in ctrl.stage_times.items():
             stages[k].append(np.asarray(v) * 1e3)
     ms = np.concatenate(steps_ms)
@@ -137,10 +153,18 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     # "previous": the previous step's working set verified (no DAQP); "solvers": DAQP (and,
     # if needed, OSQP) supplied the working set
     report["qp_start_all_runs"] = starts
-    floor = np.concatenate(floor_ms)
-    report["daqp_alone_qps"] = int(floor.size)
+    floor, floor_cpu = np.concatenate(floor_ms), np.concatenate(floor_cpu_ms)
+    report["daqp_alone_qps_per_run"] = len(kept)
+    report["daqp_alone_solves"] = int(floor.size)
     report["daqp_alone_ms_median"] = float(np.median(floor))
     report["daqp_alone_ms_p99"] = float(np.percentile(floor, 99))
+    report["daqp_alone_cpu_ms_median"] = float(np.median(floor_cpu))
+    report["daqp_alone_cpu_ms_p99"] = float(np.percentile(floor_cpu, 99))
     report["step_over_daqp_median"] = report["pcac_step_ms_median"] / report["daqp_alone_ms_median"]
     report["step_over_daqp_p99"] = report["pcac_step_ms_p99"] / report["daqp_alone_ms_p99"]
+    # the same ratios in thread CPU time: what the VM's preemptions do not move
+    report["step_over_daqp_cpu_median"] = (report["pcac_step_cpu_ms_median"]
+                                           / report["daqp_alone_cpu_ms_median"])
+    report["step_over_daqp_cpu_p99"] = (report["pcac_step_cpu_ms_p99"]
+                                        / report["daqp_alone_cpu_ms_p99"])
     return report

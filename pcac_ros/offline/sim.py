@@ -113,6 +113,9 @@ def cmd_bench(args) -> int:
         ok = med <= 2.5 and p99 <= 3.0
         print(f"target: PCAC step median <= 2.5x and p99 <= 3x one cold DAQP solve of the same "
               f"run -> {'met' if ok else 'NOT met'} ({med:.2f}x, {p99:.2f}x)")
+        cpu_med, cpu_p99 = report["step_over_daqp_cpu_median"], report["step_over_daqp_cpu_p99"]
+        print(f"in thread CPU time (without the machine's preemptions): "
+              f"{cpu_med:.2f}x, {cpu_p99:.2f}x")
     return EXIT_OK
 
 
@@ -150,7 +153,12 @@ def add_sim_parser(sub) -> None:
 
 
 def add_bench_parser(sub) -> None:
-    p = sub.add_parser("bench", help="PCAC per-step compute time and engine speed")
+    p = sub.add_parser(
+        "bench", help="PCAC per-step compute time and engine speed",
+        description="Times every PCAC step of the paper's scenario in this process (wall and "
+                    "thread CPU, median and p99, by stage), then DAQP alone, cold, on 200 QPs "
+                    "of the same run, as many solves as the run made steps, and prints the step "
+                    "as a multiple of that floor (target: median <= 2.5x, p99 <= 3x).")
     p.add_argument("--sample-interval", type=float, default=0.05)
     p.add_argument("--duration", type=float, default=400.0)
     p.add_argument("--repeats", type=int, default=3,
