@@ -4,11 +4,13 @@
 In one run:
 
 1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s
-   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics) and
-   each node process's CPU time per sample (user / system, from its final statistics),
+   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics),
    next to the in-process engine on the same scenario (``pcac-ros sim``: the ceiling that the
    PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
-   controller costs ~0.05 ms, so it shows what the messaging alone allows);
+   controller costs ~0.05 ms, so it shows what the messaging alone allows), in ``--rounds``
+   rounds of the three back to back, with each round's ratios and their median; and each node
+   process's CPU time per sample in the last PCAC graph (user / system, from its final
+   statistics);
 2. the raw std_msgs/Float64 ping-pong round-trip rate between two rclpy processes
    (bench/pingpong.py, modes ``waitset`` -- the nodes' waiting pattern -- and ``spin_once``)
    and the ratio graph / ping-pong;
@@ -36,6 +38,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -103,29 +107,43 @@ def main(argv=None) -> int:
                     "20 s real time)")
     ap.add_argument("--json", action="store_true", help="print one JSON object at the end")
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="lock-step rounds (PCAC graph, engine, LQG + IM graph each; default 3)")
     args = ap.parse_args(argv)
     duration = "100" if args.quick else "400"
     rt_duration = "20" if args.quick else "60"
     out = {"machine": f"{os.cpu_count()} cores", "load_start": load()}
     tmp = Path(tempfile.mkdtemp(prefix="pcac_graph_bench_"))
 
-    # 1. lock-step
-    log(f"[1/3] lock-step PCAC graph, T_s = 0.05 s, {duration} s (load {load()})")
+    # 1. lock-step: graph, engine and LQG + IM graph back to back in each round, so that each
+    # ratio compares runs a few seconds apart (this VM's speed moves by 1.7x within minutes)
     window = f"score_window={min(100, int(duration))}"
-    pcac = graph_run("pcac_ts0.05.yaml", tmp, f"duration={duration}", window)
+    rounds = []
+    for i in range(args.rounds):
+        log(f"[1/3] round {i + 1}/{args.rounds}: lock-step PCAC graph, T_s = 0.05 s, {duration} s "
+            f"(load {load()})")
+        pcac = graph_run("pcac_ts0.05.yaml", tmp, f"duration={duration}", window)
+        sim = run_json(PCAC_ROS + ["sim", REPO / "config" / "pcac_ts0.05.yaml", "--json",
+                                   "--param", f"duration={duration}", "--param", window])
+        log(f"      LQG + internal model graph, same T_s (load {load()})")
+        lqg = graph_run("lqg_im_ts0.05.yaml", tmp, f"duration={duration}", window)
+        engine = sim["steps"] / sim["wall_s"]
+        rounds.append({"pcac_graph": pcac["steps_per_s"], "engine": engine,
+                       "lqg_im_graph": lqg["steps_per_s"],
+                       "pcac_graph_over_engine": pcac["steps_per_s"] / engine,
+                       "lqg_im_graph_over_engine": lqg["steps_per_s"] / engine,
+                       "pcac_graph_over_lqg_im_graph": pcac["steps_per_s"] / lqg["steps_per_s"],
+                       "rms_equal": sim["rms"] == pcac["rms"], "load_after": load()})
+    out["lockstep_rounds"] = rounds
     out["lockstep_pcac"] = {k: pcac.get(k) for k in (
         "steps", "steps_per_s", "compute_ms", "loop_ms", "rms", "command_wall_s", "node_cpu")}
-    out["lockstep_pcac"]["load_after"] = load()
-    sim = run_json(PCAC_ROS + ["sim", REPO / "config" / "pcac_ts0.05.yaml", "--json",
-                               "--param", f"duration={duration}", "--param", window])
-    out["in_process_pcac"] = {"steps": sim["steps"], "steps_per_s": sim["steps"] / sim["wall_s"],
+    out["lockstep_pcac"]["load_after"] = rounds[-1]["load_after"]
+    out["in_process_pcac"] = {"steps": sim["steps"], "steps_per_s": engine,
                               "step_ms_median": sim["step_ms_median"],
                               "rms": sim["rms"], "rms_equal": sim["rms"] == pcac["rms"]}
-    log(f"      LQG + internal model graph, same T_s (load {load()})")
-    lqg = graph_run("lqg_im_ts0.05.yaml", tmp, f"duration={duration}", window)
     out["lockstep_lqg_im"] = {k: lqg.get(k) for k in (
         "steps", "steps_per_s", "compute_ms", "loop_ms", "command_wall_s")}
-    out["lockstep_lqg_im"]["load_after"] = load()
+    out["lockstep_lqg_im"]["load_after"] = rounds[-1]["load_after"]
 
     # 2. ping-pong
     log(f"[2/3] Float64 ping-pong between two rclpy processes (load {load()})")
@@ -168,18 +186,25 @@ def main(argv=None) -> int:
     ms = lambda d: "-" if not d else f"median {d['median']:.3f} / p99 {d['p99']:.3f} / max {d['max']:.1f}"  # noqa
     print(f"machine: {out['machine']}; load average (1/5/15 min) at start {out['load_start']}, "
           f"at end {out['load_end']}")
-    print(f"\nlock-step, T_s = 0.05 s, {duration} s ({pcac['steps']:d} samples)")
-    print(f"  PCAC graph               {pcac['steps_per_s']:8.0f} steps/s  (compute "
-          f"{ms(pcac.get('compute_ms'))} ms; y->u loop {ms(pcac.get('loop_ms'))} ms; "
-          f"load after {out['lockstep_pcac']['load_after']})")
-    print(f"  PCAC in-process engine   {out['in_process_pcac']['steps_per_s']:8.0f} steps/s  "
-          f"(same rms: {out['in_process_pcac']['rms_equal']}; PCAC graph / engine = "
-          f"{pcac['steps_per_s'] / out['in_process_pcac']['steps_per_s']:.2f})")
+    print(f"\nlock-step, T_s = 0.05 s, {duration} s ({pcac['steps']:d} samples), "
+          f"{len(rounds)} rounds of PCAC graph, engine, LQG+IM graph")
+    for i, r in enumerate(rounds, 1):
+        print(f"  round {i}: PCAC graph {r['pcac_graph']:6.0f}, engine {r['engine']:6.0f}, "
+              f"LQG+IM graph {r['lqg_im_graph']:6.0f} steps/s; PCAC graph / engine "
+              f"{r['pcac_graph_over_engine']:.2f}, LQG+IM graph / engine "
+              f"{r['lqg_im_graph_over_engine']:.2f}, PCAC graph / LQG+IM graph "
+              f"{r['pcac_graph_over_lqg_im_graph']:.2f} (same rms: {r['rms_equal']}; load after "
+              f"{r['load_after']})")
+    med = lambda key: float(np.median([r[key] for r in rounds]))  # noqa
+    print(f"  median of the rounds: PCAC graph / engine {med('pcac_graph_over_engine'):.2f}, "
+          f"LQG+IM graph / engine {med('lqg_im_graph_over_engine'):.2f}, PCAC graph / LQG+IM "
+          f"graph {med('pcac_graph_over_lqg_im_graph'):.2f}")
+    print(f"  last round, PCAC graph: compute {ms(pcac.get('compute_ms'))} ms; y->u loop "
+          f"{ms(pcac.get('loop_ms'))} ms")
     for node, c in out["lockstep_pcac"]["node_cpu"].items():
         print(f"    {node:<22} {c['cpu_ms_per_sample']:.3f} ms CPU per sample "
               f"({100 * (c['user_share'] or 0):.0f} % user), peak RSS {c['max_rss_mib']} MiB")
-    print(f"  LQG+IM graph             {lqg['steps_per_s']:8.0f} steps/s  (compute "
-          f"{ms(lqg.get('compute_ms'))} ms; load after {out['lockstep_lqg_im']['load_after']})")
+    print(f"  last round, LQG+IM graph: compute {ms(lqg.get('compute_ms'))} ms")
     print("\nFloat64 ping-pong (bench/pingpong.py, 5000 round trips)")
     for m in ("waitset", "spin_once"):
         pp = out["pingpong"][m]
