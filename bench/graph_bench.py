@@ -5,8 +5,9 @@ In one run:
 
 1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s
    (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics),
-   next to the in-process engine on the same scenario (``pcac-ros sim``: the ceiling that the
-   PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
+   next to the in-process engine on the same scenario (``pcac-ros sim``'s ``steps_per_s``: its
+   run after the design and the kind's warm-up, as the plant counts the graph's run from the
+   connected graph on; the ceiling that the PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
    controller costs ~0.05 ms, so it shows what the messaging alone allows), in ``--rounds``
    rounds of the three back to back, with each round's ratios and their median; and each node
    process's CPU time per sample in the last PCAC graph (user / system, from its final
@@ -127,7 +128,8 @@ def main(argv=None) -> int:
                                    "--param", f"duration={duration}", "--param", window])
         log(f"      LQG + internal model graph, same T_s (load {load()})")
         lqg = graph_run("lqg_im_ts0.05.yaml", tmp, f"duration={duration}", window)
-        engine = sim["steps"] / sim["wall_s"]
+        # the loop alone after the kind's warm-up, as the plant counts the graph's steps/s
+        engine = sim["steps_per_s"]
         rounds.append({"pcac_graph": pcac["steps_per_s"], "engine": engine,
                        "lqg_im_graph": lqg["steps_per_s"],
                        "pcac_graph_over_engine": pcac["steps_per_s"] / engine,
@@ -204,6 +206,15 @@ def main(argv=None) -> int:
     for node, c in out["lockstep_pcac"]["node_cpu"].items():
         print(f"    {node:<22} {c['cpu_ms_per_sample']:.3f} ms CPU per sample "
               f"({100 * (c['user_share'] or 0):.0f} % user), peak RSS {c['max_rss_mib']} MiB")
+    cpu = out["lockstep_pcac"]["node_cpu"].values()
+    total = sum(c["cpu_ms_per_sample"] for c in cpu)
+    user = sum(c["cpu_ms_per_sample"] * (c["user_share"] or 0) for c in cpu)
+    if total:
+        # upper bounds: the nodes never waiting for each other, all cores busy all the time
+        cores, eng = os.cpu_count() or 1, rounds[-1]["engine"]
+        print(f"    sum {total:.3f} ms CPU per sample: at most {cores * 1e3 / total:.0f} steps/s on "
+              f"{cores} cores ({cores * 1e3 / total / eng:.2f}x the engine); its user part alone "
+              f"({user:.3f} ms) at most {cores * 1e3 / user:.0f} ({cores * 1e3 / user / eng:.2f}x)")
     print(f"  last round, LQG+IM graph: compute {ms(lqg.get('compute_ms'))} ms")
     print("\nFloat64 ping-pong (bench/pingpong.py, 5000 round trips)")
     for m in ("waitset", "spin_once"):

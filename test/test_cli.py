@@ -24,7 +24,8 @@ def test_sim_json_fields_and_values_match_engine():
     r = run("sim", str(cfg), "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    for key in ("rms", "rms_sampled", "window", "steps", "controller", "wall_s"):
+    for key in ("rms", "rms_sampled", "window", "steps", "controller", "wall_s", "run_wall_s",
+                "steps_per_s"):
         assert key in out
     assert out["controller"] == "lqg_im" and out["steps"] == 80
     assert out["window"] == [300.0, 400.0]
@@ -38,8 +39,10 @@ def test_sim_json_pcac_reports_step_times_and_qp_status():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["steps"] == 20
-    # the steps are part of the run: half of them took at least the median
-    assert 0 < out["step_ms_median"] * out["steps"] / 2 / 1e3 <= out["wall_s"]
+    # the steps are part of the run, and the run part of the command: half of the steps took
+    # at least the median
+    assert 0 < out["step_ms_median"] * out["steps"] / 2 / 1e3 <= out["run_wall_s"] <= out["wall_s"]
+    assert out["steps_per_s"] == out["steps"] / out["run_wall_s"]
     assert sum(out["qp_status"].values()) == 20
     assert np.isfinite(out["rms"])
 

@@ -46,7 +46,12 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     from pcac_ros.core.controller import ControllerDesignError
     from pcac_ros.core.engine import build_disturbance, build_noise, build_plant, simulate
     from pcac_ros.core.grid import SampleGrid
-    from pcac_ros.core.registry import ExternalControllerError, build_controller, controller_label
+    from pcac_ros.core.registry import (
+        CONTROLLERS,
+        ExternalControllerError,
+        build_controller,
+        controller_label,
+    )
     t0 = time.perf_counter()
     plant = build_plant(params)
     try:
@@ -56,20 +61,26 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     except ControllerDesignError as exc:
         raise CommandError(f"{params['controller']} design failed for {config or 'scenario'}: "
                            f"{exc}") from None
+    # as the kind's node does before its run: first calls (compiled kernels) are not timed steps
+    CONTROLLERS[params["controller"]].warm_up_process()
     cb, close = progress_bar(SampleGrid.from_params(params).steps,
                              controller_label(params), progress)
+    t_run = time.perf_counter()
     try:
         result = simulate(plant, build_disturbance(params), controller, params["duration"],
                           params["score_window"], progress=cb, noise=build_noise(params))
     finally:
         close()
     wall = time.perf_counter() - t0
+    run_wall = time.perf_counter() - t_run
     out = {
         "scenario": config, "controller": controller_label(params),
         "sample_interval": params["sample_interval"], "substeps": plant.N,
         "rms": result.rms, "rms_sampled": result.rms_sampled,
         "window": [result.t_end - params["score_window"], result.t_end],
         "steps": result.steps, "wall_s": wall,
+        # the run alone (the disturbance, the loop, the score), as the graph's plant counts it
+        "run_wall_s": run_wall, "steps_per_s": result.steps / run_wall if run_wall > 0 else None,
         "u_max_abs": float(np.max(np.abs(result.u_applied))) if result.steps else 0.0,
     }
     out.update(summarize_controller(controller, result))
