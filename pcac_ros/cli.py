@@ -14,7 +14,8 @@ Subcommands::
 
 Exit codes: 0 success, 1 run-time failure (a failed design, a node that died, a bad bag),
 2 bad command line or scenario (the message names the parameter and its valid range),
-4 incomplete recording (score; docs/bags.md), 130 interrupted (Ctrl-C).
+4 incomplete recording (score; docs/bags.md), 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM: run, demo).
 """
 from __future__ import annotations
 
@@ -45,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="pcac-ros", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="exit codes: 0 ok, 1 run-time failure, 2 bad input, "
-                                        "4 incomplete recording (score), 130 interrupted")
+                                        "4 incomplete recording (score), 130 interrupted, "
+                                        "143 terminated")
     sub = ap.add_subparsers(dest="command", required=True)
 
     add_sim_parser(sub)

@@ -27,8 +27,9 @@ READY = "/pcac/ready"
 #: the plant's run status (JSON ``{"node": "plant_sim", "event": "started" | "progress",
 #: "step", "steps"}``), read by the launcher; not recorded
 PROGRESS = "/pcac/progress"
-#: the resolved scenario of the run (YAML text of every parameter, with its name), latched,
-#: published by the plant; the recorder stores it as the bag's scenario
+#: each node's section of the run's scenario (JSON, :func:`pcac_ros.core.record.section_message`:
+#: every parameter the node declares), latched, published by the plant, the disturbance and the
+#: controller; the recorder stores their union as the bag's scenario
 SCENARIO = "/pcac/scenario"
 
 #: topics that stay global whatever a node's namespace (ROS requires ``/clock`` there)

@@ -2,12 +2,14 @@
 
 Every node is started as its own process with exactly what ``ros2 run`` would execute::
 
-    <prefix>/lib/pcac_ros/<node> --ros-args --params-file <scenario.yaml> [-p bag_path:=...]
+    <prefix>/lib/pcac_ros/<node> --ros-args --params-file <scenario.yaml> [-p scenario_file:=...]
 
-where ``<prefix>`` is pcac_ros's ament prefix (:func:`pcac_ros.graph.ros_env.find_executable`). The
-scenario file given to the nodes is the user's file resolved with the ``--param`` overrides and
-``--mode`` (written next to the bag as ``<bag>.yaml``, so the run can be repeated with ``ros2 run``
-alone). The environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private, locked
+(``scenario_file`` for the recorder, which stores the file; ``--log-level warn`` for the disturbance
+and the controller), where ``<prefix>`` is pcac_ros's ament prefix
+(:func:`pcac_ros.graph.ros_env.find_executable`). The scenario file given to the nodes is the user's
+file resolved with the ``--param`` overrides and ``--mode`` (written next to the bag as
+``<bag>.yaml``, so the run can be repeated with ``ros2 run`` alone). The environment gets
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a private, locked
 ``ROS_DOMAIN_ID`` unless the user set them (:func:`pcac_ros.graph.ros_env.graph_environ`; a node
 started on its own keeps the user's domain or ROS's default 0).
 

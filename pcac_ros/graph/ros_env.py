@@ -16,12 +16,13 @@ Each variable is set only where the user has not set it (an empty value counts a
     *value*. ``PCAC_ROS_POLICY`` records what the policy set (so a node can say "set by you" or
     "picked by pcac_ros", :func:`describe`).
 ``RMW_IMPLEMENTATION=rmw_fastrtps_cpp``
-    The RMW shipped by the ros-kilted wheels (and the ROS 2 default).
-``FASTDDS_DEFAULT_PROFILES_FILE=<package>/fastdds_profiles.xml``
-    Unless ``FASTDDS_DEFAULT_PROFILES_FILE`` or the older ``FASTRTPS_DEFAULT_PROFILES_FILE`` is
-    set: writers send heartbeats every 10 ms instead of 3 s, so a reliable KEEP_ALL writer learns
-    of its readers' acknowledgements in time and does not block in ``publish`` for seconds once
-    its 5000-sample history is full (the file says why). Other RMWs ignore it.
+    The RMW of the ROS wheels we install (and the ROS 2 default).
+``FASTDDS_DEFAULT_PROFILES_FILE`` or ``FASTRTPS_DEFAULT_PROFILES_FILE``
+    ``<package>/fastdds_profiles.xml`` through the first on Fast DDS 3 (Kilted),
+    ``<package>/fastrtps_profiles.xml`` through the second on Fast DDS 2 (Jazzy), unless either
+    is set: writers send heartbeats every 10 ms instead of 3 s, so a reliable KEEP_ALL writer
+    learns of its readers' acknowledgements in time and does not block in ``publish`` for
+    seconds once its 5000-sample history is full (the file says why). Other RMWs ignore it.
 ``AMENT_PREFIX_PATH``
     Extended with pcac_ros's ament prefix (the one with ``lib/pcac_ros/<node>``, e.g. the repo's
     ``install/pcac_ros`` built by ``scripts/bootstrap.sh``) when pcac_ros is not already resolvable

@@ -1,7 +1,8 @@
 """``pcac_controller``: predictive cost adaptive control, Section IV.
 
 Wraps :class:`pcac_ros.core.pcac.PCAC` (RLS + VRF, block observable canonical realization,
-MPC as a QP on OSQP); parameters in section ``pcac_controller``.
+MPC as a QP: DAQP and the verified least-squares finish, OSQP as stage 2); parameters in
+section ``pcac_controller``.
 """
 import sys
 
