@@ -175,11 +175,21 @@ def test_controller_timing_and_recursion():
 
 
 def test_controller_nonfinite_measurement_does_not_propagate():
+    """A non-finite y_k is replaced by C x_hat_k: zero innovation, so the observer (6) steps
+    open loop, x_hat_{k+1} = (A - B K) x_hat_k, from the design's own A, B, K."""
     d = design_for_paper_plant(WN, ZETA, 0.25, internal_model=False)
     ctl = LQGController(d)
     for y in (0.1, 0.2, float("nan"), float("inf"), 0.3):
+        xi = ctl.xi.copy()
         u = ctl.make_step(np.array([y]))
         assert np.all(np.isfinite(u))
+        if not np.isfinite(y):
+            expected = (d.A - d.B @ d.K) @ xi
+            assert np.abs(expected).max() > 1.0                   # the step is not trivial
+            np.testing.assert_allclose(ctl.xi, expected, rtol=0,
+                                       atol=1e-12 * np.abs(expected).max())
+            np.testing.assert_allclose(u, -d.K @ expected, rtol=0,
+                                       atol=1e-12 * np.abs(expected).max())
     assert np.all(np.isfinite(ctl.xi))
     assert ctl.nonfinite_measurements == 2
 

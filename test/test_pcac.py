@@ -207,11 +207,19 @@ def test_pcac_nonfinite_measurement():
         u_prev = u
         if k in (100, 230, 231):
             theta, P = ctl.rls.theta.copy(), ctl.rls.P.copy()
+            # the substitute is the model's one-step prediction (28), phi_k theta_k:
+            # -sum F_i y_{k-i} + sum G_i u_{k-i}, written out from the coefficients
+            F, G = ctl.rls.coefficients()
+            y_past, u_past = ctl.y_past.copy(), ctl.u_past.copy()
+            y_hat = sum(-F[i] @ y_past[i] + G[i] @ u_past[i] for i in range(F.shape[0]))
             bad = np.array([np.nan if k != 231 else np.inf])
             u = ctl.make_step(bad)
             np.testing.assert_array_equal(ctl.rls.theta, theta)
             np.testing.assert_array_equal(ctl.rls.P, P)
             assert np.all(np.isfinite(ctl.y_past)) and np.all(np.isfinite(u))
+            np.testing.assert_allclose(ctl.y_past[0], y_hat, rtol=1e-12,
+                                       atol=1e-12 * np.abs(y_past).max())
+            assert abs(y_hat[0]) > 1e-6 * np.abs(y_past).max()   # a prediction, not zero
         else:
             u = ctl.make_step(plant.output(x))
         assert np.all(np.isfinite(u))
@@ -222,14 +230,28 @@ def test_pcac_nonfinite_measurement():
 
 
 def test_pcac_reset_restores_initial_state():
-    ctl = PCAC(model_order=4, horizon=10)
-    rng = np.random.default_rng(0)
-    first = [ctl.make_step(rng.standard_normal(1)).copy() for _ in range(5)]
+    """After a run in which the forgetting fired (short VRF windows, a variance jump) and a
+    measurement was non-finite, reset gives the same moves and the same lambda sequence again,
+    and the counters start from zero."""
+    ctl = PCAC(model_order=4, horizon=10, tau_n=5, tau_d=60)
+
+    def run():
+        rng = np.random.default_rng(0)
+        moves, lams = [], []
+        for k in range(100):
+            y = rng.standard_normal(1) * (1.0 if k < 70 else 30.0)
+            if k == 90:
+                y = np.array([np.nan])
+            moves.append(ctl.make_step(y).copy())
+            lams.append(ctl.rls.lam)
+        return np.array(moves), np.array(lams)
+    first, lams_first = run()
+    assert (lams_first < 1.0).any() and ctl.nonfinite_measurements == 1
     ctl.reset()
-    rng = np.random.default_rng(0)
-    again = [ctl.make_step(rng.standard_normal(1)).copy() for _ in range(5)]
+    assert ctl.nonfinite_measurements == 0 and sum(ctl.status_counts.values()) == 0
+    again, lams_again = run()
     np.testing.assert_array_equal(first, again)
-    assert ctl.nonfinite_measurements == 0
+    np.testing.assert_array_equal(lams_first, lams_again)
 
 
 def random_stable_plant(rng, n=4, p=2, m=2, radius=0.95):

@@ -103,6 +103,11 @@ def test_mimo_lqg_with_internal_model_rejects_the_harmonic():
     assert rho < 1.0
     assert lqg_im.rms < 0.01 * open_loop.rms
     assert lqg_im.u_command.shape == (800, 2)
+    # PCAC identifies the 2x2 plant from nothing (theta_0) and suppresses to 0.27 % here
+    pcac, p = run(dict(params, controller="pcac"))
+    assert pcac.u_command.shape == (800, 2)
+    assert np.all(np.abs(pcac.u_command).max(axis=0) > 0.1)     # both inputs act
+    assert pcac.rms < 0.01 * open_loop.rms
 
 
 # --- disturbance -------------------------------------------------------------------------------

@@ -159,6 +159,49 @@ def test_rls_minimizes_cost_25_with_prior_and_forgetting():
     assert zs[0][0] == pytest.approx(y[0, 0] - R[0] @ theta0, abs=1e-15)
 
 
+def test_rls_mimo_minimizes_cost_25_with_prior_and_forgetting():
+    """p = m = 2 (the block update of (30)-(33)): theta_{k+1} = argmin J_k of (25) for a
+    prescribed lambda sequence with lambda < 1, prior p0 I and theta0 != 0, against the weighted
+    regularized batch least squares in matrix form, y_k = Theta r_k, theta = vec(Theta)."""
+    rng = np.random.default_rng(21)
+    n, p, m, K, p0 = 2, 2, 2, 150, 1.0
+    F, G = stable_mimo(rng, n, p, m)
+    y, u = arx_data(F, G, K, rng, noise=0.05)
+    lam_seq = np.where(rng.random(K) < 0.4, rng.uniform(0.7, 1.0, K), 1.0)
+    assert (lam_seq < 0.9).sum() > 10
+    n_theta = n * p * (m + p)
+    theta0 = 0.1 * rng.standard_normal(n_theta)
+    Theta0 = theta0.reshape(p, n * (p + m), order="F")
+
+    class Prescribed:
+        def __init__(self):
+            self.k = 0
+
+        def reset(self):
+            self.k = 0
+
+        def update(self, z):
+            lam = lam_seq[self.k]
+            self.k += 1
+            return lam
+
+    rls = RecursiveLeastSquares(n, p=p, m=m, p0=p0, theta0=theta0, forgetting=Prescribed())
+    thetas, lams, zs = run_rls(rls, y, u)
+    np.testing.assert_array_equal(lams, lam_seq)
+    R = regressors(y, u, n)
+    for k in (0, 7, 60, K - 1):
+        w = np.array([np.prod(lam_seq[i + 1:k + 1]) for i in range(k + 1)])
+        w0 = np.prod(lam_seq[:k + 1])
+        Ra = np.vstack([R[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * np.eye(R.shape[1])])
+        Ya = np.vstack([y[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * Theta0.T])
+        ThetaT = np.linalg.lstsq(Ra, Ya, rcond=None)[0]
+        th = ThetaT.T.reshape(-1, order="F")
+        np.testing.assert_allclose(thetas[k], th, rtol=0, atol=1e-9 * max(1, np.abs(th).max()))
+    for k in (1, 50, K - 1):
+        z_ref = y[k] - thetas[k - 1].reshape(p, -1, order="F") @ R[k]
+        np.testing.assert_allclose(zs[k], z_ref, rtol=0, atol=1e-12)
+
+
 def test_rls_mimo_recovers_arx_and_equals_batch_ls():
     rng = np.random.default_rng(12)
     n, p, m, K, p0 = 2, 2, 2, 200, 1e6
