@@ -4,9 +4,12 @@ CSV round trip the summary is judged from.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.signal import ss2tf
+from scipy.stats import f as f_dist
 
 from pcac_ros.core import engine
 from pcac_ros.core.scenario import validate
@@ -78,9 +81,19 @@ def test_recorded_series(short_runs):
     K = 400
     for key in ("t", "y", "u", "lam", "g", "z"):
         assert p[key].shape == (K,), key
-    # VRF: lambda = 1 and g = 0 until tau_d + 1 = 201 residuals exist; lambda < 1 iff g > 0
+    # VRF: lambda = 1 and g = 0 until tau_d + 1 = 201 residuals exist; then the recorded g and
+    # lambda are (34)-(35) of the recorded residuals z, evaluated here from the raw windows
     assert np.all(p["lam"][:200] == 1.0) and np.all(p["g"][:200] == 0.0)
-    assert np.array_equal(p["lam"] < 1.0, p["g"] > 0.0)
+    tau_n, tau_d, eta, alpha = 40, 200, 0.1, 0.001          # the paper's, the defaults
+    a = (tau_n + tau_d - 2) * (tau_d - 1) / ((tau_d - 4) * (tau_d - 1))
+    b = 4 + (tau_n + 2) / (a - 1)
+    c = tau_n * (b - 2) / (b * (tau_d - 2))
+    sqrt_f = math.sqrt(f_dist.ppf(1 - alpha, tau_n, b))
+    for k in range(tau_d, K):
+        ratio = np.var(p["z"][k - tau_n:k + 1], ddof=1) / np.var(p["z"][k - tau_d:k + 1], ddof=1)
+        g = math.sqrt(tau_n / tau_d * ratio / c) - sqrt_f
+        assert p["g"][k] == pytest.approx(g, rel=1e-9, abs=1e-12)
+        assert p["lam"][k] == pytest.approx(1.0 / (1.0 + eta * g) if g > 0 else 1.0, rel=1e-12)
     assert [s["step"] for s in p["snapshots"]] == [79, 159, 239, 319, 399]
     assert all(s["model_step"].shape == (p["horizon"] + 1,) for s in p["snapshots"])
     # the run is the first 100 s of the closed loop of engine.run_scenario, sample for sample
@@ -97,7 +110,10 @@ def test_mechanism_sign_on_short_runs(short_runs):
     assert small["true_end"] > 0 and big["true_end"] > 0
     assert short_runs[0.01]["snapshots"][-1]["model_step"][-1] < 0
     assert small["end_negative"] >= 1 and small["sum_negative"] >= 1
-    assert np.isfinite(small["t_bound_from"]) and small["t_bound_from"] < 25.0
+    # held: the run ends in a stretch of at least 2 s (200 steps) at |u| = u_max, and most of
+    # the run is at the bound (here from 21.27 s on, 73 % of the steps)
+    assert np.isfinite(small["t_bound_from"]) and small["t_bound_from"] <= 23.0
+    assert small["bound_share"] > 0.5 and big["bound_share"] < 0.05
     assert short_runs[0.25]["snapshots"][-1]["model_step"][-1] > 0
     assert big["end_negative"] == 0 and not np.isfinite(big["t_bound_from"])
 

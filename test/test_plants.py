@@ -192,13 +192,33 @@ def test_zero_noise_changes_nothing():
 
 
 # --- forgetting variants -----------------------------------------------------------------------
-def test_forgetting_none_and_constant():
-    base = dict(controller="pcac", sample_interval=0.25, duration=30.0, score_window=10.0)
-    _, p = run(dict(base, forgetting="constant", forgetting_factor=0.95))
+def _weighted_batch_theta(y, u, n, lam, p0, theta0):
+    """argmin of (25) with a constant lambda: sum_i lam^(K-1-i) (y_i - phi_i theta)^2 +
+    lam^K / p0 |theta - theta0|^2, by lstsq (p = m = 1; phi_i from the run's y and applied u)."""
+    K = y.shape[0]
+    ypad, upad = np.r_[np.zeros(n), y[:, 0]], np.r_[np.zeros(n), u[:, 0]]
+    R = np.array([np.r_[-ypad[k:k + n][::-1], upad[k:k + n][::-1]] for k in range(K)])
+    w = lam ** np.arange(K - 1, -1, -1.0)
+    prior = math.sqrt(lam ** K / p0)
+    Ra = np.vstack([R * np.sqrt(w)[:, None], prior * np.eye(2 * n)])
+    Ya = np.r_[y[:, 0] * np.sqrt(w), prior * np.full(2 * n, theta0)]
+    return np.linalg.lstsq(Ra, Ya, rcond=None)[0]
+
+
+@pytest.mark.parametrize("forgetting, lam", [("constant", 0.95), ("none", 1.0)])
+def test_forgetting_none_and_constant(forgetting, lam):
+    """The scenario's forgetting reaches the run's RLS: after 120 closed-loop steps theta is the
+    minimizer of (25) with that lambda (weighted batch least squares of the run's own data),
+    and not the one of the other lambda."""
+    p = validate(dict(controller="pcac", sample_interval=0.25, duration=30.0, score_window=10.0,
+                      forgetting=forgetting, forgetting_factor=lam))
     c = build_controller(p)
-    assert c.rls.forgetting.update(np.zeros(1)) == 0.95
-    _, p = run(dict(base, forgetting="none"))
-    assert build_controller(p).rls.forgetting is None
+    res = engine.simulate(engine.build_plant(p), engine.build_disturbance(p), c, 30.0, 10.0)
+    assert (c.rls.forgetting is None) == (forgetting == "none")
+    th = _weighted_batch_theta(res.y, res.u_applied, c.n, lam, p["p0"], p["theta0"])
+    np.testing.assert_allclose(c.rls.theta, th, rtol=0, atol=1e-10 * np.abs(th).max())
+    other = _weighted_batch_theta(res.y, res.u_applied, c.n, 1.95 - lam, p["p0"], p["theta0"])
+    assert np.abs(c.rls.theta - other).max() > 1e-3 * np.abs(th).max()
 
 
 # --- bad input ---------------------------------------------------------------------------------

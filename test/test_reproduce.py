@@ -204,12 +204,23 @@ def test_fig6_csv_matches_recomputed(repro, pcac_runs):
     res = pcac_runs(0.25)
     ctrl = res.info["controller_object"]
     F, G = ctrl.rls.coefficients()
-    A, _, _ = ctrl.model()
+    A, B, C = ctrl.model()
     poles = np.linalg.eigvals(A)
     zeros = np.roots(G[:, 0, 0])
     csv_p = np.array([complex(r["real"], r["imag"]) for r in _rows(out, "fig6", kind="pole")])
     csv_z = np.array([complex(r["real"], r["imag"]) for r in _rows(out, "fig6", kind="zero")])
     assert np.array_equal(csv_p, poles) and np.array_equal(csv_z, zeros)
+    # the zeros are the realization's transmission zeros: the Rosenbrock matrix
+    # [zI - A, -B; C, 0] loses rank there (sigma ratio ~1e-17) and not 1 % away (>= 1e-7 here)
+    n = A.shape[0]
+    assert csv_z.size == n - 1
+
+    def rank_gap(z):
+        ros = np.block([[z * np.eye(n) - A, -B], [C, np.zeros((1, 1))]])
+        sv = np.linalg.svd(ros, compute_uv=False)
+        return sv[-1] / sv[0]
+    for z in csv_z:
+        assert rank_gap(z) < 1e-12 and rank_gap(1.01 * z + 0.01) > 1e-9
     # the poles are the roots of z^n + F_1 z^(n-1) + ... + F_n
     by_roots = np.roots(np.concatenate([[1.0], F[:, 0, 0]]))
     assert np.allclose(np.sort_complex(by_roots), np.sort_complex(poles), atol=1e-6)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -142,8 +143,16 @@ def test_realtime_deadline_statistics(capsys, tmp_path):
     assert r["clock_mode"] == "realtime" and r["deadline_misses"] == 3
     assert r["jitter_ms"]["p99"] == 0.75 and r["compute_ms"]["p99"] == 0.2
     code, out, _ = cli_run(capsys, "score", path)
-    row = out.strip().splitlines()[1]
-    assert " realtime " in row and " 3 " in row and "0.75" in row and "0.2" in row
+    # the table's cells by column (cells are separated by two or more spaces)
+    header, row = (re.split(r"\s{2,}", line.strip()) for line in out.strip().splitlines()[:2])
+    cell = dict(zip(header, row, strict=True))
+    assert cell["mode"] == "realtime" and cell["deadline misses"] == "3"
+    assert float(cell["jitter p99 ms"]) == 0.75 and float(cell["compute p99 ms"]) == 0.2
+    code, out, _ = cli_run(capsys, "score", path, "--csv")
+    head, values = (line.split(",") for line in out.strip().splitlines())
+    csv_cell = dict(zip(head, values, strict=True))
+    assert csv_cell["deadline_misses"] == "3" and float(csv_cell["jitter_p99_ms"]) == 0.75
+    assert float(csv_cell["compute_p99_ms"]) == 0.2
 
 
 def test_truncated_bag_scored_up_to_its_end(capsys, tmp_path):
