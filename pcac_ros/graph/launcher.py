@@ -65,6 +65,7 @@ from pcac_ros.graph.timing import (
     LAUNCHER_POLL_S,
     NODE_STOP_TIMEOUT_S,
     PLANT_ABORT_FLUSH_S,
+    STACK_DUMP_S,
 )
 
 
@@ -108,6 +109,8 @@ class Graph:
         self.stopping: set[str] = set()
         #: nodes that ended by themselves after the plant's end-of-run message
         self.done: set[str] = set()
+        #: nodes still running NODE_STOP_TIMEOUT_S after the plant had ended, then stopped
+        self.late: list[str] = []
         #: the launcher's subscription to the plant's /pcac/progress (set by run_graph)
         self.progress = None
         #: each node's last message on /pcac/stats (JSON), read through the progress participant
@@ -381,6 +384,13 @@ def _run_nodes(params, config, bag, progress, wall_limit_s, stop: _StopFlag):
             while any(graph.procs[n].poll() is None for n in others) and \
                     time.monotonic() < deadline and not stop:
                 time.sleep(LAUNCHER_POLL_S)
+            graph.late = [n for n in others if graph.procs[n].poll() is None]
+            if graph.late and not stop:
+                # it missed the end of the run: where it was goes to its log before the stop
+                for n in graph.late:
+                    with contextlib.suppress(ProcessLookupError):
+                        graph.procs[n].send_signal(signal.SIGUSR1)
+                time.sleep(STACK_DUMP_S)
             graph.stop(others)
             graph.stop(["recorder"])
     finally:
@@ -421,8 +431,16 @@ def _score(graph: Graph, config: str) -> dict:
             result["nonfinite_y"] = c["nonfinite_y"]
     result.update({"wall_s": graph.wall_s, "logs": str(graph.log_dir), "scenario": config,
                    "stats": stats})
-    if bad:
-        text = "; ".join(f"{n} {describe_exit(c)}" for n, c in bad.items())
+    notes = [f"{n} {describe_exit(c)}" for n, c in bad.items()]
+    if graph.late:
+        notes.append(f"{', '.join(graph.late)} had not ended {NODE_STOP_TIMEOUT_S:g} s after the "
+                     f"plant's end of the run and was stopped (Python stacks in its log, "
+                     f"{graph.log_dir})")
+    missing = [n for n in graph.procs if n not in stats]
+    if missing:
+        notes.append(f"no final statistics from {', '.join(missing)} in the bag")
+    if notes:
+        text = "; ".join(notes)
         result["warning"] = f"{result['warning']}; {text}" if "warning" in result else text
     return result
 
@@ -536,6 +554,8 @@ def cmd_run(args) -> int:
     if args.mode:
         params["clock_mode"] = args.mode
     result = run_graph(params, args.config, args.bag, progress=not args.json)
+    if "warning" in result:
+        print(f"pcac-ros run: warning: {result['warning']}", file=sys.stderr)
     if args.json:
         print(json.dumps(public(result)))
     else:

@@ -78,6 +78,9 @@ PROGRESS_DELIVERY_S = 0.5
 EARLY_EXIT_GRACE_S = 2.0
 #: the launcher waits this long for a node to stop after SIGINT, then kills it (> FINAL_FLUSH_S)
 NODE_STOP_TIMEOUT_S = 15.0
+#: a node still running NODE_STOP_TIMEOUT_S after the plant's end gets SIGUSR1 (every thread's
+#: Python stack to its log) and this long to write it before it is stopped [s]
+STACK_DUMP_S = 0.5
 #: after a node died mid-run: the plant's input_timeout + PLANT_ABORT_FLUSH_S + this, for the
 #: plant to report what it waited for [s]
 ABORT_REPORT_MARGIN_S = 5.0

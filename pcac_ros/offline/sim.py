@@ -104,7 +104,7 @@ def cmd_sim(args) -> int:
         print(json.dumps(_json_ready(out)))
     else:
         keys = ["controller", "sample_interval", "steps", "rms", "rms_sampled", "wall_s",
-                "step_ms_median", "step_ms_p99", "qp_status", "spectral_radius"]
+                "steps_per_s", "step_ms_median", "step_ms_p99", "qp_status", "spectral_radius"]
         for k in keys:
             if k in out:
                 print(f"{k:16s} {format_value(out[k])}")
