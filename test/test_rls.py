@@ -119,6 +119,32 @@ def test_rls_recovers_siso_arx_and_equals_batch_ls():
     np.testing.assert_allclose(Gh, G, atol=1e-4)
 
 
+def weighted_batch_theta(R, y, lam_seq, k, p0, Theta0):
+    """argmin J_k of (25) as weighted regularized batch least squares in matrix form,
+    y_i = Theta r_i: data weights prod_{j=i+1}^k lambda_j, prior weight prod_{j<=k} lambda_j /
+    p0 on |Theta - Theta0|_F^2; returns theta = vec(Theta) (column-major, (27))."""
+    w = np.array([np.prod(lam_seq[i + 1:k + 1]) for i in range(k + 1)])
+    w0 = np.prod(lam_seq[:k + 1])
+    Ra = np.vstack([R[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * np.eye(R.shape[1])])
+    Ya = np.vstack([y[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * Theta0.T])
+    return np.linalg.lstsq(Ra, Ya, rcond=None)[0].T.reshape(-1, order="F")
+
+
+class Prescribed:
+    """A forgetting source that returns a given lambda sequence, one value per update."""
+
+    def __init__(self, lam_seq):
+        self.lam_seq, self.k = lam_seq, 0
+
+    def reset(self):
+        self.k = 0
+
+    def update(self, z):
+        lam = self.lam_seq[self.k]
+        self.k += 1
+        return lam
+
+
 def test_rls_minimizes_cost_25_with_prior_and_forgetting():
     """Exact identity at every step: theta_{k+1} = argmin J_k of (25) for an arbitrary prescribed
     lambda sequence, prior P0 = p0 I and theta0 != 0, i.e. the weighted regularized batch LS with
@@ -130,28 +156,12 @@ def test_rls_minimizes_cost_25_with_prior_and_forgetting():
     lam_seq = np.where(rng.random(K) < 0.3, rng.uniform(0.8, 1.0, K), 1.0)
     theta0 = 0.1 * rng.standard_normal(2 * n)
 
-    class Prescribed:
-        def __init__(self):
-            self.k = 0
-
-        def reset(self):
-            self.k = 0
-
-        def update(self, z):
-            lam = lam_seq[self.k]
-            self.k += 1
-            return lam
-
-    rls = RecursiveLeastSquares(n, p=1, m=1, p0=p0, theta0=theta0, forgetting=Prescribed())
+    rls = RecursiveLeastSquares(n, p=1, m=1, p0=p0, theta0=theta0, forgetting=Prescribed(lam_seq))
     thetas, lams, zs = run_rls(rls, y, u)
     np.testing.assert_array_equal(lams, lam_seq)
     R = regressors(y, u, n)
     for k in (0, 5, 30, K - 1):
-        w = np.array([np.prod(lam_seq[i + 1:k + 1]) for i in range(k + 1)])
-        w0 = np.prod(lam_seq[:k + 1])
-        Ra = np.vstack([R[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * np.eye(2 * n)])
-        Ya = np.concatenate([y[:k + 1, 0] * np.sqrt(w), np.sqrt(w0 / p0) * theta0])
-        th = np.linalg.lstsq(Ra, Ya, rcond=None)[0]
+        th = weighted_batch_theta(R, y, lam_seq, k, p0, theta0[None, :])
         np.testing.assert_allclose(thetas[k], th, rtol=0, atol=1e-9 * max(1, np.abs(th).max()))
     # the residual (29) is the a-priori one, z_k = y_k - phi_k theta_k
     for k in (1, 50, K - 1):
@@ -173,29 +183,12 @@ def test_rls_mimo_minimizes_cost_25_with_prior_and_forgetting():
     theta0 = 0.1 * rng.standard_normal(n_theta)
     Theta0 = theta0.reshape(p, n * (p + m), order="F")
 
-    class Prescribed:
-        def __init__(self):
-            self.k = 0
-
-        def reset(self):
-            self.k = 0
-
-        def update(self, z):
-            lam = lam_seq[self.k]
-            self.k += 1
-            return lam
-
-    rls = RecursiveLeastSquares(n, p=p, m=m, p0=p0, theta0=theta0, forgetting=Prescribed())
+    rls = RecursiveLeastSquares(n, p=p, m=m, p0=p0, theta0=theta0, forgetting=Prescribed(lam_seq))
     thetas, lams, zs = run_rls(rls, y, u)
     np.testing.assert_array_equal(lams, lam_seq)
     R = regressors(y, u, n)
     for k in (0, 7, 60, K - 1):
-        w = np.array([np.prod(lam_seq[i + 1:k + 1]) for i in range(k + 1)])
-        w0 = np.prod(lam_seq[:k + 1])
-        Ra = np.vstack([R[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * np.eye(R.shape[1])])
-        Ya = np.vstack([y[:k + 1] * np.sqrt(w)[:, None], np.sqrt(w0 / p0) * Theta0.T])
-        ThetaT = np.linalg.lstsq(Ra, Ya, rcond=None)[0]
-        th = ThetaT.T.reshape(-1, order="F")
+        th = weighted_batch_theta(R, y, lam_seq, k, p0, Theta0)
         np.testing.assert_allclose(thetas[k], th, rtol=0, atol=1e-9 * max(1, np.abs(th).max()))
     for k in (1, 50, K - 1):
         z_ref = y[k] - thetas[k - 1].reshape(p, -1, order="F") @ R[k]
