@@ -111,6 +111,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3,
                     help="lock-step rounds (PCAC graph, engine, LQG + IM graph each; default 3)")
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1, got {args.rounds}")
     duration = "100" if args.quick else "400"
     rt_duration = "20" if args.quick else "60"
     out = {"machine": f"{os.cpu_count()} cores", "load_start": load()}

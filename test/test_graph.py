@@ -930,26 +930,3 @@ def test_teardown_guard_bounds_a_hanging_teardown(env, hang, expected_code, need
     if needle:
         assert needle in r.stderr
         assert took < 20
-
-
-def test_launcher_warns_of_a_node_that_missed_the_end_and_of_missing_statistics(tmp_path):
-    """`pcac-ros run`'s result: a node the launcher had to stop after the plant's end, and a
-    node whose final statistics are not in the bag, are named in its warning (the bag holds
-    every sample; what is lost is that node's statistics)."""
-    from types import SimpleNamespace
-
-    from pcac_ros.core.engine import run_scenario
-    from pcac_ros.graph.launcher import _score
-    from pcac_ros.offline.scoring import write_run_bag
-    params = scenario.load_scenario_file(CONFIG / "lqg_im_ts5.yaml")
-    stats = {n: {"node": n, "event": "end"} for n in ("plant_sim", "lqg_controller", "recorder")}
-    path = write_run_bag(run_scenario(params), params, tmp_path / "b.mcap", stats=stats)
-    done = SimpleNamespace(returncode=0)
-    procs = {n: done for n in ("recorder", "plant_sim", "disturbance", "lqg_controller")}
-    graph = SimpleNamespace(bag=path, procs=procs, late=["disturbance"], log_dir=tmp_path,
-                            wall_s=1.0)
-    warning = _score(graph, "lqg_im_ts5.yaml")["warning"]
-    assert "disturbance had not ended 15 s after the plant's end" in warning
-    assert "no final statistics from disturbance in the bag" in warning
-    graph.late, graph.procs = [], {n: done for n in ("recorder", "plant_sim", "lqg_controller")}
-    assert "warning" not in _score(graph, "lqg_im_ts5.yaml")

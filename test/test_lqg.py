@@ -175,8 +175,9 @@ def test_controller_timing_and_recursion():
 
 
 def test_controller_nonfinite_measurement_does_not_propagate():
-    """A non-finite y_k is replaced by C x_hat_k: zero innovation, so the observer (6) steps
-    open loop, x_hat_{k+1} = (A - B K) x_hat_k, from the design's own A, B, K."""
+    """A non-finite y_k is replaced by C x_hat_k: zero innovation, so the observer (6) takes
+    the step without its measurement correction, x_hat_{k+1} = (A - B K) x_hat_k, from the
+    design's own A, B, K."""
     d = design_for_paper_plant(WN, ZETA, 0.25, internal_model=False)
     ctl = LQGController(d)
     for y in (0.1, 0.2, float("nan"), float("inf"), 0.3):

@@ -109,8 +109,10 @@ class Graph:
         self.stopping: set[str] = set()
         #: nodes that ended by themselves after the plant's end-of-run message
         self.done: set[str] = set()
-        #: nodes still running NODE_STOP_TIMEOUT_S after the plant had ended, then stopped
+        #: nodes still running NODE_STOP_TIMEOUT_S after the plant had exited, then stopped
         self.late: list[str] = []
+        #: those of them that wrote their Python stacks to their log first (SIGUSR1)
+        self.stacks_dumped: list[str] = []
         #: the launcher's subscription to the plant's /pcac/progress (set by run_graph)
         self.progress = None
         #: each node's last message on /pcac/stats (JSON), read through the progress participant
@@ -387,10 +389,14 @@ def _run_nodes(params, config, bag, progress, wall_limit_s, stop: _StopFlag):
             graph.late = [n for n in others if graph.procs[n].poll() is None]
             if graph.late and not stop:
                 # it missed the end of the run: where it was goes to its log before the stop
-                for n in graph.late:
+                # (only where SIGUSR1 is still caught: in interpreter shutdown it would kill)
+                dumped = [n for n in graph.late if _catches(graph.procs[n].pid, signal.SIGUSR1)]
+                for n in dumped:
                     with contextlib.suppress(ProcessLookupError):
                         graph.procs[n].send_signal(signal.SIGUSR1)
-                time.sleep(STACK_DUMP_S)
+                if dumped:
+                    time.sleep(STACK_DUMP_S)
+                graph.stacks_dumped = dumped
             graph.stop(others)
             graph.stop(["recorder"])
     finally:
@@ -433,9 +439,12 @@ def _score(graph: Graph, config: str) -> dict:
                    "stats": stats})
     notes = [f"{n} {describe_exit(c)}" for n, c in bad.items()]
     if graph.late:
-        notes.append(f"{', '.join(graph.late)} had not ended {NODE_STOP_TIMEOUT_S:g} s after the "
-                     f"plant's end of the run and was stopped (Python stacks in its log, "
-                     f"{graph.log_dir})")
+        stacks = getattr(graph, "stacks_dumped", [])
+        where = (f"Python stacks of {', '.join(stacks)} in {graph.log_dir}" if stacks
+                 else f"logs in {graph.log_dir}")
+        notes.append(f"{', '.join(graph.late)} had not ended {NODE_STOP_TIMEOUT_S:g} s after "
+                     f"plant_sim exited and {'were' if len(graph.late) > 1 else 'was'} stopped "
+                     f"({where})")
     missing = [n for n in graph.procs if n not in stats]
     if missing:
         notes.append(f"no final statistics from {', '.join(missing)} in the bag")
@@ -443,6 +452,18 @@ def _score(graph: Graph, config: str) -> dict:
         text = "; ".join(notes)
         result["warning"] = f"{result['warning']}; {text}" if "warning" in result else text
     return result
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` now (``SigCgt`` of its status)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    except (OSError, ValueError):
+        pass
+    return False
 
 
 def _plant_stop_text(graph: Graph) -> str | None:
@@ -541,8 +562,7 @@ def _supervise(graph: Graph, params: dict, bar, t0: float, wall_limit_s, stop: _
 RESULT_KEYS = ("controller", "clock_mode", "sample_interval", "steps", "rms", "rms_sampled",
                "wall_s", "bag")
 STATS_KEYS = ("steps_per_s", "deadline_misses", "w_misses", "late_ticks", "nonfinite_u",
-              "nonfinite_w", "nonfinite_y", "jitter_ms", "loop_ms", "compute_ms", "qp_status",
-              "warning")
+              "nonfinite_w", "nonfinite_y", "jitter_ms", "loop_ms", "compute_ms", "qp_status")
 
 
 def public(result: dict) -> dict:
@@ -588,6 +608,8 @@ def demo_graph(args) -> int:
         params = _load(config, None)
         print(f"running {name} as a ROS 2 graph (lock-step) ...", file=sys.stderr, flush=True)
         rows.append(run_graph(params, config, None, progress=True))
+        if "warning" in rows[-1]:
+            print(f"pcac-ros demo: warning: {rows[-1]['warning']}", file=sys.stderr)
     if getattr(args, "json", False):
         print(json.dumps([public(r) for r in rows]))
         return EXIT_OK

@@ -1,17 +1,20 @@
 """Benchmark: PCAC per-step compute time and in-process engine speed (issue: speed goals).
 
-Measured with the paper's PCAC at ``T_s = 0.05`` over 400 s (8000 steps): the time of each
-``make_step`` (RLS + VRF + realization + prediction + QP) as median/p99, the split by stage, and
-the whole engine's steps per second including the plant's intersample integration.
+Measured with the paper's PCAC at ``T_s = 0.05`` over 400 s (8000 steps), after the kind's process
+warm-up as the PCAC node does it (the compiled kernels' first calls are not steps): the time of each
+``make_step`` (RLS + VRF + realization + prediction + QP) as median/p99, the split by stage, and the
+whole engine's steps per second including the plant's intersample integration.
 
 The solver floor is measured in the same run: :data:`FLOOR_QPS` QPs of the run, evenly spaced,
 are kept, and after the run DAQP alone solves them cold (no warm start, the settings of stage 1
 of :mod:`pcac_ros.core.mpc`, the same ``H``, ``g`` and bounds), in passes over the kept QPs until
 it has made as many solves as the run made steps. The step is reported as a multiple of that
 floor, so that a reader compares it with the machine's speed at that moment rather than with a
-number measured elsewhere. Equal sample counts make the two p99s the same statistic (with 200
-solves the floor's p99 is its second-slowest solve, and one preemption moves it by 60 %); both
-are also given in thread CPU time, which a preemption does not reach.
+number measured elsewhere. The floor has as many samples as the step, over 200 distinct QPs:
+its p99 no longer rests on two or three single solves (with 200 solves it was the second
+slowest, and one preemption moved it by 60 %), though it is a p99 of 200 problems where the
+step's is one of 8000. Both are also given in thread CPU time, which a preemption does not
+reach.
 """
 from __future__ import annotations
 
@@ -56,8 +59,21 @@ def _keep_qps(qp, steps: int, count: int) -> list:
     return kept
 
 
+def finite_qps(qp, problems: list) -> list:
+    """The kept QPs whose data stage 1 accepts (non-finite data never reaches DAQP)."""
+    valid = []
+    for problem in problems:
+        try:
+            qp.hessian_form(*problem)
+        except ValueError:
+            continue
+        valid.append(problem)
+    return valid
+
+
 def daqp_floor_ms(qp, problems: list, solves: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Wall and thread CPU time (ms) of cold DAQP solves of the kept QPs, as stage 1 calls it.
+    """Wall and thread CPU time (ms) of cold DAQP solves of the kept QPs, as stage 1 calls it;
+    the number of distinct QPs solved is that of the finite ones (:func:`finite_qps`).
 
     The QPs are solved in passes, in order, until ``solves`` solves are made (default: one pass).
     Each QP's ``H`` is formed just before its solve, untimed, as stage 1 forms it just before
@@ -67,13 +83,7 @@ def daqp_floor_ms(qp, problems: list, solves: int | None = None) -> tuple[np.nda
     import daqp
 
     from pcac_ros.core.mpc import DAQP_SETTINGS
-    valid = []
-    for problem in problems:
-        try:
-            qp.hessian_form(*problem)
-        except ValueError:
-            continue
-        valid.append(problem)
+    valid = finite_qps(qp, problems)
     total = len(valid) if solves is None else (solves if valid else 0)
     wall, cpu = np.empty(total), np.empty(total)
     for i in range(total):
@@ -95,8 +105,12 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
                        "duration": duration, "score_window": min(100.0, duration)})
     steps_ms, stages, walls, steps = [], {"rls": [], "realization": [], "qp": []}, [], 0
     cpu_ms: list[list[float]] = []
+    # as the PCAC node does before its run: the compiled kernels' first calls are not steps
+    from pcac_ros.core.registry import CONTROLLERS
+    CONTROLLERS["pcac"].warm_up_process()
     floor_ms: list[np.ndarray] = []
     floor_cpu_ms: list[np.ndarray] = []
+    floor_qps: list[int] = []
     starts: dict[str, int] = {}
     for _ in range(repeats):
         plant = build_plant(params)
@@ -125,6 +139,7 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
         steps = res.steps
         steps_ms.append(res.step_seconds * 1e3)
         wall, cpu = daqp_floor_ms(ctrl.qp, kept, solves=res.steps)
+        floor_qps.append(len(finite_qps(ctrl.qp, kept)))
         floor_ms.append(wall)
         floor_cpu_ms.append(cpu)
         for k, v in ctrl.stage_times.items():
@@ -154,7 +169,7 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     # if needed, OSQP) supplied the working set
     report["qp_start_all_runs"] = starts
     floor, floor_cpu = np.concatenate(floor_ms), np.concatenate(floor_cpu_ms)
-    report["daqp_alone_qps_per_run"] = len(kept)
+    report["daqp_alone_qps_per_run"] = floor_qps
     report["daqp_alone_solves"] = int(floor.size)
     report["daqp_alone_ms_median"] = float(np.median(floor))
     report["daqp_alone_ms_p99"] = float(np.percentile(floor, 99))

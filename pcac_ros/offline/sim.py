@@ -61,8 +61,13 @@ def sim_result(params: dict, config: str | None = None, progress: bool = False) 
     except ControllerDesignError as exc:
         raise CommandError(f"{params['controller']} design failed for {config or 'scenario'}: "
                            f"{exc}") from None
-    # as the kind's node does before its run: first calls (compiled kernels) are not timed steps
-    CONTROLLERS[params["controller"]].warm_up_process()
+    # as the kind's node does before its run: first calls (compiled kernels) are not timed steps;
+    # a failure costs only speed, as in the node
+    try:
+        CONTROLLERS[params["controller"]].warm_up_process()
+    except Exception as exc:  # noqa: BLE001
+        print(f"pcac-ros sim: warning: warm-up failed ({type(exc).__name__}: {exc}); the first "
+              "steps include first calls", file=sys.stderr)
     cb, close = progress_bar(SampleGrid.from_params(params).steps,
                              controller_label(params), progress)
     t_run = time.perf_counter()
