@@ -12,6 +12,9 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 cd "$ROOT"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export MPLBACKEND="${MPLBACKEND:-Agg}"
+# Fast DDS files left in /dev/shm by killed participants (the fault tests kill nodes): only
+# those no process uses (docs/setup.md)
+"$ROOT/.venv/bin/python" "$ROOT/scripts/fastdds_shm_clean.py" || true
 # ros_env picks and locks a free ROS_DOMAIN_ID (1..101) unless set, exports it (and
 # RMW_IMPLEMENTATION, AMENT_PREFIX_PATH, PCAC_ROS_POLICY), and execs pytest holding the lock.
 exec "$ROOT/.venv/bin/python" "$ROOT/pcac_ros/graph/ros_env.py" --announce -- \
