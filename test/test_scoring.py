@@ -507,3 +507,27 @@ def test_run_topics_per_channel_and_namespace():
         "/clock", "/robot1/pcac/y_1", "/robot1/pcac/y_2", "/robot1/pcac/u_1", "/robot1/pcac/u_2",
         "/robot1/pcac/w_1", "/robot1/pcac/w_2", "/robot1/pcac/y_intersample_1",
         "/robot1/pcac/y_intersample_2", "/robot1/pcac/stats"]
+
+
+def test_inputs_logged_late_by_a_recorder_behind_the_graph_are_placed_from_the_start(
+        tmp_path, monkeypatch):
+    """Lock-step: the recorder logs each message with the last /clock it took, so one that is
+    behind logs u_1 and u_2 at 2 T_s. With all K inputs recorded that is no gap: the score is
+    the in-process run's (u_max_abs over u_0 .. u_(K-1), from the start)."""
+    from pcac_ros.offline import scoring
+    params = load_scenario_file(CONFIG / "lqg_im_ts0.25.yaml", {"duration": 40.0,
+                                                                "score_window": 20.0})
+    res = run(params)
+    late_ns = int(round(2 * params["sample_interval"] * 1e9))
+
+    class LaggingRecorder(BagWriter):
+        def write(self, topic, data, t_ns):
+            if topic == interfaces.U:
+                t_ns = max(t_ns, late_ns)
+            super().write(topic, data, t_ns)
+    monkeypatch.setattr(scoring, "BagWriter", LaggingRecorder)
+    path = write_run_bag(res, params, tmp_path / "late.mcap")
+    assert read_bag(path).log_times(interfaces.U)[0] == late_ns
+    r = score_bag(path)
+    assert r["complete"] and r["u_max_abs"] == float(np.max(np.abs(res.u_applied)))
+    assert r["rms"] == res.rms

@@ -279,7 +279,9 @@ def coverage(bag: BagData, params: dict, topics: dict[str, list[str]],
     if params["controller"] != "open_loop":
         if n_u:
             u_first = max(0, k_end - n_u) if ended and not starts else 0
-            if params["clock_mode"] == "lockstep" and _is_sim_time(
+            # all K inputs there: nothing to place. Else, in lock-step, the log time places them
+            # (a recorder behind the graph logs u_(k+1) with a later /clock: a guess, not a gap)
+            if n_u < K and params["clock_mode"] == "lockstep" and _is_sim_time(
                     bag.log_times(u_topics[0]), params["sample_interval"]):
                 # u_(k+1) is logged at k T_s or (k+1) T_s: a later first log time means a gap
                 u_first = max(u_first, int(np.rint(bag.log_times(u_topics[0])[0] /
