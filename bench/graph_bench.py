@@ -3,15 +3,15 @@
 
 In one run:
 
-1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s
-   (``pcac-ros run config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics),
-   next to the in-process engine on the same scenario (``pcac-ros sim``'s ``steps_per_s``: its
-   run after the design and the kind's warm-up, as the plant counts the graph's run from the
-   connected graph on; the ceiling that the PCAC computation alone sets) and the LQG + internal model graph at the same T_s (whose
-   controller costs ~0.05 ms, so it shows what the messaging alone allows), in ``--rounds``
-   rounds of the three back to back, with each round's ratios and their median; and each node
-   process's CPU time per sample in the last PCAC graph (user / system, from its final
-   statistics);
+1. lock-step sample steps per second of the PCAC graph at T_s = 0.05 s over 400 s (``pcac-ros run
+   config/pcac_ts0.05.yaml``; ``steps_per_s`` from the plant's statistics), next to the
+   in-process engine on the same scenario (``pcac-ros sim``'s ``steps_per_s``: its run after the
+   design and the kind's warm-up, as the plant counts the graph's run from the connected graph
+   on; the ceiling that the PCAC computation alone sets) and the LQG + internal model graph at
+   the same T_s (whose controller costs ~0.05 ms, so it shows what the messaging alone allows),
+   in ``--rounds`` rounds of the three back to back, with each round's ratios and their median;
+   and each node process's CPU time per sample in the last PCAC graph (user / system, from its
+   final statistics);
 2. the raw std_msgs/Float64 ping-pong round-trip rate between two rclpy processes
    (bench/pingpong.py, modes ``waitset`` -- the nodes' waiting pattern -- and ``spin_once``)
    and the ratio graph / ping-pong;
@@ -211,7 +211,7 @@ def main(argv=None) -> int:
     cpu = out["lockstep_pcac"]["node_cpu"].values()
     total = sum(c["cpu_ms_per_sample"] for c in cpu)
     user = sum(c["cpu_ms_per_sample"] * (c["user_share"] or 0) for c in cpu)
-    if total:
+    if total and user:
         # upper bounds: the nodes never waiting for each other, all cores busy all the time
         cores, eng = os.cpu_count() or 1, rounds[-1]["engine"]
         print(f"    sum {total:.3f} ms CPU per sample: at most {cores * 1e3 / total:.0f} steps/s on "

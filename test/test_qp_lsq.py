@@ -653,7 +653,7 @@ def test_bench_floor_solves_the_kept_qps_in_passes_as_stage_one_sees_them():
     with non-finite data is skipped, not timed."""
     from pcac_ros.core import engine
     from pcac_ros.core.scenario import validate
-    from pcac_ros.offline.bench import _keep_qps, daqp_floor_ms
+    from pcac_ros.offline.bench import _keep_qps, daqp_floor_ms, finite_qps
     params = validate({"controller": "pcac", "sample_interval": 0.05, "duration": 10.0,
                        "score_window": 5.0})
     ctrl = engine.build_controller(params)
@@ -671,10 +671,12 @@ def test_bench_floor_solves_the_kept_qps_in_passes_as_stage_one_sees_them():
         seen.append(next(i for i, p in enumerate(problems) if p[1] is b))
         return out
     ctrl.qp.hessian_form = recording
-    wall, cpu = daqp_floor_ms(ctrl.qp, problems, solves=13)
+    finite = finite_qps(ctrl.qp, problems)
+    assert len(finite) == 5 and all(p is not bad for p in finite)
+    wall, cpu = daqp_floor_ms(ctrl.qp, finite, solves=13)
     assert wall.shape == cpu.shape == (13,)
     assert np.all(wall > 0) and np.all(np.isfinite(cpu))
     timed = seen[5:]          # after one untimed pass that drops the non-finite QP
     assert timed == [[0, 1, 3, 4, 5][i % 5] for i in range(13)]
-    assert daqp_floor_ms(ctrl.qp, problems)[0].shape == (5,)
-    assert daqp_floor_ms(ctrl.qp, [bad], solves=10)[0].shape == (0,)
+    assert daqp_floor_ms(ctrl.qp, finite)[0].shape == (5,)
+    assert daqp_floor_ms(ctrl.qp, finite_qps(ctrl.qp, [bad]), solves=10)[0].shape == (0,)

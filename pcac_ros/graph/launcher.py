@@ -439,7 +439,7 @@ def _score(graph: Graph, config: str) -> dict:
                    "stats": stats})
     notes = [f"{n} {describe_exit(c)}" for n, c in bad.items()]
     if graph.late:
-        stacks = getattr(graph, "stacks_dumped", [])
+        stacks = graph.stacks_dumped
         where = (f"Python stacks of {', '.join(stacks)} in {graph.log_dir}" if stacks
                  else f"logs in {graph.log_dir}")
         notes.append(f"{', '.join(graph.late)} had not ended {NODE_STOP_TIMEOUT_S:g} s after "

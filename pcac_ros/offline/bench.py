@@ -72,22 +72,20 @@ def finite_qps(qp, problems: list) -> list:
 
 
 def daqp_floor_ms(qp, problems: list, solves: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Wall and thread CPU time (ms) of cold DAQP solves of the kept QPs, as stage 1 calls it;
-    the number of distinct QPs solved is that of the finite ones (:func:`finite_qps`).
+    """Wall and thread CPU time (ms) of cold DAQP solves of ``problems``, as stage 1 calls it.
 
-    The QPs are solved in passes, in order, until ``solves`` solves are made (default: one pass).
+    ``problems``: kept QPs with finite data (:func:`finite_qps`; stage 1 never sees others).
+    They are solved in passes, in order, until ``solves`` solves are made (default: one pass).
     Each QP's ``H`` is formed just before its solve, untimed, as stage 1 forms it just before
-    DAQP, so that the solver meets its data in the cache state it meets in a step. A QP with
-    non-finite data is skipped: stage 1 never sees it.
+    DAQP, so that the solver meets its data in the cache state it meets in a step.
     """
     import daqp
 
     from pcac_ros.core.mpc import DAQP_SETTINGS
-    valid = finite_qps(qp, problems)
-    total = len(valid) if solves is None else (solves if valid else 0)
+    total = len(problems) if solves is None else (solves if problems else 0)
     wall, cpu = np.empty(total), np.empty(total)
     for i in range(total):
-        H, g, lo, hi = qp.hessian_form(*valid[i % len(valid)])
+        H, g, lo, hi = qp.hessian_form(*problems[i % len(problems)])
         sense = np.zeros(lo.size, dtype=np.int32)
         c0, t0 = time.thread_time_ns(), time.perf_counter()
         daqp.solve(H, g, qp.constraint_rows, hi, lo, sense, **DAQP_SETTINGS)
@@ -138,8 +136,9 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
             bar.close()
         steps = res.steps
         steps_ms.append(res.step_seconds * 1e3)
-        wall, cpu = daqp_floor_ms(ctrl.qp, kept, solves=res.steps)
-        floor_qps.append(len(finite_qps(ctrl.qp, kept)))
+        finite = finite_qps(ctrl.qp, kept)
+        wall, cpu = daqp_floor_ms(ctrl.qp, finite, solves=res.steps)
+        floor_qps.append(len(finite))
         floor_ms.append(wall)
         floor_cpu_ms.append(cpu)
         for k, v in ctrl.stage_times.items():
