@@ -66,7 +66,7 @@ GROUPS = {
     "test_controllers": "core",
     "test_bag": "offline", "test_scoring": "offline", "test_reproduce": "offline",
     "test_cli": "offline", "test_identification": "offline", "test_rosbag2": "offline",
-    "test_incomplete": "offline",
+    "test_incomplete": "offline", "test_ros_env": "offline",
     "test_graph": "graph", "test_graph_plant": "graph", "test_graph_nodes": "graph",
     "test_faults": "graph", "test_ros_tools": "graph", "test_hand_recipe": "graph",
 }

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -36,20 +35,17 @@ PY = sys.executable
 
 # --------------------------------------------------------------------------- helpers
 
-_DOMAIN_IDS = random.Random(os.getpid() ^ time.time_ns()).sample(range(150, 231), 81)
 _HELD_DOMAIN_LOCKS: list[int] = []      # flock fds, kept for the session (pytest -n workers)
 
 
 def _free_domain() -> int:
     """An id of 150..230 that no other test process holds (ros_env's lock files)."""
     from pcac_ros.graph import ros_env as policy
-    while _DOMAIN_IDS:
-        domain = _DOMAIN_IDS.pop()
-        fd = policy._try_lock(domain)                     # noqa: SLF001
-        if fd is not None:
-            _HELD_DOMAIN_LOCKS.append(fd)
-            return domain
-    pytest.skip("every ROS domain id 150..230 is locked")
+    taken = policy.lock_free_domain(range(150, 231))
+    if taken is None:
+        pytest.skip("every ROS domain id 150..230 is locked")
+    _HELD_DOMAIN_LOCKS.append(taken[1])
+    return taken[0]
 
 
 def ros_env() -> dict:

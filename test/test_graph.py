@@ -17,7 +17,6 @@ import itertools
 import json
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -52,14 +51,10 @@ pytestmark = pytest.mark.skipif(not LIB.is_dir(), reason="no ament prefix: run s
 def locked_domain():
     """A ROS domain id no other pcac_ros process holds (ros_env's flock files), held while
     the block runs; yields the environment for child processes."""
-    ids = list(range(ros_env.DOMAIN_ID_MIN, ros_env.DOMAIN_ID_MAX + 1))
-    random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
-    for domain in ids:
-        fd = ros_env._try_lock(domain)                       # noqa: SLF001
-        if fd is not None:
-            break
-    else:
+    taken = ros_env.lock_free_domain()
+    if taken is None:
         pytest.skip("every ROS domain id is locked")
+    domain, fd = taken
     try:
         env = dict(os.environ)
         for key in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS",

@@ -9,5 +9,6 @@ Everything here may import rclpy (the nodes and the launcher do); numerics come 
 :mod:`.progress`  the plant's run status on ``/pcac/progress`` and the launcher's listener
 :mod:`.qos`       rclpy QoS profiles from :mod:`pcac_ros.core.interfaces`
 :mod:`.ros_env`   the ROS environment policy (never imports rclpy)
+:mod:`.fastdds_shm` Fast DDS files in /dev/shm that no process uses (never imports rclpy)
 :mod:`.timing`    the graph's timing constants
 """

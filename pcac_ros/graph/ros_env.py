@@ -10,8 +10,9 @@ Each variable is set only where the user has not set it (an empty value counts a
     nodes started in separate shells meet as ROS users expect (:func:`ros_environ`). Only the
     tools that start a whole graph (``pcac-ros run``/``demo``, ``scripts/run_main.sh``,
     ``scripts/run_tests.sh``, the tests) pick a private domain for it (:func:`graph_environ`):
-    a pseudo-random id in 1..101 that no other pcac_ros process holds, one ``flock`` lock file
-    per id (``/tmp/pcac_ros.ros_domain_id.<id>.lock``, directory overridable with
+    the least recently taken id in 1..101 that no other pcac_ros process holds (its unused
+    Fast DDS port files removed, :func:`lock_free_domain`), one ``flock`` lock file per id
+    (``/tmp/pcac_ros.ros_domain_id.<id>.lock``, directory overridable with
     ``PCAC_ROS_LOCK_DIR``), kept for the life of the picking process; the children inherit the
     *value*. ``PCAC_ROS_POLICY`` records what the policy set (so a node can say "set by you" or
     "picked by pcac_ros", :func:`describe`).
@@ -52,7 +53,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator, Mapping, MutableMapping
+from collections.abc import Iterable, Iterator, Mapping, MutableMapping
 from pathlib import Path
 
 PACKAGE = "pcac_ros"
@@ -146,32 +147,66 @@ def _try_lock(domain_id: int) -> int | None:
     return fd
 
 
-def acquire_domain_id() -> int:
-    """Return this process's ROS domain id, locking a free one in 1..101 on first use.
+def _last_taken(domain_id: int) -> float:
+    """When ``domain_id`` was last taken (its lock file's mtime: :func:`_try_lock` writes the
+    taker's pid), -inf if never."""
+    try:
+        return os.stat(os.path.join(lock_dir(), _LOCK_NAME.format(domain_id))).st_mtime
+    except OSError:
+        return float("-inf")
 
-    Ids are tried in a pseudo-random order; the first whose lock file no other process holds is
-    taken and kept until :func:`release_domain_id` or process exit. If every id is held (more than
-    101 concurrent runs), a random id is returned without a lock and a warning is issued.
+
+def lock_free_domain(ids: Iterable[int] | None = None) -> tuple[int, int] | None:
+    """Lock a domain id that no other pcac_ros process holds: (id, locked fd), or None if all are
+    held. ``ids``: the candidates (default 1..101).
+
+    The least recently taken id comes first (ties in a pseudo-random order), so a domain is
+    taken again only after every other one: a graph does not meet what the last graph of the
+    domain left there (a node still ending, a killed node's participant). The Fast DDS port
+    files of the domain that no process uses are then removed (:mod:`.fastdds_shm`), so the
+    graph does not open ports in the state a killed participant left them.
+    """
+    ids = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1) if ids is None else ids)
+    random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
+    for domain_id in sorted(ids, key=_last_taken):
+        fd = _try_lock(domain_id)
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                _fastdds_shm()["remove_unused"](domain_id)
+            return domain_id, fd
+    return None
+
+
+def _fastdds_shm() -> dict:
+    """:mod:`.fastdds_shm`'s namespace, read by path (this file also runs as a plain script)."""
+    import runpy
+    return runpy.run_path(str(Path(__file__).resolve().with_name("fastdds_shm.py")))
+
+
+def acquire_domain_id() -> int:
+    """Return this process's ROS domain id, locking a free one in 1..101 on first use
+    (:func:`lock_free_domain`: the least recently taken).
+
+    The id is kept until :func:`release_domain_id` or process exit. If every id is held (more
+    than 101 concurrent runs), a random id is returned without a lock and a warning is issued.
     """
     global _held_domain
     with _lock_mutex:
         if _held_domain is not None:
             return _held_domain[0]
-        ids = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1))
-        random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
-        for domain_id in ids:
-            fd = _try_lock(domain_id)
-            if fd is not None:
-                _held_domain = (domain_id, fd)
-                return domain_id
+        taken = lock_free_domain()
+        if taken is not None:
+            _held_domain = taken
+            return taken[0]
+        domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(DOMAIN_ID_MIN,
+                                                                         DOMAIN_ID_MAX)
         warnings.warn(
             f"pcac_ros.graph.ros_env: all ROS domain ids {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are "
-            "locked in "
-            f"{lock_dir()}; using {ids[0]} unlocked",
+            f"locked in {lock_dir()}; using {domain_id} unlocked",
             RuntimeWarning,
             stacklevel=2,
         )
-        return ids[0]
+        return domain_id
 
 
 def release_domain_id() -> None:
