@@ -11,6 +11,7 @@ the launcher says about the bag is true (``read_bag``). The measured times are p
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -393,6 +394,35 @@ def test_launcher_runs_in_a_private_domain(tmp_path):
     for node in ("plant_sim", "disturbance", "recorder"):
         assert f"[{node}] ROS_DOMAIN_ID={m.group(1)} (private, picked by pcac_ros for the " \
                "graph)" in (log_dir / f"{node}.log").read_text(), node
+
+
+def test_a_domains_shared_memory_clean_up_keeps_a_running_graphs_files(tmp_path, env):
+    """The clean-up a tool runs when it takes a domain (:mod:`pcac_ros.graph.fastdds_shm`),
+    run every 50 ms over the domain of a graph in full flow: it finds the graph's Fast DDS port
+    files, removes none (each is mapped or held by a node), and the run ends as usual."""
+    from pcac_ros.graph import fastdds_shm
+    domain = int(env["ROS_DOMAIN_ID"])
+    bag = tmp_path / "live.mcap"
+    proc = subprocess.Popen(PCAC_ROS + ["run", str(CONFIG / "lqg_im_ts0.25.yaml"), "--json",
+                                        "--bag", str(bag), "--param", "duration=500",
+                                        "--param", "score_window=100"],
+                            env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    removed, seen, end = 0, 0, time.monotonic() + 180
+    try:
+        while proc.poll() is None and time.monotonic() < end:
+            r, candidates, _ = fastdds_shm.remove_unused(domain)
+            removed, seen = removed + r, max(seen, candidates)
+            time.sleep(0.05)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert seen > 0, "no Fast DDS port file of the running graph's domain found"
+    assert removed == 0, f"removed {removed} files of a running graph"
+    assert json.loads(out)["complete"], out
 
 
 def test_ctrl_c_swallowed_during_the_start_still_stops_the_run(tmp_path, env, monkeypatch):
