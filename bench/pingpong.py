@@ -13,7 +13,7 @@ Usage::
     python bench/pingpong.py --n 20000 --warmup 1000 --mode waitset
 
 Both processes run with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a private ROS_DOMAIN_ID
-(``--domain-id``, or a random id in 150..230 unless the environment sets one). QoS: reliable,
+(``--domain-id``, else the environment's, else a free locked one of pcac_ros's policy). QoS: reliable,
 KEEP_LAST depth 10, volatile. The messages are decoded (raw=False), as the plant and
 controller nodes need the value.
 
@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import subprocess
 import sys
 import time
@@ -73,12 +72,8 @@ def _setup_env(domain_id: int | None) -> None:
     if domain_id is not None:
         os.environ["ROS_DOMAIN_ID"] = str(domain_id)
     elif "ROS_DOMAIN_ID" not in os.environ:
-        try:  # the project's helper picks a free id, if present
-            from pcac_ros.graph import ros_env  # type: ignore[attr-defined]
-            ros_env.apply()
-        except Exception:  # noqa: BLE001 - module may not exist yet
-            pass
-        os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 230)))
+        from pcac_ros.graph import ros_env
+        ros_env.apply(private_domain=True)      # a free domain, locked for this process
 
 
 def _qos():

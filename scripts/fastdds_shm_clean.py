@@ -4,7 +4,7 @@ clean`` does; that tool is not in the ROS wheels): :func:`pcac_ros.graph.fastdds
 
 ``scripts/run_tests.sh`` runs it before pytest: the graph tests kill nodes on purpose, and on a
 machine that has run them for hours thousands of such files pile up (docs/setup.md). Prints one
-line; exits 0 whatever it found.
+line when it found any; exits 0 whatever it found.
 """
 from __future__ import annotations
 

@@ -398,28 +398,36 @@ def test_launcher_runs_in_a_private_domain(tmp_path):
 
 def test_a_domains_shared_memory_clean_up_keeps_a_running_graphs_files(tmp_path, env):
     """The clean-up a tool runs when it takes a domain (:mod:`pcac_ros.graph.fastdds_shm`),
-    run every 50 ms over the domain of a graph in full flow: it finds the graph's Fast DDS port
-    files, removes none (each is mapped or held by a node), and the run ends as usual."""
+    run every 0.1 s for 3 s over the domain of a graph in full flow (from its 200th sample on,
+    well before its 6000th): it finds the graph's Fast DDS port files, removes none (each is
+    mapped or held by a node), and the run ends as usual. Polls stop before the teardown, whose
+    nodes may leave files unused as they end."""
     from pcac_ros.graph import fastdds_shm
     domain = int(env["ROS_DOMAIN_ID"])
     bag = tmp_path / "live.mcap"
     proc = subprocess.Popen(PCAC_ROS + ["run", str(CONFIG / "lqg_im_ts0.25.yaml"), "--json",
-                                        "--bag", str(bag), "--param", "duration=500",
+                                        "--bag", str(bag), "--param", "duration=1500",
                                         "--param", "score_window=100"],
                             env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    removed, seen, end = 0, 0, time.monotonic() + 180
+    removed, seen, polls = 0, 0, 0
     try:
+        start = time.monotonic()
+        while not _has_y(bag) and proc.poll() is None and time.monotonic() - start < 120:
+            time.sleep(0.1)
+        end = time.monotonic() + 3.0
         while proc.poll() is None and time.monotonic() < end:
             r, candidates, _ = fastdds_shm.remove_unused(domain)
-            removed, seen = removed + r, max(seen, candidates)
-            time.sleep(0.05)
-        out, err = proc.communicate(timeout=60)
+            removed, seen, polls = removed + r, max(seen, candidates), polls + 1
+            time.sleep(0.1)
+        running = proc.poll() is None
+        out, err = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, err
+    assert running and polls >= 10, f"the run ended within the polls ({polls})"
     assert seen > 0, "no Fast DDS port file of the running graph's domain found"
     assert removed == 0, f"removed {removed} files of a running graph"
     assert json.loads(out)["complete"], out

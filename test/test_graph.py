@@ -66,7 +66,7 @@ def locked_domain():
         env["PYTHONUNBUFFERED"] = "1"
         yield env
     finally:
-        os.close(fd)
+        ros_env.unlock_domain(fd)
 
 
 @pytest.fixture

@@ -23,8 +23,8 @@ def test_a_graph_takes_the_least_recently_taken_free_domain(tmp_path, monkeypatc
     for _ in range(len(UNPORTED_IDS)):
         domain, fd = ros_env.lock_free_domain(UNPORTED_IDS)
         order.append(domain)
-        os.close(fd)
-        time.sleep(0.01)        # distinct lock-file mtimes on any file system
+        os.close(fd)            # as at a kill: the file keeps the time of the take
+        time.sleep(0.01)        # distinct mtimes (tmpfs, ext4, xfs, btrfs: nanoseconds)
     assert sorted(order) == list(UNPORTED_IDS)
     again, fd = ros_env.lock_free_domain(UNPORTED_IDS)
     assert again == order[0]    # the least recently taken
@@ -83,3 +83,29 @@ def test_port_numbers_map_to_their_domain():
             assert fastdds_shm.port_number(f"fastdds_port{port}") == port
             assert fastdds_shm.port_number(f"sem.fastrtps_port{port}_mutex") == port
     assert fastdds_shm.port_number("fastdds_0123456789abcdef") is None
+
+
+def test_a_domain_held_long_counts_from_its_release(tmp_path, monkeypatch):
+    """Taken first and released last (:func:`ros_env.unlock_domain`), a domain comes last: its
+    file carries the release's time, not the take's (by the take's, it would come first)."""
+    monkeypatch.setenv("PCAC_ROS_LOCK_DIR", str(tmp_path))
+    long_held, long_fd = ros_env.lock_free_domain(UNPORTED_IDS)
+    time.sleep(0.01)
+    others = []
+    for _ in range(len(UNPORTED_IDS) - 1):
+        domain, fd = ros_env.lock_free_domain(UNPORTED_IDS)
+        others.append(domain)
+        ros_env.unlock_domain(fd)
+        time.sleep(0.01)
+    ros_env.unlock_domain(long_fd)
+    order = []
+    held = []
+    try:
+        for _ in range(len(UNPORTED_IDS)):
+            domain, fd = ros_env.lock_free_domain(UNPORTED_IDS)
+            order.append(domain)
+            held.append(fd)
+    finally:
+        for fd in held:
+            os.close(fd)
+    assert order == others + [long_held]

@@ -514,7 +514,7 @@ def test_inputs_logged_late_by_a_recorder_behind_the_graph_are_placed_from_the_s
     """Lock-step: the recorder logs each message with the last /clock it took, so one that is
     behind logs u_1 and u_2 at 2 T_s. With all K inputs recorded that is no gap: the score is
     the in-process run's (u_max_abs over u_0 .. u_(K-1), from the start), and the replay
-    compares every step (before the fix it refused the bag: "inputs start at k = 1")."""
+    compares every step (before the fix it refused the bag: "inputs u_(k+1) start at k = 1")."""
     from pcac_ros.offline import scoring
     params = load_scenario_file(CONFIG / "lqg_im_ts0.25.yaml", {"duration": 40.0,
                                                                 "score_window": 20.0})
@@ -532,6 +532,6 @@ def test_inputs_logged_late_by_a_recorder_behind_the_graph_are_placed_from_the_s
     r = score_bag(path)
     assert r["complete"] and r["u_max_abs"] == float(np.max(np.abs(res.u_applied)))
     assert r["rms"] == res.rms
-    # replay reads the same coverage: every step from u_1 on, not "inputs start at k = 1"
+    # replay reads the same coverage: all K steps compared
     rep = replay_bag(path)
     assert rep["identical"] and rep["steps_compared"] == len(res.u_applied), rep

@@ -45,8 +45,10 @@ Command line (also works as ``python pcac_ros/graph/ros_env.py``, without import
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import fcntl
+import functools
 import os
 import random
 import sys
@@ -128,7 +130,8 @@ def lock_dir() -> str:
 def _try_lock(domain_id: int) -> int | None:
     path = os.path.join(lock_dir(), _LOCK_NAME.format(domain_id))
     fd = None
-    for flags in (os.O_RDWR | os.O_CREAT, os.O_RDONLY):
+    # without O_CREAT first: /tmp's protected_regular refuses O_CREAT on another user's file
+    for flags in (os.O_RDWR, os.O_RDWR | os.O_CREAT, os.O_RDONLY):
         try:
             fd = os.open(path, flags | os.O_CLOEXEC, 0o666)
             break
@@ -141,10 +144,21 @@ def _try_lock(domain_id: int) -> int | None:
     except OSError:
         os.close(fd)
         return None
-    with contextlib.suppress(OSError):  # informational only: who holds it
+    with contextlib.suppress(OSError):  # every user's takes must move its time (the umask)
+        os.fchmod(fd, 0o666)
+    with contextlib.suppress(OSError):  # who holds it (informational); the time of the take
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
     return fd
+
+
+def unlock_domain(fd: int) -> None:
+    """Release a lock of :func:`lock_free_domain`, stamping its file with the time of the
+    release: a domain held for a long time counts as just used."""
+    with contextlib.suppress(OSError):
+        os.utime(fd)
+    with contextlib.suppress(OSError):
+        os.close(fd)
 
 
 def _last_taken(domain_id: int) -> float:
@@ -160,24 +174,30 @@ def lock_free_domain(ids: Iterable[int] | None = None) -> tuple[int, int] | None
     """Lock a domain id that no other pcac_ros process holds: (id, locked fd), or None if all are
     held. ``ids``: the candidates (default 1..101).
 
-    The least recently taken id comes first (ties in a pseudo-random order), so a domain is
-    taken again only after every other one: a graph does not meet what the last graph of the
-    domain left there (a node still ending, a killed node's participant). The Fast DDS port
-    files of the domain that no process uses are then removed (:mod:`.fastdds_shm`), so the
-    graph does not open ports in the state a killed participant left them.
+    The least recently used id comes first (its lock file's time: that of its last take, or of
+    its last release by :func:`unlock_domain`; ties in a pseudo-random order), so a domain comes
+    again only after the others: a graph does not meet what the last graph of the domain may
+    have left there (a node still ending, a killed node's participant and ports). The Fast DDS
+    port files of the domain that no process uses are then removed (:mod:`.fastdds_shm`), so the
+    graph creates fresh ports. A process that ends without :func:`unlock_domain` (a kill) leaves
+    the time of its take.
     """
     ids = list(range(DOMAIN_ID_MIN, DOMAIN_ID_MAX + 1) if ids is None else ids)
     random.Random(os.getpid() ^ time.time_ns()).shuffle(ids)
     for domain_id in sorted(ids, key=_last_taken):
         fd = _try_lock(domain_id)
         if fd is not None:
-            with contextlib.suppress(OSError):
+            try:
                 _fastdds_shm()["remove_unused"](domain_id)
+            except Exception as exc:  # noqa: BLE001 - best effort: the domain is still ours
+                warnings.warn(f"pcac_ros.graph.ros_env: Fast DDS files of domain {domain_id} "
+                              f"not cleaned: {exc!r}", RuntimeWarning, stacklevel=2)
             return domain_id, fd
     return None
 
 
-def _fastdds_shm() -> dict:
+@functools.cache
+def _fastdds_shm() -> dict[str, object]:
     """:mod:`.fastdds_shm`'s namespace, read by path (this file also runs as a plain script)."""
     import runpy
     return runpy.run_path(str(Path(__file__).resolve().with_name("fastdds_shm.py")))
@@ -197,6 +217,7 @@ def acquire_domain_id() -> int:
         taken = lock_free_domain()
         if taken is not None:
             _held_domain = taken
+            atexit.register(release_domain_id)     # the release time orders the next takes
             return taken[0]
         domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(DOMAIN_ID_MIN,
                                                                          DOMAIN_ID_MAX)
@@ -214,8 +235,7 @@ def release_domain_id() -> None:
     global _held_domain
     with _lock_mutex:
         if _held_domain is not None:
-            with contextlib.suppress(OSError):
-                os.close(_held_domain[1])
+            unlock_domain(_held_domain[1])
             _held_domain = None
 
 
