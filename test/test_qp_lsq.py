@@ -680,3 +680,27 @@ def test_bench_floor_solves_the_kept_qps_in_passes_as_stage_one_sees_them():
     assert timed == [[0, 1, 3, 4, 5][i % 5] for i in range(13)]
     assert daqp_floor_ms(ctrl.qp, finite)[0].shape == (5,)
     assert daqp_floor_ms(ctrl.qp, finite_qps(ctrl.qp, [bad]), solves=10)[0].shape == (0,)
+
+
+def test_bench_compares_each_run_with_its_own_floor():
+    """The target's ratio is the median over the runs of each run's step over its own floor.
+    Three runs of 2x their floor, the second on a machine twice as slow for both: every run
+    reads 2x, and so does the ratio. When the slow phase catches only the second run's steps,
+    that run reads 4x, the median over the runs still 2x; pooled over the runs, the p99 of the
+    steps (the slow run's) over that of the floors (all fast) would read about 4x."""
+    from pcac_ros.offline.bench import ratios_each_run
+    rng = np.random.default_rng(7)
+    base = [rng.uniform(0.05, 0.06, 500) for _ in range(3)]
+    floors = [f * speed for f, speed in zip(base, (1.0, 2.0, 1.0))]
+    steps = [2.0 * f[::-1] for f in floors]
+    for q in (50, 99):
+        assert np.allclose(ratios_each_run(steps, floors, q), 2.0, rtol=1e-12)
+    steps = [2.0 * base[0], 4.0 * base[1], 2.0 * base[2]]      # the floors all fast
+    floors = base
+    for q in (50, 99):
+        each = ratios_each_run(steps, floors, q)
+        assert np.allclose(each, [2.0, 4.0, 2.0], rtol=1e-12), each
+        assert np.median(each) == pytest.approx(2.0, rel=1e-12)
+    pooled_p99 = (np.percentile(np.concatenate(steps), 99)
+                  / np.percentile(np.concatenate(floors), 99))
+    assert pooled_p99 > 3.5

@@ -10,11 +10,15 @@ are kept, and after the run DAQP alone solves them cold (no warm start, the sett
 of :mod:`pcac_ros.core.mpc`, the same ``H``, ``g`` and bounds), in passes over the kept QPs until
 it has made as many solves as the run made steps. The step is reported as a multiple of that
 floor, so that a reader compares it with the machine's speed at that moment rather than with a
-number measured elsewhere. The floor has as many samples as the step, over 200 distinct QPs:
-its p99 no longer rests on two or three single solves (with 200 solves it was the second
-slowest, and one preemption moved it by 60 %), though it is a p99 of 200 problems where the
-step's is one of 8000. Both are also given in thread CPU time, which a preemption does not
-reach.
+number measured elsewhere. With ``repeats`` > 1 each run is compared with its own floor, measured
+just after it, and the ratios are the median over the runs: a virtual machine's speed can move
+by 1.7x within seconds, and step and floor times pooled over several runs may compare a fast
+phase with a slow one (docs/performance.md, section 16). The pooled ratios are reported too.
+
+The floor has as many samples as the step, over 200 distinct QPs: its p99 no longer rests on
+two or three single solves (with 200 solves it was the second slowest, and one preemption moved
+it by 60 %), though it is a p99 of 200 problems where the step's is one of 8000. Both are also
+given in thread CPU time, which a preemption does not reach.
 """
 from __future__ import annotations
 
@@ -93,6 +97,12 @@ def daqp_floor_ms(qp, problems: list, solves: int | None = None) -> tuple[np.nda
     return wall, cpu
 
 
+def ratios_each_run(step_runs: list, floor_runs: list, q: float) -> list[float]:
+    """The ``q``-th percentile of each run's step times over that of its own floor."""
+    return [float(np.percentile(a, q) / np.percentile(f, q))
+            for a, f in zip(step_runs, floor_runs, strict=True)]
+
+
 def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: int = 1,
               progress: bool = True) -> dict:
     from pcac_ros.core.engine import build_disturbance, build_plant, simulate
@@ -168,17 +178,28 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     # if needed, OSQP) supplied the working set
     report["qp_start_all_runs"] = starts
     floor, floor_cpu = np.concatenate(floor_ms), np.concatenate(floor_cpu_ms)
+    # each run against its own floor, measured just after it
+    for key, step_runs, floor_runs, q in (
+            ("median", steps_ms, floor_ms, 50), ("p99", steps_ms, floor_ms, 99),
+            ("cpu_median", cpu_ms, floor_cpu_ms, 50), ("cpu_p99", cpu_ms, floor_cpu_ms, 99)):
+        report[f"step_over_daqp_{key}_each_run"] = [
+            round(r, 3) for r in ratios_each_run(step_runs, floor_runs, q)]
     report["daqp_alone_qps_per_run"] = floor_qps
     report["daqp_alone_solves"] = int(floor.size)
     report["daqp_alone_ms_median"] = float(np.median(floor))
     report["daqp_alone_ms_p99"] = float(np.percentile(floor, 99))
     report["daqp_alone_cpu_ms_median"] = float(np.median(floor_cpu))
     report["daqp_alone_cpu_ms_p99"] = float(np.percentile(floor_cpu, 99))
-    report["step_over_daqp_median"] = report["pcac_step_ms_median"] / report["daqp_alone_ms_median"]
-    report["step_over_daqp_p99"] = report["pcac_step_ms_p99"] / report["daqp_alone_ms_p99"]
-    # the same ratios in thread CPU time: what the VM's preemptions do not move
-    report["step_over_daqp_cpu_median"] = (report["pcac_step_cpu_ms_median"]
-                                           / report["daqp_alone_cpu_ms_median"])
-    report["step_over_daqp_cpu_p99"] = (report["pcac_step_cpu_ms_p99"]
-                                        / report["daqp_alone_cpu_ms_p99"])
+    # the target's ratios: the median over the runs (cpu: in thread CPU time, which the VM's
+    # preemptions do not move)
+    for key, step_runs, floor_runs, q in (
+            ("median", steps_ms, floor_ms, 50), ("p99", steps_ms, floor_ms, 99),
+            ("cpu_median", cpu_ms, floor_cpu_ms, 50), ("cpu_p99", cpu_ms, floor_cpu_ms, 99)):
+        report[f"step_over_daqp_{key}"] = float(np.median(
+            ratios_each_run(step_runs, floor_runs, q)))
+    # pooled over the runs, for comparison: a speed change between runs moves it
+    report["step_over_daqp_pooled_median"] = (report["pcac_step_ms_median"]
+                                              / report["daqp_alone_ms_median"])
+    report["step_over_daqp_pooled_p99"] = (report["pcac_step_ms_p99"]
+                                           / report["daqp_alone_ms_p99"])
     return report

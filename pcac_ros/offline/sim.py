@@ -127,8 +127,9 @@ def cmd_bench(args) -> int:
             print(f"{k:28s} {format_value(v)}")
         med, p99 = report["step_over_daqp_median"], report["step_over_daqp_p99"]
         ok = med <= 2.5 and p99 <= 3.0
+        runs = "" if report["repeats"] == 1 else ", median of the runs' own ratios"
         print(f"target: PCAC step median <= 2.5x and p99 <= 3x one cold DAQP solve of the same "
-              f"run -> {'met' if ok else 'NOT met'} ({med:.2f}x, {p99:.2f}x)")
+              f"run -> {'met' if ok else 'NOT met'} ({med:.2f}x, {p99:.2f}x{runs})")
         cpu_med, cpu_p99 = report["step_over_daqp_cpu_median"], report["step_over_daqp_cpu_p99"]
         print(f"in thread CPU time (without the machine's preemptions): "
               f"{cpu_med:.2f}x, {cpu_p99:.2f}x")
@@ -174,11 +175,12 @@ def add_bench_parser(sub) -> None:
         description="Times every PCAC step of the paper's scenario in this process (wall and "
                     "thread CPU, median and p99, by stage), then DAQP alone, cold, on 200 QPs "
                     "of the same run, as many solves as the run made steps, and prints the step "
-                    "as a multiple of that floor (target: median <= 2.5x, p99 <= 3x).")
+                    "as a multiple of that floor: each run against its own floor, the median "
+                    "over the runs (target: median <= 2.5x, p99 <= 3x).")
     p.add_argument("--sample-interval", type=float, default=0.05)
     p.add_argument("--duration", type=float, default=400.0)
     p.add_argument("--repeats", type=int, default=3,
-                   help="independent runs; median/p99 over all their steps, and p99 of each run "
-                        "(the spread shows the machine's noise) (default: 3)")
+                   help="independent runs, each followed by its floor; times: median/p99 over "
+                        "all their steps; ratios: the median of the runs' own (default: 3)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
