@@ -124,7 +124,7 @@ def cmd_bench(args) -> int:
         print(json.dumps(report))
     else:
         for k, v in report.items():
-            print(f"{k:28s} {format_value(v)}")
+            print(f"{k:34s} {format_value(v)}")
         med, p99 = report["step_over_daqp_median"], report["step_over_daqp_p99"]
         ok = med <= 2.5 and p99 <= 3.0
         runs = "" if report["repeats"] == 1 else ", median of the runs' own ratios"
