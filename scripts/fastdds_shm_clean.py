@@ -8,19 +8,14 @@ line when it found any; exits 0 whatever it found.
 """
 from __future__ import annotations
 
-import runpy
-from pathlib import Path
-
-# by path: the bootstrap may not have installed the package yet, and this needs none of it
-MODULE = Path(__file__).resolve().parents[1] / "pcac_ros" / "graph" / "fastdds_shm.py"
-shm = runpy.run_path(str(MODULE))
+from pcac_ros.graph.fastdds_shm import SHM_DIR, remove_unused
 
 
 def main() -> int:
-    removed, candidates, unreadable = shm["remove_unused"]()
+    removed, candidates, unreadable = remove_unused()
     if candidates:
         print(f"fastdds_shm_clean: removed {removed} unused Fast DDS shared-memory files of "
-              f"{candidates} in {shm['SHM_DIR']} ({unreadable} processes not readable, skipped)")
+              f"{candidates} in {SHM_DIR} ({unreadable} processes not readable, skipped)")
     return 0
 
 
