@@ -179,10 +179,9 @@ def run_bench(duration: float = 400.0, sample_interval: float = 0.05, repeats: i
     report["qp_start_all_runs"] = starts
     floor, floor_cpu = np.concatenate(floor_ms), np.concatenate(floor_cpu_ms)
     # each run against its own floor, measured just after it
-    each_run = {key: ratios_each_run(step_runs, floor_runs, q)
-                for key, step_runs, floor_runs, q in (
-                    ("median", steps_ms, floor_ms, 50), ("p99", steps_ms, floor_ms, 99),
-                    ("cpu_median", cpu_ms, floor_cpu_ms, 50), ("cpu_p99", cpu_ms, floor_cpu_ms, 99))}
+    series = {"median": (steps_ms, floor_ms, 50), "p99": (steps_ms, floor_ms, 99),
+              "cpu_median": (cpu_ms, floor_cpu_ms, 50), "cpu_p99": (cpu_ms, floor_cpu_ms, 99)}
+    each_run = {key: ratios_each_run(*args) for key, args in series.items()}
     for key, ratios in each_run.items():
         report[f"step_over_daqp_{key}_each_run"] = [round(r, 3) for r in ratios]
     report["daqp_alone_qps_per_run"] = floor_qps
